@@ -1,0 +1,361 @@
+"""Gaussian scenes and pinhole cameras: the two types every stage works on.
+
+``GaussianScene`` keeps the parameters the way 3DGS optimises and stores them (log scales,
+opacity logits, SH coefficients), so that a PLY read and written again is bit-exact; the
+activated values (``scales``, ``opacities``, ``colors``) are derived on first access.
+
+``Camera`` is a pinhole camera with OpenCV axes (x right, y down, z forward); pixel (x, y)
+covers [x, x+1) × [y, y+1) and is sampled at its centre (x+0.5, y+0.5).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+
+from .errors import PairGSError, PathLike
+from .io_utils import atomic_path
+
+#: Zeroth-order real spherical harmonic; colour = SH_C0 · f_dc + 0.5 (INRIA 3DGS convention).
+SH_C0 = 0.28209479177387814
+
+_REQUIRED = ("x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity",
+             "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3")
+_NORMALS = ("nx", "ny", "nz")
+
+
+def sh_degree_from_coeffs(n_coeffs: int) -> int:
+    """SH degree d for (d+1)² coefficients per channel; ValueError for other counts."""
+    degree = int(round(math.sqrt(n_coeffs))) - 1
+    if degree < 0 or degree > 3 or (degree + 1) ** 2 != n_coeffs:
+        raise ValueError(f"{n_coeffs} SH coefficients per channel is not (d+1)^2 for d in 0..3")
+    return degree
+
+
+def _normalise_quats(quats: np.ndarray) -> np.ndarray:
+    """Unit quaternions; rows already unit to float32 precision are kept bit-exact."""
+    norm = np.linalg.norm(quats.astype(np.float64), axis=1, keepdims=True)
+    unit = np.abs(norm - 1.0) <= 2e-7
+    out = np.where(unit, quats, quats / np.where(norm > 0, norm, 1.0))
+    return out.astype(np.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class GaussianScene:
+    """N anisotropic 3D Gaussians.
+
+    Attributes
+    ----------
+    means : (N, 3) float32
+        Centres in scene coordinates.
+    quats : (N, 4) float32
+        Rotations as unit quaternions (w, x, y, z).
+    log_scales : (N, 3) float32
+        Natural log of the standard deviations along the rotated axes (the PLY's ``scale_*``).
+    opacity_logits : (N,) float32
+        Logit of the opacity (the PLY's ``opacity``).
+    sh : (N, (d+1)², 3) float32
+        Spherical-harmonic colour coefficients, degree d in 0..3; ``sh[:, 0]`` is the DC term.
+    normals : (N, 3) float32 or None
+        The PLY's ``nx, ny, nz`` when it had them (3DGS writes zeros); kept for round trips.
+    """
+
+    means: np.ndarray
+    quats: np.ndarray
+    log_scales: np.ndarray
+    opacity_logits: np.ndarray
+    sh: np.ndarray
+    normals: Optional[np.ndarray] = field(default=None)
+
+    def __post_init__(self):
+        n = self.means.shape[0] if self.means.ndim == 2 else -1
+        expected = {"means": (n, 3), "quats": (n, 4), "log_scales": (n, 3), "opacity_logits": (n,)}
+        for name, shape in expected.items():
+            value = np.ascontiguousarray(getattr(self, name), dtype=np.float32)
+            if value.shape != shape:
+                raise PairGSError(f"{name} has shape {value.shape}, expected {shape}")
+            object.__setattr__(self, name, value)
+        sh = np.ascontiguousarray(self.sh, dtype=np.float32)
+        if sh.ndim != 3 or sh.shape[0] != n or sh.shape[2] != 3:
+            raise PairGSError(f"sh has shape {sh.shape}, expected ({n}, (d+1)^2, 3)")
+        try:
+            sh_degree_from_coeffs(sh.shape[1])
+        except ValueError as exc:
+            raise PairGSError(f"sh: {exc}") from None
+        object.__setattr__(self, "sh", sh)
+        if self.normals is not None:
+            normals = np.ascontiguousarray(self.normals, dtype=np.float32)
+            if normals.shape != (n, 3):
+                raise PairGSError(f"normals has shape {normals.shape}, expected ({n}, 3)")
+            object.__setattr__(self, "normals", normals)
+
+    @classmethod
+    def from_arrays(cls, means, quats, scales, opacities, colors) -> "GaussianScene":
+        """A degree-0 scene from activated values.
+
+        Parameters
+        ----------
+        means : (N, 3) array_like
+        quats : (N, 4) array_like
+            (w, x, y, z), normalised here; a zero quaternion is an error.
+        scales : (N, 3) array_like
+            Linear standard deviations, > 0.
+        opacities : (N,) array_like
+            In [0, 1].
+        colors : (N, 3) array_like
+            RGB in [0, 1], stored as the SH DC term.
+        """
+        means = np.asarray(means, dtype=np.float64)
+        quats = np.asarray(quats, dtype=np.float64)
+        scales = np.asarray(scales, dtype=np.float64)
+        opacities = np.asarray(opacities, dtype=np.float64)
+        colors = np.asarray(colors, dtype=np.float64)
+        if quats.ndim == 2 and np.any(np.linalg.norm(quats, axis=1) == 0):
+            raise PairGSError("quats: zero-norm quaternion")
+        if np.any(scales <= 0):
+            raise PairGSError("scales must be > 0")
+        if np.any((opacities < 0) | (opacities > 1)):
+            raise PairGSError("opacities must lie in [0, 1]")
+        with np.errstate(divide="ignore"):
+            logits = np.log(opacities) - np.log1p(-opacities)
+        return cls(
+            means=means,
+            quats=quats / np.linalg.norm(quats, axis=-1, keepdims=True) if quats.ndim == 2 else quats,
+            log_scales=np.log(scales),
+            opacity_logits=logits,
+            sh=((colors - 0.5) / SH_C0).reshape(-1, 1, 3) if colors.ndim == 2 else colors,
+        )
+
+    def __len__(self) -> int:
+        return int(self.means.shape[0])
+
+    @property
+    def sh_degree(self) -> int:
+        return sh_degree_from_coeffs(self.sh.shape[1])
+
+    @cached_property
+    def scales(self) -> np.ndarray:
+        """(N, 3) float32 linear standard deviations."""
+        return np.exp(self.log_scales.astype(np.float64)).astype(np.float32)
+
+    @cached_property
+    def opacities(self) -> np.ndarray:
+        """(N,) float32 opacities in [0, 1]."""
+        return (0.5 + 0.5 * np.tanh(0.5 * self.opacity_logits.astype(np.float64))).astype(np.float32)
+
+    @cached_property
+    def colors(self) -> np.ndarray:
+        """(N, 3) float32 RGB in [0, 1] from the degree-0 SH term (view-independent colour)."""
+        return np.clip(SH_C0 * self.sh[:, 0, :] + 0.5, 0.0, 1.0).astype(np.float32)
+
+    def subset(self, index) -> "GaussianScene":
+        """The Gaussians selected by an index array or boolean mask, in that order."""
+        return GaussianScene(
+            means=self.means[index], quats=self.quats[index], log_scales=self.log_scales[index],
+            opacity_logits=self.opacity_logits[index], sh=self.sh[index],
+            normals=None if self.normals is None else self.normals[index])
+
+    def bounds(self) -> Tuple[np.ndarray, np.ndarray]:
+        """(min, max) corners of the centres, each (3,); zeros for an empty scene."""
+        if len(self) == 0:
+            return np.zeros(3), np.zeros(3)
+        return self.means.min(axis=0), self.means.max(axis=0)
+
+
+# --------------------------------------------------------------------------- PLY I/O
+
+
+def _float_columns(data: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """(N, len(names)) float32 columns of a structured vertex array.
+
+    When every property is float32 the record array is viewed as an (N, P) matrix without a
+    copy, so a few million Gaussians cost one gather instead of a Python loop over fields.
+    """
+    all_names = data.dtype.names
+    if all(data.dtype[name] == np.dtype("<f4") for name in all_names) and data.dtype.itemsize == 4 * len(all_names):
+        matrix = np.ascontiguousarray(data).view("<f4").reshape(len(data), len(all_names))
+        return matrix[:, [all_names.index(name) for name in names]].astype(np.float32, copy=False)
+    return np.stack([np.asarray(data[name], dtype=np.float32) for name in names], axis=1)
+
+
+def read_ply(path: PathLike) -> GaussianScene:
+    """Read an INRIA 3DGS PLY (binary or ASCII; with or without normals; SH degree 0–3).
+
+    Gaussians with NaN/inf in their means, scales, quaternions or opacity, or a zero-norm
+    quaternion, are dropped with a warning that counts them; a file where none remain is refused.
+    """
+    from plyfile import PlyData, PlyHeaderParseError, PlyElementParseError
+
+    path = os.fspath(path)
+    try:
+        ply = PlyData.read(path)
+    except FileNotFoundError:
+        raise PairGSError("no such file", path) from None
+    except (PlyHeaderParseError, PlyElementParseError, ValueError, OSError, EOFError) as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise PairGSError(f"not a readable PLY file ({reason})", path) from None
+    if "vertex" not in [element.name for element in ply.elements]:
+        raise PairGSError("no 'vertex' element", path)
+    vertex = ply["vertex"]
+    names = [prop.name for prop in vertex.properties]
+    missing = [name for name in _REQUIRED if name not in names]
+    if missing:
+        raise PairGSError(f"missing required vertex properties: {', '.join(missing)}", path)
+    if vertex.count == 0:
+        raise PairGSError("zero vertices", path)
+    rest = sorted((name for name in names if name.startswith("f_rest_")), key=lambda s: int(s[7:]))
+    if rest != [f"f_rest_{i}" for i in range(len(rest))] or len(rest) % 3:
+        raise PairGSError(f"f_rest_* properties are not f_rest_0..f_rest_{{3K-1}} ({len(rest)} found)", path)
+    try:
+        degree = sh_degree_from_coeffs(len(rest) // 3 + 1)
+    except ValueError:
+        raise PairGSError(f"{len(rest)} f_rest_* properties do not match SH degree 0..3", path) from None
+    has_normals = all(name in names for name in _NORMALS)
+    columns = list(_REQUIRED) + (list(_NORMALS) if has_normals else []) + rest
+    try:
+        values = _float_columns(vertex.data, columns)
+    except (ValueError, OSError) as exc:
+        raise PairGSError(f"not a readable PLY file ({exc})", path) from None
+
+    means, f_dc, logits = values[:, 0:3], values[:, 3:6], values[:, 6]
+    log_scales, quats = values[:, 7:10], values[:, 10:14]
+    normals = values[:, 14:17] if has_normals else None
+    k_rest = (degree + 1) ** 2 - 1
+    sh = np.empty((len(values), k_rest + 1, 3), dtype=np.float32)
+    sh[:, 0, :] = f_dc
+    if k_rest:  # f_rest is channel-major: all coefficients of R, then G, then B.
+        sh[:, 1:, :] = values[:, len(columns) - 3 * k_rest:].reshape(-1, 3, k_rest).transpose(0, 2, 1)
+
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = ~(np.isfinite(means).all(1) & np.isfinite(quats).all(1) & np.isfinite(log_scales).all(1)
+                & ~np.isnan(logits) & (np.abs(quats).sum(1) > 0))
+    n_bad = int(bad.sum())
+    if n_bad:
+        if n_bad == len(values):
+            raise PairGSError(f"all {n_bad} Gaussians have NaN/inf means, scales or quaternions "
+                              "or zero-norm quaternions", path)
+        warnings.warn(f"{path}: dropped {n_bad} of {len(values)} Gaussians with NaN/inf means, scales "
+                      "or quaternions or zero-norm quaternions", stacklevel=2)
+        keep = ~bad
+        means, quats, log_scales, logits, sh = means[keep], quats[keep], log_scales[keep], logits[keep], sh[keep]
+        normals = normals[keep] if normals is not None else None
+    return GaussianScene(means=means, quats=_normalise_quats(quats), log_scales=log_scales,
+                         opacity_logits=logits, sh=sh, normals=normals)
+
+
+def write_ply(scene: GaussianScene, path: PathLike, normals: bool = True) -> None:
+    """Write ``scene`` as a binary little-endian INRIA 3DGS PLY, atomically (temp file + rename).
+
+    ``normals`` writes ``nx, ny, nz`` (the scene's, or zeros as 3DGS does).
+    """
+    from plyfile import PlyData, PlyElement
+
+    n, k = len(scene), scene.sh.shape[1]
+    names = ["x", "y", "z"] + (list(_NORMALS) if normals else []) + ["f_dc_0", "f_dc_1", "f_dc_2"]
+    names += [f"f_rest_{i}" for i in range(3 * (k - 1))]
+    names += ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+    parts = [scene.means]
+    if normals:
+        parts.append(scene.normals if scene.normals is not None else np.zeros((n, 3), np.float32))
+    parts += [scene.sh[:, 0, :], scene.sh[:, 1:, :].transpose(0, 2, 1).reshape(n, -1),
+              scene.opacity_logits[:, None], scene.log_scales, scene.quats]
+    matrix = np.ascontiguousarray(np.concatenate(parts, axis=1), dtype="<f4")
+    records = matrix.view([(name, "<f4") for name in names]).reshape(n)
+    with atomic_path(path) as tmp:
+        PlyData([PlyElement.describe(records, "vertex")], byte_order="<").write(tmp)
+
+
+# --------------------------------------------------------------------------- cameras
+
+
+@dataclass(frozen=True, eq=False)
+class Camera:
+    """A pinhole camera with OpenCV axes (x right, y down, z forward).
+
+    Attributes
+    ----------
+    world_to_camera : (4, 4) float64
+        Rigid transform from scene to camera coordinates (rotation must be orthonormal).
+    fx, fy, cx, cy : float
+        Intrinsics in pixels; pixel (x, y) is sampled at (x+0.5, y+0.5).
+    width, height : int
+    name : str
+        The image's name (its stem matches language-feature files).
+    distortion : tuple of float
+        Lens distortion of the source model (COLMAP order), kept for reference; rendering and
+        lifting ignore it because 3DGS trains on undistorted images.
+    model : str
+        Source camera model name (e.g. ``PINHOLE``, ``SIMPLE_RADIAL``).
+    """
+
+    world_to_camera: np.ndarray
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    name: str = ""
+    distortion: Tuple[float, ...] = ()
+    model: str = "PINHOLE"
+
+    def __post_init__(self):
+        label = f"camera {self.name!r}" if self.name else "camera"
+        w2c = np.asarray(self.world_to_camera, dtype=np.float64)
+        if w2c.shape != (4, 4):
+            raise PairGSError(f"{label}: world_to_camera has shape {w2c.shape}, expected (4, 4)")
+        if not np.isfinite(w2c).all():
+            raise PairGSError(f"{label}: pose contains NaN or inf")
+        rotation = w2c[:3, :3]
+        if np.abs(rotation @ rotation.T - np.eye(3)).max() > 1e-4 or np.linalg.det(rotation) < 0:
+            raise PairGSError(f"{label}: rotation is not orthonormal (a proper rotation)")
+        for key in ("fx", "fy"):
+            value = float(getattr(self, key))
+            if not (math.isfinite(value) and value > 0):
+                raise PairGSError(f"{label}: focal length {key} must be > 0, got {value:g}")
+            object.__setattr__(self, key, value)
+        for key in ("cx", "cy"):
+            value = float(getattr(self, key))
+            if not math.isfinite(value):
+                raise PairGSError(f"{label}: principal point {key} is not finite")
+            object.__setattr__(self, key, value)
+        for key in ("width", "height"):
+            value = getattr(self, key)
+            if int(value) != value or int(value) < 1:
+                raise PairGSError(f"{label}: {key} must be a positive integer, got {value}")
+            object.__setattr__(self, key, int(value))
+        object.__setattr__(self, "world_to_camera", w2c)
+        object.__setattr__(self, "distortion", tuple(float(d) for d in self.distortion))
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """(3, 3) world-to-camera rotation."""
+        return self.world_to_camera[:3, :3]
+
+    @property
+    def translation(self) -> np.ndarray:
+        """(3,) world-to-camera translation."""
+        return self.world_to_camera[:3, 3]
+
+    @property
+    def center(self) -> np.ndarray:
+        """(3,) camera centre in scene coordinates."""
+        return -self.rotation.T @ self.translation
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) intrinsic matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def scaled(self, width: int, height: int) -> "Camera":
+        """The same camera at another resolution (intrinsics scaled per axis)."""
+        sx, sy = width / self.width, height / self.height
+        return Camera(world_to_camera=self.world_to_camera, fx=self.fx * sx, fy=self.fy * sy,
+                      cx=self.cx * sx, cy=self.cy * sy, width=width, height=height, name=self.name,
+                      distortion=self.distortion, model=self.model)

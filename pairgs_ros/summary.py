@@ -1,0 +1,124 @@
+"""What ``pairgs inspect`` reports about a PLY, a camera file, a COLMAP model or a scene folder."""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from typing import Dict, List, Sequence
+
+import numpy as np
+
+from .cameras import read_colmap_intrinsics
+from .discovery import discover, is_colmap_model, read_cameras
+from .errors import PairGSError, PathLike
+from .features import LEVEL_NAMES, read_language_features
+from .scene import Camera, GaussianScene, read_ply
+
+
+def _stats(values: np.ndarray) -> Dict[str, float]:
+    values = np.asarray(values, dtype=np.float64)
+    return {"min": float(values.min()), "median": float(np.median(values)),
+            "mean": float(values.mean()), "max": float(values.max())}
+
+
+def summarize_scene(scene: GaussianScene) -> Dict:
+    low, high = scene.bounds()
+    return {"gaussians": len(scene), "sh_degree": scene.sh_degree,
+            "has_normals": scene.normals is not None,
+            "bbox_min": low.tolist(), "bbox_max": high.tolist(),
+            "opacity": _stats(scene.opacities), "max_scale": _stats(scene.scales.max(axis=1))}
+
+
+def summarize_cameras(cameras: Sequence[Camera]) -> Dict:
+    sizes = Counter(f"{c.width}x{c.height}" for c in cameras)
+    centers = np.array([c.center for c in cameras])
+    return {"cameras": len(cameras), "resolutions": dict(sizes),
+            "models": dict(Counter(c.model for c in cameras)),
+            "fx": _stats([c.fx for c in cameras]), "fy": _stats([c.fy for c in cameras]),
+            "distorted": sum(1 for c in cameras if any(abs(d) > 0 for d in c.distortion)),
+            "center_min": centers.min(axis=0).tolist(), "center_max": centers.max(axis=0).tolist()}
+
+
+def summarize_intrinsics(path: str) -> Dict:
+    intrinsics = read_colmap_intrinsics(path)
+    entries = [{"camera_id": c.camera_id, "model": c.model, "width": c.width, "height": c.height,
+                "params": list(c.params)} for c in intrinsics.values()]
+    return {"cameras": len(entries), "models": dict(Counter(e["model"] for e in entries)),
+            "intrinsics": entries}
+
+
+def summarize_features(folder: str, cameras: Sequence[Camera] = ()) -> Dict:
+    features = read_language_features(folder)
+    masks: List[List[int]] = [[] for _ in LEVEL_NAMES]
+    for view in features.views:
+        for level in range(len(LEVEL_NAMES)):
+            masks[level].append(view.level(level).n_masks)
+    summary = {"feature_views": len(features.views), "feature_dim": features.dim,
+               "encoder": features.encoder,
+               "mask_resolutions": dict(Counter(f"{v.shape[1]}x{v.shape[0]}" for v in features.views)),
+               "masks_per_view": {name: _stats(masks[i]) for i, name in enumerate(LEVEL_NAMES)}}
+    if cameras:
+        matched = features.match(cameras)
+        summary["unmatched_views"] = matched.unmatched_views
+        summary["unmatched_cameras"] = matched.unmatched_cameras
+    return summary
+
+
+def summarize_path(path: PathLike) -> Dict:
+    """A JSON-ready summary of whatever ``path`` is; PairGSError for unreadable input."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise PairGSError("no such file or folder", path)
+    if os.path.isfile(path):
+        name = os.path.basename(path)
+        if name.endswith(".ply"):
+            return {"kind": "ply", "path": path, **summarize_scene(read_ply(path))}
+        if name.endswith(".json"):
+            return {"kind": "cameras.json", "path": path, **summarize_cameras(read_cameras(path))}
+        if name in ("cameras.bin", "cameras.txt") or name.endswith(("cameras.bin", "cameras.txt")):
+            return {"kind": "colmap cameras", "path": path, **summarize_intrinsics(path)}
+        raise PairGSError("unknown file type (expected .ply, cameras.json, COLMAP cameras.bin/.txt)", path)
+    if is_colmap_model(path) and not os.path.isdir(os.path.join(path, "point_cloud")):
+        return {"kind": "colmap model", "path": path, **summarize_cameras(read_cameras(path))}
+    files = discover(path)
+    if files.ply is None and files.cameras is None and files.features is None:
+        raise PairGSError("no point_cloud/, cameras.json, sparse/ or language_features/ found", path)
+    summary: Dict = {"kind": "scene", "path": path, "files": files.__dict__}
+    if files.ply:
+        summary.update(summarize_scene(read_ply(files.ply)))
+    cameras: List[Camera] = []
+    if files.cameras:
+        cameras = read_cameras(files.cameras)
+        summary.update(summarize_cameras(cameras))
+    if files.features:
+        summary.update(summarize_features(files.features, cameras))
+    return summary
+
+
+def format_summary(summary: Dict) -> str:
+    """Human-readable lines for a summary dict."""
+    lines = [f"{summary['kind']}: {summary['path']}"]
+    for key, value in summary.items():
+        if key in ("kind", "path"):
+            continue
+        if isinstance(value, dict) and value and all(isinstance(v, dict) for v in value.values()):
+            lines.append(f"  {key}:")
+            lines += [f"    {k}: {_fmt(v)}" for k, v in value.items()]
+        elif isinstance(value, list) and value and isinstance(value[0], dict):
+            lines.append(f"  {key}:")
+            lines += [f"    {_fmt(v)}" for v in value]
+        else:
+            lines.append(f"  {key}: {_fmt(value)}")
+    return "\n".join(lines)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, dict):
+        return ", ".join(f"{k}={_fmt(v)}" for k, v in value.items())
+    if isinstance(value, (list, tuple)):
+        if len(value) > 8:
+            return f"[{', '.join(_fmt(v) for v in value[:8])}, … {len(value)} in all]"
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    return str(value)

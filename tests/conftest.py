@@ -1,0 +1,31 @@
+import os
+import pathlib
+
+import numpy as np
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+REAL_DATA = ROOT.parent / "shared" / "data" / "real"
+
+
+@pytest.fixture
+def real_data():
+    """The shared real sample files; tests using them skip on a fresh clone without ../shared."""
+    if not REAL_DATA.is_dir():
+        pytest.skip(f"{REAL_DATA} is absent")
+    return REAL_DATA
+
+
+def random_scene(n=200, seed=0, degree=0, normals=False):
+    from pairgs_ros.scene import GaussianScene
+
+    rng = np.random.default_rng(seed)
+    k = (degree + 1) ** 2
+    return GaussianScene(
+        means=rng.normal(size=(n, 3)), quats=_unit(rng.normal(size=(n, 4))),
+        log_scales=rng.normal(-3, 0.5, size=(n, 3)), opacity_logits=rng.normal(0, 2, size=n),
+        sh=rng.normal(0, 0.5, size=(n, k, 3)), normals=rng.normal(size=(n, 3)) if normals else None)
+
+
+def _unit(q):
+    return q / np.linalg.norm(q, axis=1, keepdims=True)

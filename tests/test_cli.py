@@ -1,0 +1,64 @@
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, random_scene
+from pairgs_ros.cli import main
+from pairgs_ros.features import write_view
+from pairgs_ros.scene import write_ply
+
+
+def _inspect_json(capsys, path):
+    assert main(["inspect", str(path), "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_inspect_real_files(capsys, real_data):
+    assert _inspect_json(capsys, real_data / "train-1000.ply")["sh_degree"] == 3
+    summary = _inspect_json(capsys, real_data / "donut_fused.ply")
+    assert summary["gaussians"] == 45624 and summary["sh_degree"] == 0
+    summary = _inspect_json(capsys, real_data / "snowmiku_cameras.json")
+    assert summary["cameras"] == 97 and summary["resolutions"] == {"3958x2968": 97}
+    summary = _inspect_json(capsys, real_data / "snowmiku_colmap_cameras.bin")
+    assert summary["cameras"] == 1 and summary["models"] == {"SIMPLE_RADIAL": 1}
+    assert main(["inspect", str(real_data / "train-1000.ply")]) == 0
+    assert "sh_degree: 3" in capsys.readouterr().out
+
+
+def test_inspect_scene_folder(tmp_path, capsys):
+    write_ply(random_scene(n=20), tmp_path / "point_cloud" / "iteration_10" / "point_cloud.ply")
+    cameras = [{"id": i, "img_name": f"v{i}", "width": 16, "height": 12, "position": [0, 0, -3],
+                "rotation": np.eye(3).tolist(), "fx": 20, "fy": 20} for i in range(2)]
+    (tmp_path / "cameras.json").write_text(json.dumps(cameras))
+    segments = np.zeros((4, 6, 8), dtype=np.int32)
+    segments[0, :, 4:] = 1
+    write_view(tmp_path / "language_features", "v0", segments, np.eye(2, 3))
+    summary = _inspect_json(capsys, tmp_path)
+    assert summary["kind"] == "scene" and summary["gaussians"] == 20 and summary["cameras"] == 2
+    assert summary["feature_views"] == 1 and summary["feature_dim"] == 3
+    assert summary["masks_per_view"]["default"]["max"] == 2
+    assert summary["unmatched_cameras"] == ["v1"]
+
+
+def test_truncated_ply_exits_2_with_one_line(tmp_path):
+    path = tmp_path / "t.ply"
+    write_ply(random_scene(n=100), path)
+    path.write_bytes(path.read_bytes()[:2000])
+    pairgs = os.path.join(os.path.dirname(sys.executable), "pairgs")
+    result = subprocess.run([pairgs, "inspect", str(path)], capture_output=True, text=True, cwd=ROOT)
+    assert result.returncode == 2
+    assert result.stderr.strip().count("\n") == 0
+    assert result.stderr.startswith(f"error: {path}: ") and "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("name", ["missing.ply", "x.txt"])
+def test_inspect_bad_paths(tmp_path, capsys, name):
+    if name == "x.txt":
+        (tmp_path / name).write_text("hi")
+    assert main(["inspect", str(tmp_path / name)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1

@@ -1,0 +1,168 @@
+import numpy as np
+import pytest
+from plyfile import PlyData, PlyElement
+
+from conftest import random_scene
+from pairgs_ros.errors import PairGSError
+from pairgs_ros.scene import SH_C0, Camera, GaussianScene, read_ply, write_ply
+
+
+def _arrays_equal(a, b):
+    names = ["means", "quats", "log_scales", "opacity_logits", "sh"]
+    return all(np.array_equal(getattr(a, n), getattr(b, n)) for n in names)
+
+
+@pytest.mark.parametrize("degree", [0, 1, 2, 3])
+@pytest.mark.parametrize("normals", [False, True])
+def test_ply_round_trip_is_exact(tmp_path, degree, normals):
+    scene = random_scene(n=300, seed=degree, degree=degree, normals=normals)
+    write_ply(scene, tmp_path / "a.ply", normals=normals)
+    again = read_ply(tmp_path / "a.ply")
+    assert again.sh_degree == degree
+    assert _arrays_equal(scene, again)
+    assert (again.normals is not None) == normals
+    if normals:
+        assert np.array_equal(again.normals, scene.normals)
+    np.testing.assert_array_equal(again.opacities, scene.opacities)
+    np.testing.assert_array_equal(again.scales, scene.scales)
+
+
+def test_f_rest_is_channel_major(tmp_path):
+    scene = random_scene(n=5, degree=1)
+    write_ply(scene, tmp_path / "a.ply")
+    vertex = PlyData.read(str(tmp_path / "a.ply"))["vertex"]
+    # f_rest_0..2 are the three degree-1 coefficients of the red channel.
+    np.testing.assert_array_equal(vertex["f_rest_1"], scene.sh[:, 2, 0])
+    np.testing.assert_array_equal(vertex["f_rest_3"], scene.sh[:, 1, 1])
+
+
+def test_activation_on_load(tmp_path):
+    scene = random_scene(n=50)
+    write_ply(scene, tmp_path / "a.ply")
+    vertex = PlyData.read(str(tmp_path / "a.ply"))["vertex"]
+    np.testing.assert_allclose(read_ply(tmp_path / "a.ply").opacities,
+                               1 / (1 + np.exp(-vertex["opacity"].astype(np.float64))), rtol=1e-6)
+    np.testing.assert_allclose(read_ply(tmp_path / "a.ply").scales[:, 1],
+                               np.exp(vertex["scale_1"].astype(np.float64)), rtol=1e-6)
+
+
+def test_from_arrays_and_colors():
+    means = np.zeros((2, 3))
+    scene = GaussianScene.from_arrays(means, [[2, 0, 0, 0], [0, 0, 3, 0]], [[0.1, 0.2, 0.3]] * 2,
+                                      [0.25, 1.0], [[1, 0, 0.5], [0.2, 0.4, 0.6]])
+    assert len(scene) == 2 and scene.sh_degree == 0
+    np.testing.assert_allclose(scene.quats, [[1, 0, 0, 0], [0, 0, 1, 0]])
+    np.testing.assert_allclose(scene.scales, [[0.1, 0.2, 0.3]] * 2, rtol=1e-6)
+    np.testing.assert_allclose(scene.opacities, [0.25, 1.0], rtol=1e-6)
+    np.testing.assert_allclose(scene.colors, [[1, 0, 0.5], [0.2, 0.4, 0.6]], atol=1e-6)
+    np.testing.assert_allclose(scene.sh[1, 0], (np.array([0.2, 0.4, 0.6]) - 0.5) / SH_C0, rtol=1e-6)
+    with pytest.raises(PairGSError, match="zero-norm"):
+        GaussianScene.from_arrays(means, np.zeros((2, 4)), np.ones((2, 3)), [0.5, 0.5], np.zeros((2, 3)))
+    with pytest.raises(PairGSError, match="shape"):
+        GaussianScene.from_arrays(means, np.ones((3, 4)), np.ones((2, 3)), [0.5, 0.5], np.zeros((2, 3)))
+
+
+def test_subset_keeps_order():
+    scene = random_scene(n=10, degree=2)
+    part = scene.subset(np.array([7, 2]))
+    np.testing.assert_array_equal(part.means, scene.means[[7, 2]])
+    assert part.sh.shape == (2, 9, 3)
+
+
+def test_real_files(real_data):
+    train = read_ply(real_data / "train-1000.ply")
+    assert len(train) == 1000 and train.sh_degree == 3 and train.normals is not None
+    donut = read_ply(real_data / "donut_fused.ply")
+    assert len(donut) == 45624 and donut.sh_degree == 0 and donut.normals is None
+    np.testing.assert_allclose(np.linalg.norm(donut.quats, axis=1), 1, atol=1e-6)
+    assert ((donut.opacities > 0) & (donut.opacities < 1)).all()
+
+
+def _write_vertices(path, columns, fmt_ascii=False):
+    records = np.zeros(len(next(iter(columns.values()))), dtype=[(k, "<f4") for k in columns])
+    for key, value in columns.items():
+        records[key] = value
+    PlyData([PlyElement.describe(records, "vertex")], text=fmt_ascii).write(str(path))
+
+
+def _columns(n=4, **overrides):
+    cols = {k: np.zeros(n) for k in ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity",
+                                     "scale_0", "scale_1", "scale_2", "rot_1", "rot_2", "rot_3"]}
+    cols["rot_0"] = np.ones(n)
+    cols.update(overrides)
+    return cols
+
+
+def test_ascii_ply(tmp_path):
+    _write_vertices(tmp_path / "a.ply", _columns(x=[1, 2, 3, 4]), fmt_ascii=True)
+    assert read_ply(tmp_path / "a.ply").means[:, 0].tolist() == [1, 2, 3, 4]
+
+
+def test_nan_gaussians_dropped_with_a_count(tmp_path):
+    _write_vertices(tmp_path / "a.ply", _columns(x=[0, np.nan, 0, 0], scale_2=[0, 0, np.inf, 0],
+                                                 rot_0=[1, 1, 1, 0]))
+    with pytest.warns(UserWarning, match="dropped 3 of 4"):
+        scene = read_ply(tmp_path / "a.ply")
+    assert len(scene) == 1
+
+
+@pytest.mark.parametrize("case, message", [
+    ("truncated", "early end-of-file"),
+    ("missing", "missing required vertex properties: opacity"),
+    ("empty", "zero vertices"),
+    ("all_nan", "all 4 Gaussians"),
+    ("zero_quats", "zero-norm"),
+    ("bad_rest", "f_rest"),
+    ("not_ply", "not a readable PLY"),
+])
+def test_bad_ply(tmp_path, case, message):
+    path = tmp_path / "bad.ply"
+    if case == "truncated":
+        write_ply(random_scene(n=100), path)
+        path.write_bytes(path.read_bytes()[:-100])
+    elif case == "missing":
+        cols = _columns()
+        del cols["opacity"]
+        _write_vertices(path, cols)
+    elif case == "empty":
+        _write_vertices(path, {k: np.zeros(0) for k in _columns()})
+    elif case == "all_nan":
+        _write_vertices(path, _columns(y=np.full(4, np.nan)))
+    elif case == "zero_quats":
+        _write_vertices(path, _columns(rot_0=np.zeros(4)))
+    elif case == "bad_rest":
+        _write_vertices(path, _columns(f_rest_0=np.zeros(4), f_rest_1=np.zeros(4), f_rest_2=np.zeros(4)))
+    else:
+        path.write_text("hello\n")
+    with pytest.raises(PairGSError, match=message) as info:
+        read_ply(path)
+    assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)
+
+
+def _camera(**overrides):
+    args = dict(world_to_camera=np.eye(4), fx=100.0, fy=120.0, cx=32.0, cy=24.0, width=64, height=48,
+                name="cam")
+    args.update(overrides)
+    return Camera(**args)
+
+
+def test_camera_scaled_and_center():
+    w2c = np.eye(4)
+    w2c[:3, 3] = [1, 2, 3]
+    camera = _camera(world_to_camera=w2c).scaled(32, 12)
+    assert (camera.width, camera.height) == (32, 12)
+    assert camera.fx == 50 and camera.fy == 30 and camera.cx == 16 and camera.cy == 6
+    np.testing.assert_allclose(camera.center, [-1, -2, -3])
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"fx": 0.0}, "fx must be > 0"),
+    ({"fy": -3.0}, "fy must be > 0"),
+    ({"width": 0}, "width must be a positive integer"),
+    ({"height": 0}, "height must be a positive integer"),
+    ({"world_to_camera": np.full((4, 4), np.nan)}, "NaN"),
+    ({"world_to_camera": np.diag([2.0, 1, 1, 1])}, "orthonormal"),
+])
+def test_bad_camera(overrides, message):
+    with pytest.raises(PairGSError, match=message):
+        _camera(**overrides)
