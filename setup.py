@@ -11,7 +11,7 @@ setup(
     version="0.1.0",
     description="PairGS open-vocabulary 3D Gaussian Splatting segmentation as a ROS 2 node",
     license="Apache-2.0",
-    packages=[PACKAGE, "msg_adapters"],
+    packages=[PACKAGE, f"{PACKAGE}.raster", "msg_adapters"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

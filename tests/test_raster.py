@@ -1,0 +1,243 @@
+import numpy as np
+import pytest
+
+from raster_reference import reference
+from pairgs_ros.cameras import look_at
+from pairgs_ros.errors import PairGSError
+from pairgs_ros.raster import (INVISIBLE, NOISE, ViewInput, gather_views, prepare, reconcile_masks, render,
+                               view_stats, write_overlay_png)
+from pairgs_ros.raster.conventions import project, project_cpu
+from pairgs_ros.scene import Camera, GaussianScene
+from pairgs_ros.toy import make_toy_scene
+
+BACKENDS = ["numba", "torch"]
+
+
+def _random_scene(n, seed, spread=1.0, scale=(0.02, 0.25)):
+    rng = np.random.default_rng(seed)
+    return GaussianScene.from_arrays(rng.uniform(-spread, spread, (n, 3)), rng.normal(size=(n, 4)),
+                                     rng.uniform(*scale, (n, 3)), rng.uniform(0.05, 1, n), rng.uniform(0, 1, (n, 3)))
+
+
+def _camera(width=40, height=30, fx=40.0, fy=40.0, eye=(0, -3, 1), cx=None, cy=None, name="cam"):
+    return Camera(look_at(eye, (0, 0, 0)), fx, fy, width / 2 if cx is None else cx,
+                  height / 2 if cy is None else cy, width, height, name)
+
+
+def _structured_scene():
+    # A 5x5 grid of overlapping opaque Gaussians at one depth (depth ties resolve by index),
+    # a second layer behind it, and a few stragglers in front.
+    xs, zs = np.meshgrid(np.linspace(-0.8, 0.8, 5), np.linspace(-0.6, 0.6, 5))
+    front = np.column_stack([xs.ravel(), np.zeros(25), zs.ravel()])
+    back = front + [0.1, 0.5, 0.05]
+    extra = np.array([[0.0, -1.0, 0.0], [0.3, -0.5, 0.2], [-0.4, -0.8, -0.1]])
+    means = np.concatenate([front, back, extra])
+    n = len(means)
+    quats = np.tile([1.0, 0, 0, 0], (n, 1))
+    scales = np.tile([0.15, 0.02, 0.12], (n, 1))
+    opacities = np.concatenate([np.full(25, 0.95), np.full(25, 0.6), [0.3, 0.8, 0.5]])
+    colors = np.random.default_rng(1).uniform(0, 1, (n, 3))
+    return GaussianScene.from_arrays(means, quats, scales, opacities, colors)
+
+
+def _assert_matches_reference(stats, ref):
+    np.testing.assert_allclose(stats.weight, ref["weight"], atol=1e-4)
+    np.testing.assert_allclose(stats.alpha, ref["alpha"], atol=1e-4)
+    np.testing.assert_array_equal(stats.center_px, ref["center_px"])
+    per_pixel = ref["per_pixel"]
+    for i in np.nonzero(stats.max_px != ref["max_px"])[0]:  # only exact ties may differ
+        assert stats.max_px[i] >= 0 and ref["max_px"][i] >= 0
+        assert per_pixel[i, stats.max_px[i]] == pytest.approx(per_pixel[i, ref["max_px"][i]], abs=1e-6)
+    differ = np.nonzero(stats.id_map.ravel() != ref["id_map"].ravel())[0]
+    for p in differ:
+        a, b = stats.id_map.ravel()[p], ref["id_map"].ravel()[p]
+        assert a >= 0 and b >= 0 and per_pixel[a, p] == pytest.approx(per_pixel[b, p], abs=1e-6)
+    assert len(differ) <= 0.01 * stats.id_map.size
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("case", ["random", "dense", "structured", "non_square", "off_centre"])
+def test_matches_brute_force_reference(backend, case):
+    camera = _camera()
+    if case == "random":
+        scene = _random_scene(150, seed=0)
+    elif case == "dense":
+        scene = _random_scene(300, seed=1, spread=0.5, scale=(0.05, 0.3))
+    elif case == "structured":
+        scene = _structured_scene()
+    elif case == "non_square":
+        scene, camera = _random_scene(150, seed=2), _camera(width=36, height=28, fx=30.0, fy=52.0)
+    else:
+        scene, camera = _random_scene(150, seed=3), _camera(cx=17.3, cy=11.1)
+    stats = view_stats(scene, camera, backend=backend, with_rgb=True, device="cpu")
+    ref = reference(scene, camera)
+    _assert_matches_reference(stats, ref)
+    np.testing.assert_allclose(stats.rgb, ref["rgb"], atol=1e-4)
+    assert stats.evaluations > 0
+
+
+def test_backends_agree_on_a_toy_scene():
+    toy = make_toy_scene(n_gaussians=6000, n_views=2, width=64, height=48, seed=1)
+    prepared = prepare(toy.scene, "cpu")
+    a = view_stats(prepared, toy.cameras[0], backend="numba", with_rgb=True)
+    b = view_stats(prepared, toy.cameras[0], backend="torch", with_rgb=True)
+    np.testing.assert_allclose(a.weight, b.weight, atol=1e-4)
+    np.testing.assert_allclose(a.rgb, b.rgb, atol=1e-4)
+    assert (a.max_px == b.max_px).mean() > 0.99 and (a.id_map == b.id_map).mean() > 0.99
+    assert a.evaluations == b.evaluations
+
+
+def test_projections_agree():
+    scene, camera = _random_scene(500, seed=4), _camera(fx=35, fy=45)
+    prepared = prepare(scene, "cpu")
+    t, c = project(prepared, camera), project_cpu(prepared, camera)
+    live = t.radius.numpy() > 0
+    np.testing.assert_array_equal(live, c.splat[:, 5] > 0)
+    np.testing.assert_allclose(t.xy.numpy()[live], c.splat[live, :2], rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(t.conic.numpy()[live], c.splat[live, 2:5], rtol=1e-4, atol=1e-6)
+    np.testing.assert_array_equal(t.center_px.numpy(), c.center_px)
+
+
+def _one(mean, opacity=0.9, scale=0.1):
+    return dict(mean=mean, opacity=opacity, scale=scale)
+
+
+def _scene_of(items):
+    n = len(items)
+    return GaussianScene.from_arrays([it["mean"] for it in items], np.tile([1.0, 0, 0, 0], (n, 1)),
+                                     [[it["scale"]] * 3 for it in items], [it["opacity"] for it in items],
+                                     np.full((n, 3), 0.5))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_edge_cases(backend):
+    camera = Camera(look_at((0, -3, 0), (0, 0, 0)), 40.0, 40.0, 20.0, 15.0, 40, 30, "edge")
+    scene = _scene_of([
+        _one((0, 0, 0)),                        # 0 visible, centre of the image
+        _one((0, -4, 0)),                       # 1 behind the camera
+        _one((1.5, 0, 0), scale=0.2),           # 2 centre just outside the right border, footprint inside
+        _one((0, 1.0, 0), opacity=0.99),        # 3 behind the opaque wall below
+        _one((0.02, 0.5, 0.01), opacity=0.0),   # 4 zero opacity
+        _one((5, 0, 0)),                        # 5 far outside the image
+    ] + [_one((x, -1.0, z), opacity=0.99, scale=0.25) for x in np.linspace(-0.4, 0.4, 5) + 0.013
+         for z in np.linspace(-0.4, 0.4, 5) + 0.007])   # 6..30 an opaque wall in front of 0 and 3
+    stats = view_stats(scene, camera, backend=backend, device="cpu")
+    ref = reference(scene, camera)
+    _assert_matches_reference(stats, ref)
+    assert stats.weight[1] == 0 and stats.center_px[1] == -1 and stats.max_px[1] == -1
+    assert stats.weight[2] > 0 and stats.center_px[2] == -1 and stats.max_px[2] >= 0
+    assert stats.weight[3] == 0 and stats.max_px[3] == -1 and stats.center_px[3] >= 0
+    assert stats.weight[4] == 0 and stats.max_px[4] == -1
+    assert stats.weight[5] == 0 and stats.center_px[5] == -1
+    masks = np.zeros((30, 40), np.int64)
+    masks[:, 30:] = 1
+    masked = view_stats(scene, camera, mask_ids=masks, backend=backend, device="cpu")
+    assert masked.m_iv[1] == INVISIBLE and masked.m_iv[3] == INVISIBLE and masked.m_iv[4] == INVISIBLE
+    assert masked.m_iv[2] == INVISIBLE  # its centre is outside the image
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_empty_view_and_one_pixel(backend):
+    scene = _random_scene(50, seed=5)
+    away = Camera(look_at((0, -3, 0), (0, -6, 0)), 40.0, 40.0, 20.0, 15.0, 40, 30, "away")
+    stats = view_stats(scene, away, backend=backend, device="cpu")
+    assert not stats.weight.any() and (stats.id_map == -1).all() and not stats.alpha.any()
+    assert (stats.max_px == -1).all() and (stats.center_px == -1).all()
+    tiny = Camera(look_at((0, -3, 0), (0, 0, 0)), 2.0, 2.0, 0.5, 0.5, 1, 1, "tiny")
+    stats = view_stats(scene, tiny, backend=backend, device="cpu")
+    _assert_matches_reference(stats, reference(scene, tiny))
+    assert stats.id_map.shape == (1, 1) and stats.alpha[0, 0] > 0
+
+
+def test_empty_scene():
+    scene = _scene_of([_one((0, 0, 0))]).subset(np.array([], dtype=np.int64))
+    stats = view_stats(scene, _camera(), device="cpu")
+    assert stats.weight.shape == (0,) and (stats.id_map == -1).all()
+
+
+def test_reconcile_masks():
+    mask = np.array([[0, 0, 1], [2, -1, 1]])
+    weight = np.array([1.0, 1.0, 1.0, 1e-6, 1.0, 1.0])
+    center = np.array([0, 0, 2, 0, -1, 4])
+    maxpx = np.array([1, 2, 5, 0, 0, 4])
+    m_center, m_max, m_iv = reconcile_masks(mask, weight, center, maxpx)
+    assert m_center.tolist() == [0, 0, 1, 0, -1, -1]
+    assert m_max.tolist() == [0, 1, 1, 0, 0, -1]
+    # agreement; centre/max disagree -> NOISE; invisible by weight; invisible by centre; no mask -> NOISE
+    assert m_iv.tolist() == [0, NOISE, 1, INVISIBLE, INVISIBLE, NOISE]
+
+
+def test_bad_inputs():
+    scene = _random_scene(10, seed=6)
+    with pytest.raises(PairGSError, match=r"mask map of view 'cam' has shape \(3, 4\)"):
+        view_stats(scene, _camera(), mask_ids=np.zeros((3, 4), int), device="cpu")
+    with pytest.raises(PairGSError, match="unknown raster backend"):
+        view_stats(scene, _camera(), backend="opengl", device="cpu")
+    with pytest.raises(PairGSError, match="near plane"):
+        view_stats(scene, _camera(), near=0.0, device="cpu")
+    with pytest.raises(PairGSError, match="fx must be > 0"):
+        view_stats(scene, _camera(fx=0.0), device="cpu")
+
+
+def _toy_views(toy, prepared, merge_views=()):
+    views = []
+    for v, camera in enumerate(toy.cameras):
+        ids = view_stats(prepared, camera).id_map
+        labels = np.where(ids >= 0, toy.labels[np.maximum(ids, 0)], -1)
+        if v in merge_views:
+            labels = np.where(labels == 3, 2, labels)
+        features = np.eye(len(toy.names), dtype=np.float32)
+        views.append(ViewInput(camera, labels, features))
+    return views
+
+
+@pytest.mark.parametrize("lift", ["full", "fast"])
+def test_gather_views_lifts_known_labels(lift):
+    toy = make_toy_scene(n_gaussians=8000, n_views=6, width=80, height=60, seed=2)
+    prepared = prepare(toy.scene, "cpu")
+    views = _toy_views(toy, prepared)
+    stats = {b: gather_views(prepared, views, lift=lift, backend=b, progress=False) for b in BACKENDS}
+    a, b = stats["numba"], stats["torch"]
+    assert a.weight.shape == (8000, 6) and a.m_iv.dtype == np.int16 and len(a.id_maps) == 6
+    np.testing.assert_allclose(a.weight, b.weight, atol=1e-4)
+    np.testing.assert_allclose(a.lifted, b.lifted, atol=1e-3)
+    assert (a.m_iv == b.m_iv).mean() > 0.99
+    seen = a.lifted_weight > 0
+    assert seen.mean() > 0.9
+    np.testing.assert_allclose(a.lifted[seen].sum(axis=1), 1.0, atol=1e-4)  # convex mixes of one-hots
+    accuracy = (a.lifted[seen].argmax(axis=1) == toy.labels[seen]).mean()
+    assert accuracy > 0.9
+    # Occluded Gaussians keep a small weight (T stops only at 1e-4) and see the occluder's mask:
+    # agreement with the true label is high once weighted by the contribution, as PairGS uses it.
+    visible = a.m_iv >= 0
+    agree = a.m_iv == toy.labels[:, None]
+    assert (a.weight * (visible & agree)).sum() / (a.weight * visible).sum() > 0.97
+
+
+def test_gather_views_bad_input():
+    toy = make_toy_scene(n_gaussians=1000, n_views=2, width=32, height=24)
+    with pytest.raises(PairGSError, match="no views"):
+        gather_views(toy.scene, [], device="cpu")
+    with pytest.raises(PairGSError, match="lifting needs a mask map"):
+        gather_views(toy.scene, [ViewInput(toy.cameras[0])], lift="full", device="cpu", progress=False)
+    bad = ViewInput(toy.cameras[0], np.full((24, 32), 5), np.eye(3, dtype=np.float32))
+    with pytest.raises(PairGSError, match="beyond the 3 feature rows"):
+        gather_views(toy.scene, [bad], lift="fast", device="cpu", progress=False)
+    with pytest.raises(PairGSError, match="unknown lifting variant"):
+        gather_views(toy.scene, [bad], lift="mean", device="cpu")
+
+
+def test_render_subset_and_overlay(tmp_path):
+    from PIL import Image
+
+    toy = make_toy_scene(n_gaussians=4000, n_views=1, width=64, height=48)
+    camera = toy.cameras[0]
+    rgb, alpha = render(toy.scene, camera, device="cpu")
+    assert rgb.shape == (48, 64, 3) and alpha.max() > 0.99
+    _, ball_alpha = render(toy.scene, camera, subset=toy.labels == 1, device="cpu")
+    assert 0 < (ball_alpha > 0.5).sum() < (alpha > 0.5).sum()
+    write_overlay_png(tmp_path / "o.png", toy.scene, camera, toy.labels == 1, device="cpu")
+    image = np.asarray(Image.open(tmp_path / "o.png"))
+    assert image.shape == (48, 64, 3)
+    tinted = ball_alpha > 0.9
+    assert image[tinted][:, 0].mean() > image[tinted][:, 2].mean()
