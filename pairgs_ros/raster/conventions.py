@@ -235,6 +235,16 @@ def _project_kernel(means, cov3d, opacities, rot, trans, fx, fy, cx, cy, width, 
             bounds[i, 0], bounds[i, 1], bounds[i, 2], bounds[i, 3] = np.int32(x0), np.int32(x1), np.int32(y0), np.int32(y1)
 
 
+@numba.njit(parallel=True, cache=True)
+def _depth_keys(depth_bits, splat, bounds, key):
+    # Positive float32 depths order like their bit patterns; the index breaks ties.
+    for i in numba.prange(key.shape[0]):
+        if splat[i, 5] >= np.float32(ALPHA_MIN) and bounds[i, 0] <= bounds[i, 1]:
+            key[i] = (np.uint64(depth_bits[i]) << np.uint64(32)) | np.uint64(i)
+        else:
+            key[i] = np.uint64(0xFFFFFFFFFFFFFFFF)
+
+
 @dataclass(frozen=True)
 class ProjectedCPU:
     """:class:`Projected` as numpy arrays packed for the CPU back end.
@@ -247,22 +257,24 @@ class ProjectedCPU:
         Inclusive footprint box x0, x1, y0, y1 clipped to the image; x0 > x1 when empty.
     center_px : (N,) int64
     depth : (N,) float32
+    key : (N,) uint64
+        depth bits << 32 | index for Gaussians that can contribute, all ones for the others.
     """
 
     splat: np.ndarray
     bounds: np.ndarray
     center_px: np.ndarray
     depth: np.ndarray
+    key: np.ndarray
 
     def order(self) -> np.ndarray:
         """Front-to-back indices of the Gaussians that can contribute; equal depths by index.
 
-        The key (depth bits << 32 | index) is unique, so numpy's fast unstable sort gives the
-        stable order: positive float32 depths sort like their bit patterns.
+        The keys are unique, so numpy's fast (SIMD, unstable) sort gives the stable order.
         """
-        live = np.nonzero((self.splat[:, 5] >= ALPHA_MIN) & (self.bounds[:, 0] <= self.bounds[:, 1]))[0]
-        key = (self.depth[live].view(np.uint32).astype(np.uint64) << np.uint64(32)) | live.astype(np.uint64)
-        return (np.sort(key) & np.uint64(0xFFFFFFFF)).astype(np.int64)
+        keys = np.sort(self.key)
+        live = int(np.searchsorted(keys, np.uint64(0xFFFFFFFFFFFFFFFF)))
+        return (keys[:live] & np.uint64(0xFFFFFFFF)).astype(np.int64)
 
 
 def project_cpu(prepared: PreparedScene, camera: Camera, near: float = DEFAULT_NEAR) -> ProjectedCPU:
@@ -272,7 +284,8 @@ def project_cpu(prepared: PreparedScene, camera: Camera, near: float = DEFAULT_N
         raise PairGSError(f"near plane must be > 0, got {near}")
     n = len(prepared)
     out = ProjectedCPU(splat=np.empty((n, 6), np.float32), bounds=np.empty((n, 4), np.int32),
-                       center_px=np.empty(n, np.int64), depth=np.empty(n, np.float32))
+                       center_px=np.empty(n, np.int64), depth=np.empty(n, np.float32),
+                       key=np.empty(n, np.uint64))
     f32 = np.float32
     _project_kernel(prepared.means.numpy(), prepared.cov3d.numpy(), prepared.opacities.numpy(),
                     camera.rotation.astype(np.float32), camera.translation.astype(np.float32),
@@ -280,6 +293,7 @@ def project_cpu(prepared: PreparedScene, camera: Camera, near: float = DEFAULT_N
                     camera.height, f32(near), f32(FRUSTUM_CLAMP * 0.5 * camera.width / camera.fx),
                     f32(FRUSTUM_CLAMP * 0.5 * camera.height / camera.fy),
                     out.splat, out.bounds, out.center_px, out.depth)
+    _depth_keys(out.depth.view(np.uint32), out.splat, out.bounds, out.key)
     return out
 
 

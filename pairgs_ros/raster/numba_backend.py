@@ -22,34 +22,46 @@ _T_MIN = np.float32(T_MIN)
 
 
 @numba.njit(parallel=True, cache=True)
-def _gather(order, splat, bounds):
+def _gather_and_bin(order, splat, bounds, colors, n_bands, band_height, n_chunks):
+    """The Gaussians in depth order (sequential reads from here on) and their band entries."""
     k = order.shape[0]
     splat_k = np.empty((k, 6), np.float32)
     bounds_k = np.empty((k, 4), np.int32)
+    colors_k = np.empty((k if colors.shape[0] else 0, 3), np.float32)
     for j in numba.prange(k):
         g = order[j]
         for c in range(6):
             splat_k[j, c] = splat[g, c]
         for c in range(4):
             bounds_k[j, c] = bounds[g, c]
-    return splat_k, bounds_k
-
-
-@numba.njit(cache=True)
-def _bin_by_band(bounds, n_bands, band_height):
-    """Entries (depth ranks) grouped by band, front to back inside each band."""
-    counts = np.zeros(n_bands + 1, np.int64)
-    for j in range(bounds.shape[0]):
-        for b in range(bounds[j, 2] // band_height, bounds[j, 3] // band_height + 1):
-            counts[b + 1] += 1
-    start = np.cumsum(counts)
-    fill = start[:-1].copy()
+        if colors.shape[0]:
+            for c in range(3):
+                colors_k[j, c] = colors[g, c]
+    # Binning in parallel over contiguous depth ranges: each range fills its own slots of every
+    # band, after the slots of the ranges in front of it, so bands stay in depth order.
+    n_chunks = max(1, min(k, n_chunks))
+    chunk = (k + n_chunks - 1) // n_chunks
+    counts = np.zeros((n_chunks, n_bands), np.int64)
+    for c in numba.prange(n_chunks):
+        for j in range(c * chunk, min(k, (c + 1) * chunk)):
+            for b in range(bounds_k[j, 2] // band_height, bounds_k[j, 3] // band_height + 1):
+                counts[c, b] += 1
+    start = np.zeros(n_bands + 1, np.int64)
+    for b in range(n_bands):
+        start[b + 1] = start[b] + counts[:, b].sum()
+    offsets = np.empty((n_chunks, n_bands), np.int64)
+    for b in range(n_bands):
+        running = start[b]
+        for c in range(n_chunks):
+            offsets[c, b] = running
+            running += counts[c, b]
     entries = np.empty(start[-1], np.int32)
-    for j in range(bounds.shape[0]):
-        for b in range(bounds[j, 2] // band_height, bounds[j, 3] // band_height + 1):
-            entries[fill[b]] = j
-            fill[b] += 1
-    return entries, start
+    for c in numba.prange(n_chunks):
+        for j in range(c * chunk, min(k, (c + 1) * chunk)):
+            for b in range(bounds_k[j, 2] // band_height, bounds_k[j, 3] // band_height + 1):
+                entries[offsets[c, b]] = j
+                offsets[c, b] += 1
+    return splat_k, bounds_k, colors_k, entries, start
 
 
 @numba.njit(parallel=True, fastmath=True, cache=True)
@@ -68,6 +80,9 @@ def _splat_bands(entries, start, band_height, width, height, splat, bounds, colo
             j = entries[e]
             u, v = splat[j, 0], splat[j, 1]
             ca, cb, cc, o = splat[j, 2], splat[j, 3], splat[j, 4], splat[j, 5]
+            # Below this exponent α < 1/255 for sure (with a margin for rounding), so exp is
+            # skipped there; near the threshold the exact test below decides.
+            power_floor = np.log(_ALPHA_MIN / o) - np.float32(1e-3)
             sum_w = np.float32(0.0)
             max_w = np.float32(0.0)
             max_px = -1
@@ -82,7 +97,7 @@ def _splat_bands(entries, start, band_height, width, height, splat, bounds, colo
                     count += 1
                     dx = np.float32(x) + np.float32(0.5) - u
                     power = np.float32(-0.5) * (ca * dx * dx + cc * dy * dy) - cb * dx * dy
-                    if power > np.float32(0.0):
+                    if power > np.float32(0.0) or power < power_floor:
                         continue
                     alpha = min(_ALPHA_MAX, o * np.exp(power))
                     if alpha < _ALPHA_MIN:
@@ -115,20 +130,26 @@ def _splat_bands(entries, start, band_height, width, height, splat, bounds, colo
 
 
 @numba.njit(cache=True)
-def _reduce_entries(entries, entry_weight, entry_max_w, entry_max_px, entry_feature, entry_feature_w,
-                    weight, max_w, max_px, feature_sum, feature_w):
+def _reduce_entries(order, entries, entry_weight, entry_max_w, entry_max_px, entry_feature, entry_feature_w,
+                    best_rank, weight, max_px, feature_sum, feature_w, id_map):
+    """Per-entry sums into per-Gaussian ones (original indices), and ranks into Gaussian ids."""
     # Entries are in band order, so on equal maxima the lower (earlier) pixel is kept.
+    max_w = np.zeros(order.shape[0], np.float32)
     n_feat = entry_feature.shape[1]
     for e in range(entries.shape[0]):
         j = entries[e]
-        weight[j] += entry_weight[e]
+        g = order[j]
+        weight[g] += entry_weight[e]
         if entry_max_w[e] > max_w[j]:
             max_w[j] = entry_max_w[e]
-            max_px[j] = entry_max_px[e]
+            max_px[g] = entry_max_px[e]
         if n_feat > 0:
-            feature_w[j] += entry_feature_w[e]
-            for k in range(n_feat):
-                feature_sum[j, k] += entry_feature[e, k]
+            feature_w[g] += entry_feature_w[e]
+            for c in range(n_feat):
+                feature_sum[g, c] += entry_feature[e, c]
+    for y in range(best_rank.shape[0]):
+        for x in range(best_rank.shape[1]):
+            id_map[y, x] = order[best_rank[y, x]] if best_rank[y, x] >= 0 else -1
 
 
 def default_band_height(height: int) -> int:
@@ -156,15 +177,15 @@ def rasterize(projected: ProjectedCPU, width: int, height: int, colors=None, pix
     band_height = band_height or default_band_height(height)
     n_bands = (height + band_height - 1) // band_height
     order = projected.order()
-    splat, bounds = _gather(order, projected.splat, projected.bounds)
-    entries, start = _bin_by_band(bounds, n_bands, band_height)
+    with_rgb = colors is not None
+    colors = np.ascontiguousarray(colors, np.float32) if with_rgb else np.zeros((0, 3), np.float32)
+    splat, bounds, colors_k, entries, start = _gather_and_bin(order, projected.splat, projected.bounds, colors,
+                                                              n_bands, band_height, 8 * numba.get_num_threads())
     n_entries = entries.shape[0]
     n_feat = 0 if pixel_features is None else pixel_features.shape[2]
     if pixel_features is None:
         pixel_features = np.zeros((1, 1, 0), np.float32)
         pixel_valid = np.zeros((1, 1), np.bool_)
-    with_rgb = colors is not None
-    colors_k = np.ascontiguousarray(colors[order], np.float32) if with_rgb else np.zeros((0, 3), np.float32)
 
     entry_weight = np.empty(n_entries, np.float32)
     entry_max_w = np.empty(n_entries, np.float32)
@@ -182,27 +203,16 @@ def rasterize(projected: ProjectedCPU, width: int, height: int, colors=None, pix
                  entry_weight, entry_max_w, entry_max_px, entry_feature, entry_feature_w,
                  transmittance, best_w, best_rank, rgb, evaluations, visits)
 
-    k = order.shape[0]
-    weight_k = np.zeros(k, np.float32)
-    max_w_k = np.zeros(k, np.float32)
-    max_px_k = np.full(k, -1, np.int64)
-    feature_sum_k = np.zeros((k if n_feat else 0, n_feat), np.float32)
-    feature_w_k = np.zeros(k if n_feat else 0, np.float32)
-    _reduce_entries(entries, entry_weight, entry_max_w, entry_max_px, entry_feature, entry_feature_w,
-                    weight_k, max_w_k, max_px_k, feature_sum_k, feature_w_k)
     weight = np.zeros(n, np.float32)
-    weight[order] = weight_k
     max_px = np.full(n, -1, np.int64)
-    max_px[order] = max_px_k
-    id_map = np.full((height, width), -1, np.int64)
-    hit = best_rank >= 0
-    id_map[hit] = order[best_rank[hit]]
+    feature_sum = np.zeros((n if n_feat else 0, n_feat), np.float32)
+    feature_w = np.zeros(n if n_feat else 0, np.float32)
+    id_map = np.empty((height, width), np.int64)
+    _reduce_entries(order, entries, entry_weight, entry_max_w, entry_max_px, entry_feature, entry_feature_w,
+                    best_rank, weight, max_px, feature_sum, feature_w, id_map)
     out = {"weight": weight, "max_px": max_px, "id_map": id_map, "alpha": np.float32(1.0) - np.abs(transmittance),
            "rgb": rgb if with_rgb else None, "feature_sum": None, "feature_weight": None,
            "evaluations": int(evaluations.sum()), "footprint_pairs": int(visits.sum())}
     if n_feat:
-        out["feature_sum"] = np.zeros((n, n_feat), np.float32)
-        out["feature_sum"][order] = feature_sum_k
-        out["feature_weight"] = np.zeros(n, np.float32)
-        out["feature_weight"][order] = feature_w_k
+        out["feature_sum"], out["feature_weight"] = feature_sum, feature_w
     return out

@@ -1,0 +1,188 @@
+"""Benchmarks (scripts, not tests): ``python -m pairgs_ros.bench {ply,raster,all} [--out DIR]``.
+
+Each case runs in its own process so that its peak RSS is its own. Results are printed as a
+table, written to ``DIR/<name>.json`` and drawn as ``DIR/<name>.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Callable, Dict, List
+
+import numpy as np
+
+
+def machine() -> str:
+    """One line naming the machine the figures were measured on."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as handle:
+            cpu = next(line.split(":", 1)[1].strip() for line in handle if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    import numba
+    import torch
+
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    return f"{cpu}, {os.cpu_count()} cores, numba {numba.get_num_threads()} threads, {gpu}"
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+# --------------------------------------------------------------------------- cases
+
+
+def _case_ply(n: int) -> Dict:
+    from .scene import GaussianScene, read_ply, write_ply
+
+    rng = np.random.default_rng(0)
+    scene = GaussianScene(means=rng.normal(size=(n, 3)), quats=np.tile([1.0, 0, 0, 0], (n, 1)),
+                          log_scales=rng.normal(-4, 0.5, (n, 3)), opacity_logits=rng.normal(size=n),
+                          sh=rng.normal(size=(n, 16, 3)), normals=np.zeros((n, 3)))
+    with tempfile.TemporaryDirectory() as folder:
+        path = os.path.join(folder, "bench.ply")
+        started = time.perf_counter()
+        write_ply(scene, path)
+        write_s = time.perf_counter() - started
+        size_mb = os.path.getsize(path) / 1e6
+        os.system(f"cat {path} > /dev/null")  # read speed from the page cache, not the disk
+        started = time.perf_counter()
+        again = read_ply(path)
+        read_s = time.perf_counter() - started
+    assert len(again) == n
+    return {"gaussians": n, "file_mb": size_mb, "write_s": write_s, "read_s": read_s,
+            "write_mb_s": size_mb / write_s, "read_mb_s": size_mb / read_s}
+
+
+def _toy(n: int, views: int, width: int, height: int):
+    from .toy import make_toy_scene
+
+    return make_toy_scene(n_gaussians=n, n_views=views, width=width, height=height, seed=0)
+
+
+def _case_raster(n: int, width: int, height: int, views: int = 12) -> Dict:
+    from .raster import prepare
+    from .raster.stats import composite
+
+    toy = _toy(n, views, width, height)
+    prepared = prepare(toy.scene, "cpu")
+    composite(prepared, toy.cameras[0])  # JIT warm-up (numba caches compiled code on disk)
+    seconds, evaluations, pairs = [], 0, 0
+    for camera in toy.cameras[1:]:
+        started = time.perf_counter()
+        out = composite(prepared, camera)
+        seconds.append(time.perf_counter() - started)
+        evaluations += out["evaluations"]
+        pairs += out["footprint_pairs"]
+    total = float(np.sum(seconds))
+    return {"gaussians": n, "resolution": f"{width}x{height}", "views": len(seconds),
+            "s_per_view": float(np.median(seconds)), "evaluations_per_s": evaluations / total,
+            "footprint_pairs_per_s": pairs / total, "evaluations_per_view": evaluations / len(seconds)}
+
+
+def _case_lifting(n: int, width: int, height: int, views: int, lift: str) -> Dict:
+    from .raster import ViewInput, gather_views, prepare, view_stats
+
+    toy = _toy(n, views, width, height)
+    prepared = prepare(toy.scene, "cpu")
+    rng = np.random.default_rng(1)
+    table = rng.normal(size=(len(toy.names), 6)).astype(np.float32)
+    inputs = []
+    for camera in toy.cameras:  # masks from the true labels, made before the clock starts
+        ids = view_stats(prepared, camera).id_map
+        inputs.append(ViewInput(camera, np.where(ids >= 0, toy.labels[np.maximum(ids, 0)], -1).astype(np.int16),
+                                table))
+    started = time.perf_counter()
+    stats = gather_views(prepared, inputs, lift=lift, progress=False)
+    total = time.perf_counter() - started
+    return {"gaussians": n, "resolution": f"{width}x{height}", "views": views, "lift": lift,
+            "total_s": total, "s_per_view": total / views, "evaluations_per_s": stats.evaluations / total}
+
+
+CASES: Dict[str, Dict[str, Callable[[], Dict]]] = {
+    "ply": {
+        "ply_1M_sh3": lambda: _case_ply(1_000_000),
+    },
+    "raster": {
+        "raster_300k_320x240": lambda: _case_raster(300_000, 320, 240),
+        "raster_300k_640x480": lambda: _case_raster(300_000, 640, 480),
+        "raster_1M_320x240": lambda: _case_raster(1_000_000, 320, 240),
+        "lift_full_300k_100views": lambda: _case_lifting(300_000, 320, 240, 100, "full"),
+        "lift_fast_300k_100views": lambda: _case_lifting(300_000, 320, 240, 100, "fast"),
+    },
+}
+
+
+def _run_case(name: str) -> Dict:
+    for group in CASES.values():
+        if name in group:
+            result = group[name]()
+            result["peak_rss_mb"] = peak_rss_mb()
+            return result
+    raise SystemExit(f"error: unknown case {name!r}")
+
+
+def _run_isolated(name: str) -> Dict:
+    output = subprocess.run([sys.executable, "-m", "pairgs_ros.bench", "--case", name],
+                            check=True, capture_output=True, text=True).stdout
+    return json.loads(output.strip().splitlines()[-1])
+
+
+def _plot(path: str, title: str, rows: List[Dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [row["case"] for row in rows]
+    values = [row.get("s_per_view", row.get("read_s", 0.0)) for row in rows]
+    fig, ax = plt.subplots(figsize=(8, 0.6 * len(rows) + 1.5))
+    ax.barh(names, values, color="#3b7dd8")
+    for y, (value, row) in enumerate(zip(values, rows)):
+        extra = f"  {row['evaluations_per_s'] / 1e6:.0f} M eval/s" if "evaluations_per_s" in row else ""
+        ax.text(value, y, f" {value:.3f} s{extra}", va="center", fontsize=8)
+    ax.set_xlabel("seconds per view" if "s_per_view" in rows[0] else "seconds")
+    ax.set_title(title, fontsize=9)
+    ax.invert_yaxis()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m pairgs_ros.bench", description=__doc__)
+    parser.add_argument("group", nargs="?", choices=sorted(CASES) + ["all"], default="all")
+    parser.add_argument("--out", default="bench_out", help="folder for JSON and PNG results")
+    parser.add_argument("--case", help=argparse.SUPPRESS)  # internal: run one case, print JSON
+    args = parser.parse_args(argv)
+    if args.case:
+        print(json.dumps(_run_case(args.case)))
+        return 0
+    groups = sorted(CASES) if args.group == "all" else [args.group]
+    os.makedirs(args.out, exist_ok=True)
+    where = machine()
+    print(f"machine: {where}")
+    for group in groups:
+        rows = []
+        for name in CASES[group]:
+            result = {"case": name, **_run_isolated(name)}
+            rows.append(result)
+            print(json.dumps(result))
+        with open(os.path.join(args.out, f"{group}.json"), "w", encoding="utf-8") as handle:
+            json.dump({"machine": where, "results": rows}, handle, indent=1)
+        _plot(os.path.join(args.out, f"{group}.png"), f"{group} — {where}", rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
