@@ -10,12 +10,13 @@ import time
 from dataclasses import dataclass
 from typing import List, Optional, Sequence, Union
 
+import numba
 import numpy as np
 from tqdm import tqdm
 
 from ..errors import PairGSError
 from ..scene import Camera, GaussianScene
-from .conventions import DEFAULT_NEAR, INVISIBLE, VISIBLE_EPS, PreparedScene
+from .conventions import DEFAULT_NEAR, INVISIBLE, PreparedScene
 from .stats import check_mask_shape, composite, prepare, reconcile_masks
 
 LIFT_VARIANTS = ("full", "fast")
@@ -80,6 +81,17 @@ class MultiViewStats:
         return self.m_iv != INVISIBLE
 
 
+@numba.njit(parallel=True, cache=True)
+def _lift_centres(m_iv, m_center, weight, features, lifted, lifted_weight):
+    """PairGS-Fast: add ω_iv · F_v(mask at the centre) for visible centres that have a mask."""
+    for i in numba.prange(weight.shape[0]):
+        if m_iv[i] != INVISIBLE and m_center[i] >= 0:
+            w = weight[i]
+            lifted_weight[i] += w
+            for c in range(features.shape[1]):
+                lifted[i, c] += w * features[m_center[i], c]
+
+
 def _pixel_features(view: ViewInput):
     mask = view.mask_ids
     features = np.asarray(view.features, dtype=np.float32)
@@ -128,9 +140,11 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
     if n_views == 0:
         raise PairGSError("no views to composite")
     started = time.perf_counter()
-    weight = np.zeros((n, n_views), np.float32)
-    m_iv = np.full((n, n_views), INVISIBLE, np.int16)
-    m_center = np.full((n, n_views), -1, np.int16)
+    # Filled one view (row) at a time, transposed to (N, V) at the end: writing columns of an
+    # (N, V) array costs a cache miss per Gaussian and per array.
+    weight = np.zeros((n_views, n), np.float32)
+    m_iv = np.full((n_views, n), INVISIBLE, np.int16)
+    m_center = np.full((n_views, n), -1, np.int16)
     id_maps, names = [], []
     lifted = lifted_weight = None
     evaluations = 0
@@ -142,16 +156,16 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
             pixel_features, pixel_valid = _pixel_features(view)
         out = composite(prepared, view.camera, backend=backend, near=near,
                         pixel_features=pixel_features, pixel_valid=pixel_valid)
-        weight[:, v] = out["weight"]
+        weight[v] = out["weight"]
         evaluations += out["evaluations"]
         names.append(view.camera.name)
         if keep_id_maps:
-            id_maps.append(out["id_map"].astype(np.int32))
+            id_maps.append(out["id_map"].astype(np.int32, copy=False))
         if mask is None:
             continue
         centre, _, reconciled = reconcile_masks(mask, out["weight"], out["center_px"], out["max_px"])
-        m_iv[:, v] = reconciled
-        m_center[:, v] = centre
+        m_iv[v] = reconciled
+        m_center[v] = centre
         if lift is None:
             continue
         if lifted is None:
@@ -161,14 +175,12 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
             lifted += out["feature_sum"]
             lifted_weight += out["feature_weight"]
         else:
-            use = (reconciled != INVISIBLE) & (centre >= 0) & (out["weight"] >= VISIBLE_EPS)
-            rows = np.nonzero(use)[0]
-            features = np.asarray(view.features, dtype=np.float32)
-            lifted[rows] += out["weight"][rows, None] * features[centre[rows]]
-            lifted_weight[rows] += out["weight"][rows]
+            _lift_centres(reconciled, centre, out["weight"], np.asarray(view.features, np.float32),
+                          lifted, lifted_weight)
     if lifted is not None:
         has = lifted_weight > 0
         lifted[has] /= lifted_weight[has, None]
-    return MultiViewStats(weight=weight, m_iv=m_iv, m_center=m_center, id_maps=id_maps, names=names,
+    return MultiViewStats(weight=np.ascontiguousarray(weight.T), m_iv=np.ascontiguousarray(m_iv.T),
+                          m_center=np.ascontiguousarray(m_center.T), id_maps=id_maps, names=names,
                           lifted=lifted, lifted_weight=lifted_weight, evaluations=evaluations,
                           seconds=time.perf_counter() - started)

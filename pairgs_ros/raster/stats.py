@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional, Union
 
+import numba
 import numpy as np
 import torch
 
@@ -86,15 +87,30 @@ class ViewStats:
     evaluations: int = 0
 
 
+@numba.njit(parallel=True, cache=True)
+def _reconcile(mask_flat, weight, center_px, max_px, visible_eps, m_center, m_max, m_iv):
+    for i in numba.prange(weight.shape[0]):
+        centre = mask_flat[center_px[i]] if center_px[i] >= 0 else -1
+        best = mask_flat[max_px[i]] if max_px[i] >= 0 else -1
+        m_center[i] = centre
+        m_max[i] = best
+        if weight[i] < visible_eps or center_px[i] < 0:
+            m_iv[i] = INVISIBLE
+        elif centre != best or best < 0:
+            m_iv[i] = NOISE
+        else:
+            m_iv[i] = best
+
+
 def reconcile_masks(mask_ids: np.ndarray, weight: np.ndarray, center_px: np.ndarray, max_px: np.ndarray,
                     visible_eps: float = VISIBLE_EPS):
     """(m_center, m_max, m_iv), each (N,) int32, from a view's (H, W) mask-id map."""
-    flat = np.asarray(mask_ids).reshape(-1)
-    m_center = np.where(center_px >= 0, flat[np.maximum(center_px, 0)], -1).astype(np.int32)
-    m_max = np.where(max_px >= 0, flat[np.maximum(max_px, 0)], -1).astype(np.int32)
-    invisible = (weight < visible_eps) | (center_px < 0)
-    m_iv = np.where(invisible, INVISIBLE, np.where((m_center != m_max) | (m_max < 0), NOISE, m_max))
-    return m_center, m_max, m_iv.astype(np.int32)
+    n = weight.shape[0]
+    out = tuple(np.empty(n, np.int32) for _ in range(3))
+    _reconcile(np.ascontiguousarray(mask_ids).reshape(-1).astype(np.int32, copy=False),
+               np.asarray(weight, np.float32), np.asarray(center_px, np.int64), np.asarray(max_px, np.int64),
+               np.float32(visible_eps), *out)
+    return out
 
 
 def check_mask_shape(mask_ids: np.ndarray, camera: Camera) -> np.ndarray:
