@@ -3,6 +3,11 @@
 A table top with a ball, a box, a mug-like cylinder touching the box and a flat book; Gaussians
 on their surfaces (see :mod:`pairgs_ros.surface`), a known object label per Gaussian, and
 cameras on hemisphere rings looking at the table.
+
+Its language features stand in for SAM + CLIP in the simplest way: each view's masks are the
+true object regions (the box and the mug touching it merge into one mask in every
+``merge_every``-th view), and a mask's feature is a text embedding of one of its object's
+captions plus a little noise. The realistic benchmark generator is ``pairgs synth``.
 """
 
 from __future__ import annotations
@@ -16,6 +21,15 @@ from .cameras import orbit_cameras, write_cameras_json
 from .errors import PairGSError, PathLike
 from .scene import Camera, GaussianScene, write_ply
 from .surface import concatenate, sample_surface
+
+#: captions per object; the first is its name
+TOY_CAPTIONS = {
+    "table": ("table", "a wooden table top"),
+    "red ball": ("red ball", "a small red sphere"),
+    "blue box": ("blue box", "a blue cube"),
+    "green mug": ("green mug", "a green cup"),
+    "book": ("book", "a closed book lying flat"),
+}
 
 #: name, shape, size parameters, centre (x, y, z), RGB
 TOY_OBJECTS: Tuple[Tuple[str, str, Tuple[float, ...], Tuple[float, float, float], Tuple[float, float, float]], ...] = (
@@ -59,9 +73,27 @@ def _mesh(shape: str, size, center):
     return mesh
 
 
+def hidden_samples(samples, mesh, resting_on_it=()) -> np.ndarray:
+    """(N,) bool: samples no camera above the table can see, which a trained reconstruction
+    would not have either: faces pointing straight down, and (for the table) the top under the
+    objects resting on it."""
+    from scipy.spatial import Delaunay
+
+    normals = mesh.face_normals[samples.face_index]
+    hidden = normals[:, 2] < -0.9
+    points = samples.scene.means
+    top = normals[:, 2] > 0.9
+    for other in resting_on_it:
+        footprint = other.vertices[other.vertices[:, 2] < other.vertices[:, 2].min() + 1e-3, :2]
+        if len(footprint) >= 3:
+            hidden |= top & (Delaunay(footprint).find_simplex(points[:, :2]) >= 0)
+    return hidden
+
+
 def make_toy_scene(n_gaussians: int = 20000, n_views: int = 24, width: int = 160, height: int = 120,
                    seed: int = 0) -> ToyScene:
-    """Generate the toy tabletop; Gaussians are shared among objects by surface area."""
+    """Generate the toy tabletop; Gaussians are shared among objects by surface area and placed
+    only on surfaces a camera above the table can see."""
     if n_gaussians < 10 * len(TOY_OBJECTS):
         raise PairGSError(f"n_gaussians must be >= {10 * len(TOY_OBJECTS)}, got {n_gaussians}")
     rng = np.random.default_rng(seed)
@@ -69,19 +101,69 @@ def make_toy_scene(n_gaussians: int = 20000, n_views: int = 24, width: int = 160
     areas = np.array([mesh.area for mesh in meshes])
     counts = np.maximum(10, np.floor(n_gaussians * areas / areas.sum()).astype(int))
     counts[0] += n_gaussians - counts.sum()
-    parts = [sample_surface(mesh, int(count), color, rng).scene
-             for mesh, count, (_, _, _, _, color) in zip(meshes, counts, TOY_OBJECTS)]
-    labels = np.repeat(np.arange(len(TOY_OBJECTS), dtype=np.int32), counts)
+    parts = []
+    for index, (mesh, count) in enumerate(zip(meshes, counts)):
+        # Oversample, drop what no camera sees, keep ``count`` of the rest: the budget goes to
+        # visible surfaces, as in a trained reconstruction.
+        samples = sample_surface(mesh, int(2.5 * count), TOY_OBJECTS[index][4], rng)
+        visible = np.nonzero(~hidden_samples(samples, mesh, meshes[1:] if index == 0 else []))[0]
+        keep = np.sort(rng.choice(visible, size=min(int(count), len(visible)), replace=False))
+        parts.append(samples.scene.subset(keep))
+    labels = np.repeat(np.arange(len(TOY_OBJECTS), dtype=np.int32), [len(p) for p in parts])
     cameras = orbit_cameras(target=(0.0, 0.0, 0.05), radius=0.9, elevations_deg=(25, 45, 65),
                             count=n_views, width=width, height=height, fov_x_deg=55)
     return ToyScene(scene=concatenate(parts), labels=labels, names=[o[0] for o in TOY_OBJECTS],
                     cameras=cameras)
 
 
-def write_toy_scene(toy: ToyScene, folder: PathLike) -> None:
-    """Write the standard scene layout: point_cloud/iteration_0/point_cloud.ply and cameras.json."""
+def toy_masks(toy: ToyScene, merge_every: int = 4):
+    """Per view the (H, W) object-label map seen by the camera (−1 background) and whether the
+    box and the mug were merged into one mask in it."""
+    from .raster import prepare, view_stats
+
+    prepared = prepare(toy.scene, "cpu")
+    box, mug = toy.names.index("blue box"), toy.names.index("green mug")
+    out = []
+    for v, camera in enumerate(toy.cameras):
+        ids = view_stats(prepared, camera).id_map
+        labels = np.where(ids >= 0, toy.labels[np.maximum(ids, 0)], -1)
+        merged = merge_every > 0 and v % merge_every == merge_every - 1
+        if merged:
+            labels = np.where(labels == mug, box, labels)
+        out.append((labels, merged))
+    return out
+
+
+def write_toy_scene(toy: ToyScene, folder: PathLike, encoder=None, merge_every: int = 4, noise: float = 0.05,
+                    seed: int = 0) -> None:
+    """Write the standard scene layout: point_cloud/iteration_0/point_cloud.ply and cameras.json,
+    and with a text ``encoder`` also language_features/ (all four SAM levels alike) + meta.json."""
     import os
+
+    from .features import write_meta, write_view
 
     folder = os.fspath(folder)
     write_ply(toy.scene, os.path.join(folder, "point_cloud", "iteration_0", "point_cloud.ply"))
     write_cameras_json(toy.cameras, os.path.join(folder, "cameras.json"))
+    if encoder is None:
+        return
+    rng = np.random.default_rng(seed)
+    captions = [TOY_CAPTIONS[name] for name in toy.names]
+    embeddings = [encoder.encode(list(c)) for c in captions]
+    features_dir = os.path.join(folder, "language_features")
+    box, mug = toy.names.index("blue box"), toy.names.index("green mug")
+    for camera, (labels, merged) in zip(toy.cameras, toy_masks(toy, merge_every)):
+        present = [int(x) for x in np.unique(labels) if x >= 0]
+        rows = []
+        for label in present:
+            feature = embeddings[label][rng.integers(len(captions[label]))]
+            if merged and label == box:
+                feature = feature + embeddings[mug][0]
+            feature = feature + rng.normal(0, noise, feature.shape)
+            rows.append(feature / np.linalg.norm(feature))
+        index = np.full(len(toy.names), -1, np.int64)
+        index[present] = np.arange(len(present))
+        segments = np.where(labels >= 0, index[np.maximum(labels, 0)], -1)
+        write_view(features_dir, camera.name, np.repeat(segments[None], 4, axis=0),
+                   np.array(rows, np.float32).reshape(len(rows), -1))
+    write_meta(features_dir, encoder.name, encoder.dim)

@@ -29,3 +29,22 @@ def random_scene(n=200, seed=0, degree=0, normals=False):
 
 def _unit(q):
     return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+@pytest.fixture(scope="session")
+def minilm():
+    """The offline MiniLM text encoder, loaded once per test session (a few seconds)."""
+    from pairgs_ros.query import make_encoder
+
+    return make_encoder("minilm")
+
+
+@pytest.fixture(scope="session")
+def toy_scene_dir(tmp_path_factory, minilm):
+    """A toy tabletop with language features (box and mug merged in every 4th view)."""
+    from pairgs_ros.toy import make_toy_scene, write_toy_scene
+
+    folder = tmp_path_factory.mktemp("toy") / "scene"
+    toy = make_toy_scene(n_gaussians=15000, n_views=20, width=160, height=120, seed=0)
+    write_toy_scene(toy, folder, encoder=minilm)
+    return folder, toy

@@ -1,0 +1,365 @@
+"""TreeDBSCAN (PairGS stage HC, paper Alg. 1) and the cluster tree it builds.
+
+DBSCAN on a directed affinity graph, re-run inside every surviving cluster at rising thresholds,
+so that one tree holds objects and their parts. The rules are DESIGN.md section 2's:
+
+- a node is **core** at threshold θ when all of its out-edges (at least ``k``) stay inside its
+  current cluster and have e ≥ θ;
+- clusters are the weakly connected components of core nodes over core→core edges with e ≥ θ;
+  a non-core node joins the cluster of the core node with the strongest edge to it (e ≥ θ);
+  everything else is noise at that level;
+- level 1 runs on the whole graph; at level l > 1 every surviving cluster is split on its own
+  subgraph: fewer than two children carry it on unchanged, children covering less than
+  ``rho_min`` of it drop the split (the cluster stops there), otherwise the children join the
+  tree under it.
+
+Every level is one vectorised pass over all clusters at once (scipy.sparse connected components),
+and edges that leave every surviving cluster are dropped before the next level.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import List, Optional, Sequence
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .errors import PairGSError, PathLike
+from .io_utils import atomic_path
+
+TREE_FORMAT = "pairgs-cluster-tree/1"
+
+
+@dataclass(frozen=True)
+class TreeNode:
+    """One cluster: ``members`` are sorted point indices, ``parent`` is −1 for a root."""
+
+    id: int
+    members: np.ndarray
+    parent: int
+    level: int
+    threshold: float
+
+
+class ClusterTree:
+    """A forest of nested clusters of ``n_points`` points.
+
+    Nodes are numbered 0..M−1 in creation order (parents before children). Members are stored
+    in CSR form: node ``i`` holds ``member_index[member_start[i]:member_start[i + 1]]``.
+    """
+
+    def __init__(self, n_points: int, parent: np.ndarray, level: np.ndarray, threshold: np.ndarray,
+                 member_start: np.ndarray, member_index: np.ndarray, thresholds: Sequence[float] = ()):
+        self.n_points = int(n_points)
+        self.parent = np.asarray(parent, np.int64)
+        self.level = np.asarray(level, np.int64)
+        self.threshold = np.asarray(threshold, np.float64)
+        self.member_start = np.asarray(member_start, np.int64)
+        self.member_index = np.asarray(member_index, np.int64)
+        self.thresholds = np.asarray(thresholds, np.float64)
+        m = len(self.parent)
+        if not (len(self.level) == len(self.threshold) == m and len(self.member_start) == m + 1):
+            raise PairGSError("cluster tree arrays have inconsistent lengths")
+        if m and (self.member_start[-1] != len(self.member_index) or np.any(np.diff(self.member_start) < 0)):
+            raise PairGSError("cluster tree member offsets are inconsistent")
+        if np.any(self.parent >= np.arange(m)):
+            raise PairGSError("cluster tree parents must precede their children")
+
+    def __len__(self) -> int:
+        return len(self.parent)
+
+    def members(self, node: int) -> np.ndarray:
+        return self.member_index[self.member_start[node]:self.member_start[node + 1]]
+
+    def size(self, node: Optional[int] = None):
+        sizes = np.diff(self.member_start)
+        return sizes if node is None else int(sizes[node])
+
+    def node(self, node: int) -> TreeNode:
+        return TreeNode(id=int(node), members=self.members(node), parent=int(self.parent[node]),
+                        level=int(self.level[node]), threshold=float(self.threshold[node]))
+
+    @property
+    def nodes(self) -> List[TreeNode]:
+        return [self.node(i) for i in range(len(self))]
+
+    def roots(self) -> np.ndarray:
+        return np.nonzero(self.parent < 0)[0]
+
+    def children(self, node: int) -> np.ndarray:
+        return np.nonzero(self.parent == node)[0]
+
+    def ancestors(self, node: int) -> List[int]:
+        chain, node = [], int(self.parent[node])
+        while node >= 0:
+            chain.append(node)
+            node = int(self.parent[node])
+        return chain
+
+    def nested(self, a: int, b: int) -> bool:
+        """Whether one of the two nodes contains the other."""
+        return a == b or a in self.ancestors(b) or b in self.ancestors(a)
+
+    def labels(self, level: Optional[int] = None) -> np.ndarray:
+        """(n_points,) id of the deepest node holding each point, among nodes of level ≤ ``level``
+        (all levels when None); −1 for points in none."""
+        out = np.full(self.n_points, -1, np.int64)
+        for node in range(len(self)):  # parents precede children, so deeper nodes overwrite
+            if level is None or self.level[node] <= level:
+                out[self.members(node)] = node
+        return out
+
+    def save(self, path: PathLike) -> None:
+        """Write as .npz (no pickled objects), atomically."""
+        with atomic_path(path) as tmp:
+            np.savez_compressed(tmp, **self.to_arrays())
+
+    def to_arrays(self, prefix: str = "") -> dict:
+        meta = json.dumps({"format": TREE_FORMAT, "n_points": self.n_points})
+        return {f"{prefix}meta": np.array(meta), f"{prefix}parent": self.parent, f"{prefix}level": self.level,
+                f"{prefix}threshold": self.threshold, f"{prefix}member_start": self.member_start,
+                f"{prefix}member_index": self.member_index, f"{prefix}thresholds": self.thresholds}
+
+    @classmethod
+    def from_arrays(cls, arrays, prefix: str = "") -> "ClusterTree":
+        try:
+            meta = json.loads(str(arrays[f"{prefix}meta"]))
+            if meta.get("format") != TREE_FORMAT:
+                raise PairGSError(f"not a cluster tree of format {TREE_FORMAT}")
+            return cls(meta["n_points"], arrays[f"{prefix}parent"], arrays[f"{prefix}level"],
+                       arrays[f"{prefix}threshold"], arrays[f"{prefix}member_start"],
+                       arrays[f"{prefix}member_index"], arrays[f"{prefix}thresholds"])
+        except (KeyError, ValueError, json.JSONDecodeError) as exc:
+            raise PairGSError(f"not a cluster tree ({exc})") from None
+
+    @classmethod
+    def load(cls, path: PathLike) -> "ClusterTree":
+        try:
+            with np.load(path, allow_pickle=False) as arrays:
+                return cls.from_arrays(arrays)
+        except PairGSError as exc:
+            raise exc.with_path(path) from None
+        except (OSError, ValueError, EOFError) as exc:
+            raise PairGSError(f"not a readable .npz file ({exc})", path) from None
+
+
+def _check_edges(src, dst, weight, n_nodes):
+    src, dst = np.asarray(src, np.int64), np.asarray(dst, np.int64)
+    weight = np.asarray(weight, np.float64)
+    if not (src.shape == dst.shape == weight.shape) or src.ndim != 1:
+        raise PairGSError(f"src, dst and weight must be (E,) arrays of one length, got "
+                          f"{src.shape}, {dst.shape}, {weight.shape}")
+    if len(src) and (min(src.min(), dst.min()) < 0 or max(src.max(), dst.max()) >= n_nodes):
+        raise PairGSError(f"edge endpoints must lie in 0..{n_nodes - 1}")
+    if np.isnan(weight).any():
+        raise PairGSError("edge weights contain NaN")
+    return src, dst, weight
+
+
+@dataclass(frozen=True)
+class LevelResult:
+    """One DBSCAN pass over all groups: ``labels`` (n,) component per node (−1 noise),
+    ``component_group`` (C,) the group each component lies in, ``core`` (n,) bool."""
+
+    labels: np.ndarray
+    component_group: np.ndarray
+    core: np.ndarray
+
+
+def dbscan_level(src, dst, weight, out_degree, group, k: int, theta: float) -> LevelResult:
+    """Graph DBSCAN at threshold ``theta`` inside every group of ``group`` (n,) at once.
+
+    ``group[i]`` is the cluster node i belongs to (−1: not taking part); only edges inside one
+    group count. ``out_degree`` is each node's out-degree in the full graph, so that an edge
+    dropped as outside its group still makes its source non-core.
+    """
+    n = len(group)
+    inside = group[src] >= 0
+    inside &= group[src] == group[dst]
+    strong = inside & (weight >= theta)
+    n_strong = np.bincount(src[strong], minlength=n)
+    core = (group >= 0) & (out_degree >= k) & (n_strong == out_degree)
+    core_edge = strong & core[src] & core[dst]
+    core_ids = np.nonzero(core)[0]
+    local = np.full(n, -1, np.int64)
+    local[core_ids] = np.arange(len(core_ids))
+    graph = coo_matrix((np.ones(int(core_edge.sum()), np.int8), (local[src[core_edge]], local[dst[core_edge]])),
+                       shape=(len(core_ids), len(core_ids))).tocsr()
+    n_components, component = connected_components(graph, directed=True, connection="weak")
+    labels = np.full(n, -1, np.int64)
+    labels[core_ids] = component
+    # Border nodes: the strongest edge from a core node decides (ties: the lower source index).
+    border = strong & core[src] & ~core[dst]
+    if border.any():
+        b_src, b_dst, b_w = src[border], dst[border], weight[border]
+        order = np.lexsort((b_src, -b_w, b_dst))
+        first = np.ones(len(order), bool)
+        first[1:] = b_dst[order][1:] != b_dst[order][:-1]
+        pick = order[first]
+        labels[b_dst[pick]] = labels[b_src[pick]]
+    component_group = np.full(n_components, -1, np.int64)
+    component_group[component] = group[core_ids]
+    return LevelResult(labels=labels, component_group=component_group, core=core)
+
+
+def _csr_members(labels: np.ndarray, n_labels: int):
+    """Sorted members of each label 0..n_labels−1 as (start (n_labels+1,), index)."""
+    points = np.nonzero(labels >= 0)[0]
+    order = np.argsort(labels[points], kind="stable")
+    index = points[order]
+    start = np.zeros(n_labels + 1, np.int64)
+    np.cumsum(np.bincount(labels[points], minlength=n_labels), out=start[1:])
+    return start, index
+
+
+def tree_dbscan(src, dst, weight, n_nodes: int, k: int = 10, thresholds: Sequence[float] = None,
+                rho_min: float = 0.5) -> ClusterTree:
+    """Build the PairGS cluster tree of a directed affinity graph.
+
+    Parameters
+    ----------
+    src, dst : (E,) int
+        Directed edges i→j (PairGS: each node's k nearest neighbours in descriptor space).
+    weight : (E,) float
+        Affinity e_ij in [0, 1].
+    n_nodes : int
+    k : int
+        min_samples: a core node needs at least k out-edges, all inside and ≥ θ.
+    thresholds : (L,) increasing floats
+        θ_1 < … < θ_L; default ``linspace(0.6, 0.99, 10)``.
+    rho_min : float
+        Minimum erosion Σ|child| / |parent| for a split to be kept.
+    """
+    src, dst, weight = _check_edges(src, dst, weight, n_nodes)
+    thresholds = np.linspace(0.6, 0.99, 10) if thresholds is None else np.asarray(thresholds, np.float64)
+    if thresholds.ndim != 1 or len(thresholds) == 0 or np.any(np.diff(thresholds) <= 0):
+        raise PairGSError("thresholds must be a non-empty increasing sequence")
+    if k < 1:
+        raise PairGSError(f"k must be >= 1, got {k}")
+    if not 0 <= rho_min <= 1:
+        raise PairGSError(f"rho_min must lie in [0, 1], got {rho_min}")
+    out_degree = np.bincount(src, minlength=n_nodes)
+
+    parents: List[np.ndarray] = []
+    levels: List[np.ndarray] = []
+    node_thresholds: List[np.ndarray] = []
+    starts: List[np.ndarray] = []
+    indices: List[np.ndarray] = []
+    n_total = 0
+
+    group = np.zeros(n_nodes, np.int64)  # level 1: one group, the whole graph (not a tree node)
+    for level, theta in enumerate(thresholds, start=1):
+        result = dbscan_level(src, dst, weight, out_degree, group, k, theta)
+        labels, component_group = result.labels, result.component_group
+        n_comp = len(component_group)
+        if level == 1:
+            split = np.ones(n_comp, bool)  # every level-1 cluster is a root
+            parent_of_component = np.full(n_comp, -1, np.int64)
+            new_group = np.full(n_nodes, -1, np.int64)
+        else:
+            n_groups = n_total
+            children = np.bincount(component_group, minlength=n_groups)
+            covered = np.bincount(component_group, weights=np.bincount(labels[labels >= 0], minlength=n_comp),
+                                  minlength=n_groups)
+            group_size = np.bincount(group[group >= 0], minlength=n_groups)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                erosion = np.where(group_size > 0, covered / np.maximum(group_size, 1), 0.0)
+            keep_split = (children >= 2) & (erosion >= rho_min)
+            carried = children < 2
+            split = keep_split[component_group]
+            parent_of_component = component_group
+            # Carried groups keep all their members (noise included) for the next level.
+            new_group = np.where(group >= 0, np.where(carried[np.maximum(group, 0)], group, -1), -1)
+        new_ids = np.full(n_comp, -1, np.int64)
+        new_ids[split] = n_total + np.arange(int(split.sum()))
+        if split.any():
+            member_labels = np.where(labels >= 0, new_ids[np.maximum(labels, 0)], -1)
+            member_labels = np.where(member_labels >= 0, member_labels - n_total, -1)
+            start, index = _csr_members(member_labels, int(split.sum()))
+            parents.append(parent_of_component[split])
+            levels.append(np.full(int(split.sum()), level))
+            node_thresholds.append(np.full(int(split.sum()), theta))
+            starts.append(start[1:] + (sum(len(i) for i in indices)))
+            indices.append(index)
+            in_new = (labels >= 0) & (new_ids[np.maximum(labels, 0)] >= 0)
+            new_group[in_new] = new_ids[labels[in_new]]
+        n_total += int(split.sum())
+        group = new_group
+        if not (group >= 0).any():
+            break
+        keep = (group[src] >= 0) & (group[src] == group[dst])
+        src, dst, weight = src[keep], dst[keep], weight[keep]
+
+    member_start = np.concatenate([[0]] + starts) if starts else np.zeros(1, np.int64)
+    return ClusterTree(n_points=n_nodes,
+                       parent=np.concatenate(parents) if parents else np.zeros(0, np.int64),
+                       level=np.concatenate(levels) if levels else np.zeros(0, np.int64),
+                       threshold=np.concatenate(node_thresholds) if node_thresholds else np.zeros(0),
+                       member_start=member_start,
+                       member_index=np.concatenate(indices) if indices else np.zeros(0, np.int64),
+                       thresholds=thresholds)
+
+
+def single_level_dbscan(src, dst, weight, n_nodes: int, k: int = 10, theta: float = 0.6) -> ClusterTree:
+    """Ablation: plain graph DBSCAN at one threshold; the clusters are roots of a flat tree."""
+    return tree_dbscan(src, dst, weight, n_nodes, k=k, thresholds=[theta], rho_min=0.0)
+
+
+def hdbscan_tree(src, dst, weight, n_nodes: int, min_cluster_size: int = 20, min_samples: int = 10) -> ClusterTree:
+    """Ablation: HDBSCAN on the affinity graph (distance 1 − e, symmetrised by the stronger edge),
+    its condensed tree as a ClusterTree (threshold = the affinity at which a cluster appears)."""
+    import hdbscan
+    from scipy.sparse import csr_matrix
+
+    src, dst, weight = _check_edges(src, dst, weight, n_nodes)
+    distance = np.clip(1.0 - weight, 1e-6, None)  # 0 would read as "no edge" in a sparse matrix
+    low, high = np.minimum(src, dst), np.maximum(src, dst)
+    keep = low != high
+    key = low[keep] * n_nodes + high[keep]
+    order = np.argsort(key, kind="stable")
+    key, distance = key[order], distance[keep][order]
+    first = np.concatenate([[True], key[1:] != key[:-1]]) if len(key) else np.zeros(0, bool)
+    distance = np.minimum.reduceat(distance, np.nonzero(first)[0]) if len(key) else distance
+    low, high = key[first] // n_nodes, key[first] % n_nodes
+    # HDBSCAN's sparse path needs one connected graph: chain the components with edges of
+    # affinity 0 (distance 1), the weakest relation there is.
+    n_parts, part = connected_components(csr_matrix((distance, (low, high)), shape=(n_nodes, n_nodes)),
+                                         directed=False)
+    if n_parts > 1:
+        representative = np.unique(part, return_index=True)[1]
+        low = np.concatenate([low, representative[:-1]])
+        high = np.concatenate([high, representative[1:]])
+        distance = np.concatenate([distance, np.ones(n_parts - 1)])
+    matrix = csr_matrix((np.concatenate([distance, distance]),
+                         (np.concatenate([low, high]), np.concatenate([high, low]))), shape=(n_nodes, n_nodes))
+    clusterer = hdbscan.HDBSCAN(metric="precomputed", min_cluster_size=min_cluster_size,
+                                min_samples=min_samples, max_dist=1.0)
+    clusterer.fit(matrix.tocsr())
+    raw = clusterer.condensed_tree_._raw_tree
+    root = n_nodes
+    clusters = sorted(set(int(c) for c in raw["child"] if c >= n_nodes))
+    order = {c: i for i, c in enumerate(clusters)}  # condensed ids grow with depth
+    members = {c: [] for c in clusters}
+    parent_of = {int(r["child"]): int(r["parent"]) for r in raw if r["child"] >= n_nodes}
+    birth = {int(r["child"]): float(r["lambda_val"]) for r in raw if r["child"] >= n_nodes}
+    for r in raw[raw["child"] < n_nodes]:
+        cluster = int(r["parent"])
+        while cluster != root:
+            members[cluster].append(int(r["child"]))
+            cluster = parent_of[cluster]
+    depth = {}
+    for c in clusters:
+        p = parent_of[c]
+        depth[c] = 1 if p == root else depth[p] + 1
+    lengths = [len(members[c]) for c in clusters]
+    return ClusterTree(
+        n_points=n_nodes,
+        parent=[order[parent_of[c]] if parent_of[c] != root else -1 for c in clusters],
+        level=[depth[c] for c in clusters],
+        threshold=[1.0 - 1.0 / birth[c] if birth[c] > 0 else 0.0 for c in clusters],
+        member_start=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+        member_index=np.concatenate([np.sort(members[c]) for c in clusters]) if clusters else np.zeros(0),
+    )

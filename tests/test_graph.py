@@ -1,0 +1,87 @@
+import numpy as np
+import pytest
+import torch
+
+from pairgs_ros.errors import PairGSError
+from pairgs_ros.graph import (EdgeSet, affinity, affinity_torch, centre_only_codes, fit_pca, knn_edges, knn_torch,
+                              node_descriptors)
+from pairgs_ros.raster import INVISIBLE, NOISE
+
+I, N = INVISIBLE, NOISE
+
+
+def _edge_affinity(codes_i, codes_j, w_i=None, w_j=None):
+    codes = np.array([codes_i, codes_j], np.int16)
+    weight = np.array([w_i or [1.0] * len(codes_i), w_j or [1.0] * len(codes_j)], np.float32)
+    edges = EdgeSet(src=np.array([0]), dst=np.array([1]), k=1, mode="directed")
+    value = affinity(edges, codes, weight)[0]
+    assert affinity_torch(torch.tensor([0]), torch.tensor([1]), torch.tensor(codes), torch.tensor(weight))[0] == \
+        pytest.approx(value, abs=1e-6)
+    return value
+
+
+def test_affinity_formula_cases():
+    assert _edge_affinity([3, 3], [3, 3]) == 1.0                      # agreement
+    assert _edge_affinity([3, 4], [3, 3]) == 0.5                      # one disagreement
+    assert _edge_affinity([N, 3], [3, 3]) == 0.5                      # one side NOISE: denominator only
+    assert _edge_affinity([N, 3], [N, 3]) == 1.0                      # both NOISE: not comparable
+    assert _edge_affinity([I, 3], [3, 3]) == 1.0                      # invisible: not comparable
+    assert _edge_affinity([I, N], [3, N]) == 0.0                      # no comparable view -> 0
+    assert _edge_affinity([3, 4], [3, 3], [1.0, 3.0], [1.0, 1.0]) == pytest.approx(0.25)  # ω weighting
+    assert _edge_affinity([3, 4], [3, 4], [2.0, 1e-3], [2.0, 1.0]) == 1.0
+
+
+def test_centre_only_codes():
+    m_iv = np.array([[I, N, 2, N]], np.int16)
+    m_center = np.array([[5, 1, 2, -1]], np.int16)
+    assert centre_only_codes(m_iv, m_center).tolist() == [[I, 1, 2, N]]
+
+
+def test_knn_out_degree_and_modes():
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(300, 9)).astype(np.float32)
+    z[5] = z[6]  # duplicates: self must still be excluded
+    edges = knn_edges(z, k=10)
+    assert len(edges.src) == 3000 and (np.bincount(edges.src, minlength=300) == 10).all()
+    assert not (edges.src == edges.dst).any()
+    assert 6 in edges.dst[edges.src == 5] and 5 in edges.dst[edges.src == 6]
+    pairs = set(zip(edges.src.tolist(), edges.dst.tolist()))
+    mutual = knn_edges(z, k=10, mode="mutual")
+    assert set(zip(mutual.src.tolist(), mutual.dst.tolist())) == {(i, j) for i, j in pairs if (j, i) in pairs}
+    undirected = knn_edges(z, k=10, mode="undirected")
+    assert set(zip(undirected.src.tolist(), undirected.dst.tolist())) == pairs | {(j, i) for i, j in pairs}
+    exact = knn_torch(torch.tensor(z), 10).numpy()
+    agree = np.mean([len(set(exact[i]) & set(edges.dst[edges.src == i]) - {i}) / 10 for i in range(300)])
+    assert agree > 0.98
+
+
+def test_knn_bad_input():
+    with pytest.raises(PairGSError, match="k must lie"):
+        knn_edges(np.zeros((5, 3)), k=5)
+    with pytest.raises(PairGSError, match="unknown edge mode"):
+        knn_edges(np.zeros((50, 3)), k=5, mode="both")
+
+
+def test_descriptors_balance_the_two_spaces():
+    rng = np.random.default_rng(1)
+    means = rng.uniform(0, 10, (2000, 3))
+    semantic = rng.normal(scale=0.01, size=(2000, 6))
+    d = node_descriptors(semantic, means, k=10, sample_size=500)
+    assert d.z.shape == (2000, 9)
+    from scipy.spatial import cKDTree
+    sem = cKDTree(semantic).query(semantic, 11)[0][:, 1:].mean()
+    pos = cKDTree(d.z[:, 6:]).query(d.z[:, 6:], 11)[0][:, 1:].mean()
+    assert pos == pytest.approx(sem, rel=0.1)
+    assert node_descriptors(semantic, means, scale=1.0).scale == 1.0
+
+
+def test_weighted_pca():
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(500, 20)) * np.concatenate([[10, 5, 2.5], np.full(17, 0.2)])
+    pca = fit_pca(x, dim=3)
+    np.testing.assert_allclose(np.abs(pca.components[:, :3]), np.eye(3), atol=0.1)
+    assert pca.transform(x).shape == (500, 3) and pca.explained[0] > pca.explained[1]
+    weighted = fit_pca(np.array([[0.0, 0], [1, 0], [0, 1]]), dim=1, weights=np.array([1.0, 100, 0]))
+    np.testing.assert_allclose(weighted.mean, [100 / 101, 0], rtol=1e-6)
+    small = fit_pca(np.eye(2, 5), dim=6)
+    assert small.components.shape == (6, 5) and not small.components[2:].any()

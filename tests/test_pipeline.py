@@ -1,0 +1,121 @@
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from pairgs_ros.errors import PairGSError
+from pairgs_ros.pipeline import (STAGES, PairGSParams, QueryEngine, SegmentationModel, build, cache_path,
+                                 format_timings, load_cached)
+
+
+def _label_iou(members, labels, label):
+    truth = set(np.nonzero(labels == label)[0].tolist())
+    members = set(members.tolist())
+    return len(truth & members) / len(truth | members)
+
+
+@pytest.fixture(scope="module")
+def built(toy_scene_dir, tmp_path_factory):
+    folder, toy = toy_scene_dir
+    cache = tmp_path_factory.mktemp("cache")
+    return build(folder, cache_dir=str(cache), progress=False), toy, folder, cache
+
+
+def test_objects_are_tree_nodes(built):
+    model, toy, _, _ = built
+    tree = model.tree
+    assert set(model.timings) == set(STAGES) and model.info["gaussians"] == len(toy.scene)
+    for label, name in enumerate(toy.names):
+        best = max(_label_iou(tree.members(n), toy.labels, label) for n in range(len(tree)))
+        assert best > 0.8, f"{name}: best node IoU {best:.2f}"
+    # Box and mug are merged in a quarter of the views: one node holds both, its children split them.
+    box, mug = toy.names.index("blue box"), toy.names.index("green mug")
+    both = [n for n in range(len(tree)) if _label_iou(tree.members(n), np.isin(toy.labels, [box, mug]), True) > 0.8]
+    assert both, "no node holds box and mug together"
+    assert "total" in format_timings(model)
+
+
+@pytest.mark.parametrize("text, name", [("red ball", "red ball"), ("a cup", "green mug"), ("a blue cube", "blue box"),
+                                        ("a book", "book")])
+def test_queries_find_the_object(built, minilm, text, name):
+    model, toy, _, _ = built
+    result = QueryEngine(model, minilm).query(text)
+    label = toy.names.index(name)
+    assert _label_iou(result.indices, toy.labels, label) > 0.6
+    assert len(result.alternatives) == 5 and result.score >= result.alternatives[0].score - 0.01
+
+
+def test_plural_query_returns_non_nested_nodes(built, minilm):
+    model, _, _, _ = built
+    result = QueryEngine(model, minilm).query("objects on the table", mode="plural", margin=0.2)
+    for i, a in enumerate(result.nodes):
+        for b in result.nodes[i + 1:]:
+            assert not model.tree.nested(a, b)
+
+
+def test_cache_hit_miss_stale_and_corrupt(built):
+    model, _, folder, cache = built
+    path = cache_path(str(cache), model.params)
+    assert os.path.exists(path) and model.info["cache"] == path
+    again = build(folder, cache_dir=str(cache), progress=False)
+    assert again.key == model.key and again.timings == model.timings  # loaded, not rebuilt
+    assert load_cached(folder, cache_dir=str(cache)).key == model.key
+    fast = PairGSParams(variant="fast")
+    assert cache_path(str(cache), fast) != path
+    with pytest.raises(PairGSError, match="no model built"):
+        load_cached(folder, fast, cache_dir=str(cache))
+    with open(path, "r+b") as handle:  # corrupt
+        handle.write(b"garbage")
+    with pytest.warns(UserWarning, match="corrupt cache"):
+        rebuilt = build(folder, cache_dir=str(cache), progress=False)
+    assert rebuilt.key == model.key and SegmentationModel.load(path).key == model.key
+
+
+def test_stale_cache_is_rebuilt(toy_scene_dir, tmp_path):
+    folder, _ = toy_scene_dir
+    copy = tmp_path / "scene"
+    shutil.copytree(folder, copy, ignore=shutil.ignore_patterns(".pairgs_cache"))
+    first = build(copy, progress=False)
+    assert first.info["cache"].startswith(str(copy / ".pairgs_cache"))
+    cameras = (copy / "cameras.json").read_text()
+    (copy / "cameras.json").write_text(cameras.replace('"id": 0,', '"id": 100,'))
+    with pytest.raises(PairGSError, match="stale"):
+        load_cached(copy)
+    with pytest.warns(UserWarning, match="stale cache"):
+        second = build(copy, progress=False)
+    assert second.key != first.key
+
+
+@pytest.mark.parametrize("params", [
+    PairGSParams(variant="fast"), PairGSParams(index_mode="center"), PairGSParams(use_contribution=False),
+    PairGSParams(edge_mode="mutual"), PairGSParams(edge_mode="undirected"), PairGSParams(scale_position=False),
+    PairGSParams(clustering="dbscan"), PairGSParams(clustering="hdbscan"),
+])
+def test_variants_and_ablations_run(toy_scene_dir, params):
+    folder, toy = toy_scene_dir
+    model = build(folder, params, use_cache=False, progress=False)
+    assert len(model.tree) > 0 and model.node_valid.any()
+    assert model.tree.n_points == len(toy.scene)
+
+
+def test_bad_parameters_and_inputs(toy_scene_dir, tmp_path):
+    with pytest.raises(PairGSError, match="variant="):
+        PairGSParams(variant="slow")
+    with pytest.raises(PairGSError, match="theta_min"):
+        PairGSParams(theta_min=0.9, theta_max=0.5)
+    with pytest.raises(PairGSError, match="unknown PairGS parameter"):
+        PairGSParams.from_dict({"kk": 3})
+    (tmp_path / "cameras.json").write_text("[]")
+    with pytest.raises(PairGSError, match="scene has no point_cloud/iteration_"):
+        build(tmp_path)
+
+
+def test_encoder_dimension_mismatch(built):
+    model, _, _, _ = built
+
+    class Fake:
+        name, dim = "openclip:ViT-B-16/laion2b_s34b_b88k", 512
+
+    with pytest.raises(PairGSError, match="dimension 384"):
+        QueryEngine(model, Fake())

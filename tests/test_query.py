@@ -1,0 +1,91 @@
+import numpy as np
+import pytest
+
+from pairgs_ros.errors import PairGSError
+from pairgs_ros.query import (MINILM, check_encoder, check_query, make_encoder, score_nodes, select)
+from pairgs_ros.tree import ClusterTree
+
+
+def _tree():
+    # 0: root {0..5}; 1: {0,1,2} and 2: {3,4,5} under it; 3: {6,7} another root
+    return ClusterTree(8, parent=[-1, 0, 0, -1], level=[1, 2, 2, 1], threshold=[0.6, 0.7, 0.7, 0.6],
+                       member_start=[0, 6, 9, 12, 14],
+                       member_index=[0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, 6, 7])
+
+
+def test_best_and_plural():
+    tree = _tree()
+    scores = np.array([0.5, 0.9, 0.88, 0.2])
+    best = select(tree, scores, "eggs")
+    assert best.nodes == [1] and best.indices.tolist() == [0, 1, 2] and best.levels == [2]
+    plural = select(tree, scores, "eggs", mode="plural", margin=0.05)
+    assert plural.nodes == [1, 2] and plural.indices.tolist() == [0, 1, 2, 3, 4, 5]
+    # A parent within the margin is nested with the best: not added.
+    nested = select(tree, np.array([0.85, 0.9, 0.1, 0.1]), "x", mode="plural", margin=0.1)
+    assert nested.nodes == [1]
+    # A parent scoring within the tolerance of its child is the better answer (near-copies).
+    assert select(tree, np.array([0.895, 0.9, 0.1, 0.1]), "x").nodes == [0]
+    assert select(tree, np.array([0.895, 0.9, 0.1, 0.1]), "x", ancestor_tolerance=0).nodes == [1]
+    assert [c.node for c in best.alternatives] == [1, 2, 0, 3]
+    assert best.alternatives[0].size == 3
+
+
+def test_min_score_and_bad_mode():
+    tree = _tree()
+    empty = select(tree, np.array([0.1, 0.2, 0.15, 0.05]), "x", min_score=0.5)
+    assert empty.nodes == [] and len(empty.indices) == 0 and len(empty.alternatives) == 4
+    with pytest.raises(PairGSError, match="unknown query mode"):
+        select(tree, np.zeros(4), "x", mode="all")
+
+
+def test_scores_and_relevancy():
+    features = np.eye(3, dtype=np.float32)
+    valid = np.array([True, True, False])
+    text = np.array([1.0, 0.0, 0.0])
+    assert score_nodes(features, valid, text).tolist() == [1.0, 0.0, -np.inf]
+    negatives = np.array([[0.0, 1.0, 0.0]])
+    rel = score_nodes(features, valid, text, negatives)
+    assert rel[0] == pytest.approx(1 / (1 + np.exp(-10))) and rel[1] == pytest.approx(1 / (1 + np.exp(10)))
+
+
+@pytest.mark.parametrize("text, message", [("", "empty"), ("   \n\t", "empty"), ("x" * 5000, "4096 bytes"),
+                                           (3, "string")])
+def test_bad_queries(text, message):
+    with pytest.raises(PairGSError, match=message):
+        check_query(text)
+
+
+def test_query_whitespace_is_normalised():
+    assert check_query("  red   mug \n") == "red mug"
+
+
+def test_minilm_encoder(minilm):
+    assert minilm.name == MINILM and minilm.dim == 384
+    a, b, c = minilm.encode(["a red mug", "a coffee cup", "a blue box"])
+    assert np.linalg.norm(a) == pytest.approx(1, abs=1e-5)
+    assert a @ b > a @ c
+    with pytest.warns(UserWarning, match="truncated"):
+        minilm.encode(["mug " * 400])
+
+
+def test_missing_clip_weights_say_where(tmp_path, monkeypatch):
+    monkeypatch.setenv("HF_HUB_CACHE", str(tmp_path))
+    monkeypatch.delenv("PAIRGS_CLIP_CHECKPOINT", raising=False)
+    with pytest.raises(PairGSError, match="not found.*clip_checkpoint.*PAIRGS_CLIP_CHECKPOINT"):
+        make_encoder("openclip")
+    with pytest.raises(PairGSError, match="not found"):
+        make_encoder("openclip:ViT-B-16/laion2b_s34b_b88k", checkpoint=str(tmp_path / "missing.pt"))
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(PairGSError, match="cannot load OpenCLIP"):
+        make_encoder("openclip", checkpoint=str(bad))
+
+
+def test_unknown_encoder_and_mismatch(minilm):
+    with pytest.raises(PairGSError, match="unknown text encoder"):
+        make_encoder("word2vec")
+    with pytest.raises(PairGSError, match="dimension 512"):
+        check_encoder(minilm, "openclip:ViT-B-16/laion2b_s34b_b88k", 512)
+    with pytest.raises(PairGSError, match="made with 'openclip"):
+        check_encoder(minilm, "openclip:ViT-B-16/laion2b_s34b_b88k", 384)
+    check_encoder(minilm, MINILM, 384)

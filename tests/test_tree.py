@@ -1,0 +1,181 @@
+import numpy as np
+import pytest
+
+from pairgs_ros.errors import PairGSError
+from pairgs_ros.tree import ClusterTree, dbscan_level, hdbscan_tree, single_level_dbscan, tree_dbscan
+
+THETAS = [0.6, 0.7, 0.8, 0.9]
+
+
+class Graph:
+    """A directed graph with exactly k out-edges per node, built clique by clique."""
+
+    def __init__(self, k):
+        self.k, self.src, self.dst, self.w, self.n = k, [], [], [], 0
+
+    def clique(self, size, weight):
+        nodes = list(range(self.n, self.n + size))
+        self.n += size
+        for i in nodes:
+            others = [j for j in nodes if j != i][: self.k]
+            for j in others:
+                self.add(i, j, weight)
+        return nodes
+
+    def add(self, i, j, w):
+        self.src.append(i)
+        self.dst.append(j)
+        self.w.append(w)
+
+    def set(self, i, j, w):
+        for e, (a, b) in enumerate(zip(self.src, self.dst)):
+            if (a, b) == (i, j):
+                self.w[e] = w
+                return
+        raise KeyError((i, j))
+
+    def rewire(self, i, old, new, w):
+        for e, (a, b) in enumerate(zip(self.src, self.dst)):
+            if (a, b) == (i, old):
+                self.dst[e], self.w[e] = new, w
+                return
+        raise KeyError((i, old))
+
+    def arrays(self):
+        return np.array(self.src), np.array(self.dst), np.array(self.w, float), self.n
+
+
+def _sets(tree, level=None):
+    return sorted(tuple(tree.members(i)) for i in range(len(tree)) if level is None or tree.level[i] == level)
+
+
+def test_two_cliques_split_at_the_right_level():
+    g = Graph(k=4)
+    a = g.clique(8, 0.95)
+    b = g.clique(8, 0.95)
+    for i in range(3):  # weak links between the cliques
+        g.rewire(a[i], a[(i + 1) % 8 if a[(i + 1) % 8] != a[i] else 2], b[i], 0.75)
+        g.rewire(b[i], b[(i + 1) % 8], a[i], 0.75)
+    tree = tree_dbscan(*g.arrays(), k=4, thresholds=THETAS, rho_min=0.5)
+    roots = tree.roots()
+    assert len(roots) == 1 and tree.size(roots[0]) == 16 and tree.level[roots[0]] == 1
+    children = tree.children(roots[0])
+    assert len(children) == 2
+    assert all(tree.level[c] == 3 and tree.threshold[c] == 0.8 for c in children)  # first θ above 0.75
+    groups = [set(tree.members(c)) for c in children]
+    assert all(grp <= set(a) or grp <= set(b) for grp in groups)
+    assert sum(len(grp) for grp in groups) >= 8  # erosion >= 0.5
+
+
+def test_fewer_than_two_children_carry_the_parent_unchanged():
+    g = Graph(k=4)
+    a = g.clique(8, 0.95)
+    b = g.clique(8, 0.85)
+    g.rewire(a[0], a[1], b[0], 0.99)
+    g.rewire(b[0], b[1], a[0], 0.99)
+    tree = tree_dbscan(*g.arrays(), k=4, thresholds=THETAS, rho_min=0.5)
+    # Up to 0.8 all nodes stay one cluster (no new nodes); at 0.9 clique b dissolves into noise
+    # (one child: still carried, no node); nothing else is added.
+    assert len(tree) == 1 and tree.level[0] == 1
+
+
+def test_low_erosion_split_is_dropped_and_not_carried():
+    g = Graph(k=4)
+    a = g.clique(6, 0.95)
+    b = g.clique(6, 0.95)
+    c = g.clique(20, 0.65)  # dissolves at 0.7, leaving a and b: 12 of 32 < 0.5
+    g.rewire(a[0], a[1], c[0], 0.99)
+    g.rewire(b[0], b[1], c[1], 0.99)
+    g.rewire(c[0], c[1], a[0], 0.99)
+    g.rewire(c[1], c[2], b[0], 0.99)
+    src, dst, w, n = g.arrays()
+    tree = tree_dbscan(src, dst, w, n, k=4, thresholds=THETAS, rho_min=0.5)
+    # At 0.7 the split gives a + c[0] and b + c[1]: 14 of 32 < 0.5, so the root stays a leaf,
+    # even though a and b alone would split further at higher thresholds.
+    assert len(tree) == 1 and tree.size(0) == 32
+    # With a lenient erosion the same split is kept.
+    lenient = tree_dbscan(src, dst, w, n, k=4, thresholds=THETAS, rho_min=0.2)
+    assert sorted(lenient.size(c) for c in lenient.children(0)) == [7, 7]
+
+
+def test_boundary_node_is_not_core_but_joins():
+    g = Graph(k=3)
+    a = g.clique(6, 0.95)
+    g.n += 1  # node 6: its own out-edges are weak, but core nodes point to it strongly
+    boundary = 6
+    for j in a[:3]:
+        g.add(boundary, j, 0.3)
+    g.rewire(a[0], a[1], boundary, 0.9)
+    src, dst, w, n = g.arrays()
+    result = dbscan_level(src, dst, w, np.bincount(src, minlength=n), np.zeros(n, np.int64), 3, 0.6)
+    assert not result.core[boundary] and result.core[a[1]]
+    assert result.labels[boundary] == result.labels[a[0]] >= 0
+
+
+def test_isolated_noise_and_single_level():
+    g = Graph(k=3)
+    a = g.clique(6, 0.95)
+    lonely = g.clique(4, 0.1)
+    tree = single_level_dbscan(*g.arrays(), k=3, theta=0.6)
+    assert _sets(tree) == [tuple(a)]
+    assert tree.labels()[lonely].tolist() == [-1] * 4
+
+
+def test_tree_save_load_round_trip(tmp_path):
+    g = Graph(k=4)
+    g.clique(8, 0.95)
+    g.clique(8, 0.7)
+    tree = tree_dbscan(*g.arrays(), k=4, thresholds=THETAS)
+    tree.save(tmp_path / "t.npz")
+    again = ClusterTree.load(tmp_path / "t.npz")
+    assert _sets(again) == _sets(tree) and again.parent.tolist() == tree.parent.tolist()
+    np.testing.assert_array_equal(again.thresholds, THETAS)
+    (tmp_path / "bad.npz").write_bytes(b"garbage")
+    with pytest.raises(PairGSError, match="bad.npz"):
+        ClusterTree.load(tmp_path / "bad.npz")
+
+
+def test_random_knn_graph_invariants():
+    rng = np.random.default_rng(0)
+    n, k = 400, 6
+    labels = rng.integers(0, 4, n)
+    src = np.repeat(np.arange(n), k)
+    dst = np.array([rng.choice(np.nonzero(labels == labels[i])[0], k) for i in range(n)]).ravel()
+    w = np.where(rng.uniform(size=n * k) < 0.9, rng.uniform(0.8, 1.0, n * k), rng.uniform(0, 1, n * k))
+    tree = tree_dbscan(src, dst, w, n, k=k)
+    for node in range(len(tree)):
+        members = tree.members(node)
+        assert np.all(np.diff(members) > 0)
+        parent = tree.parent[node]
+        if parent >= 0:
+            assert set(members) <= set(tree.members(parent)) and tree.level[node] > tree.level[parent]
+    for level in set(tree.level.tolist()):  # nodes created at one level are disjoint
+        sets = [set(tree.members(i)) for i in np.nonzero(tree.level == level)[0]]
+        assert sum(map(len, sets)) == len(set().union(*sets))
+
+
+def test_hdbscan_ablation_builds_a_tree():
+    g = Graph(k=5)
+    for _ in range(3):
+        g.clique(30, 0.95)
+    src, dst, w, n = g.arrays()
+    tree = hdbscan_tree(src, dst, w, n, min_cluster_size=10, min_samples=5)
+    clusters = {tuple(tree.members(i)) for i in range(len(tree))}
+    assert {tuple(range(0, 30)), tuple(range(30, 60)), tuple(range(60, 90))} <= clusters
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"thresholds": [0.9, 0.6]}, "increasing"),
+    ({"k": 0}, "k must be"),
+    ({"rho_min": 2.0}, "rho_min"),
+])
+def test_bad_parameters(kwargs, message):
+    with pytest.raises(PairGSError, match=message):
+        tree_dbscan([0], [1], [0.5], 2, **kwargs)
+
+
+def test_bad_edges():
+    with pytest.raises(PairGSError, match="endpoints"):
+        tree_dbscan([0], [5], [0.5], 2)
+    with pytest.raises(PairGSError, match="one length"):
+        tree_dbscan([0, 1], [1], [0.5], 2)
