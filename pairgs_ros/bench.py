@@ -109,6 +109,69 @@ def _case_lifting(n: int, width: int, height: int, views: int, lift: str) -> Dic
             "total_s": total, "s_per_view": total / views, "evaluations_per_s": stats.evaluations / total}
 
 
+def _toy_scene_dir(n: int, views: int, width: int, height: int) -> str:
+    """A generated toy scene with language features in a temporary folder (made before timing)."""
+    from .query import make_encoder
+    from .toy import write_toy_scene
+
+    folder = tempfile.mkdtemp(prefix="pairgs-bench-")
+    write_toy_scene(_toy(n, views, width, height), folder, encoder=make_encoder("minilm"))
+    return folder
+
+
+def _sklearn_dbscan_levels(edges, weights, n: int, params) -> float:
+    """Seconds for scikit-learn's DBSCAN once per threshold on the same graph (precomputed sparse
+    distances 1 − e; min_samples k + 1 because scikit-learn counts the point itself)."""
+    from scipy.sparse import csr_matrix
+    from sklearn.cluster import DBSCAN
+
+    distance = csr_matrix((np.maximum(1.0 - weights, 1e-9), (edges.src, edges.dst)), shape=(n, n))
+    started = time.perf_counter()
+    for theta in params.thresholds:
+        DBSCAN(eps=1.0 - theta, min_samples=params.k + 1, metric="precomputed").fit(distance)
+    return time.perf_counter() - started
+
+
+def _case_pipeline(n: int, variant: str, views: int = 100, width: int = 320, height: int = 240,
+                   compare_dbscan: bool = False) -> Dict:
+    import shutil
+
+    from .discovery import discover
+    from .pipeline import STAGES, PairGSParams, load_inputs, run_pipeline
+    from .tree import single_level_dbscan, tree_dbscan
+
+    folder = _toy_scene_dir(n, views, width, height)
+    try:
+        params = PairGSParams(variant=variant)
+        inputs = load_inputs(discover(folder), params.feature_level)
+        model = run_pipeline(inputs, params, device="cpu", progress=False)
+        result = {"gaussians": n, "views": views, "resolution": f"{width}x{height}", "variant": variant,
+                  **{f"{stage}_s": model.timings[stage] for stage in STAGES},
+                  "total_s": sum(model.timings.values()), "nodes": len(model.tree), "edges": model.info["edges"]}
+        if compare_dbscan:
+            # HC against DBSCAN run once per threshold on the whole graph, on the same edges.
+            from .pipeline import _stage_in, _stage_pa, _stage_sp
+
+            stats, _ = _stage_in(inputs, params, "cpu", False)
+            _, edges = _stage_sp(inputs, stats, params, "cpu")
+            weights = _stage_pa(stats, edges, params, "cpu")
+            started = time.perf_counter()
+            tree_dbscan(edges.src, edges.dst, weights, n, k=params.k, thresholds=params.thresholds,
+                        rho_min=params.rho_min)
+            tree_s = time.perf_counter() - started
+            started = time.perf_counter()
+            for theta in params.thresholds:
+                single_level_dbscan(edges.src, edges.dst, weights, n, k=params.k, theta=theta)
+            repeated_s = time.perf_counter() - started
+            sklearn_s = _sklearn_dbscan_levels(edges, weights, n, params)
+            result.update({"treedbscan_s": tree_s, "own_dbscan_x_levels_s": repeated_s,
+                           "sklearn_dbscan_x_levels_s": sklearn_s, "speedup_vs_own": repeated_s / tree_s,
+                           "speedup_vs_sklearn": sklearn_s / tree_s})
+        return result
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 CASES: Dict[str, Dict[str, Callable[[], Dict]]] = {
     "ply": {
         "ply_1M_sh3": lambda: _case_ply(1_000_000),
@@ -119,6 +182,12 @@ CASES: Dict[str, Dict[str, Callable[[], Dict]]] = {
         "raster_1M_320x240": lambda: _case_raster(1_000_000, 320, 240),
         "lift_full_300k_100views": lambda: _case_lifting(300_000, 320, 240, 100, "full"),
         "lift_fast_300k_100views": lambda: _case_lifting(300_000, 320, 240, 100, "fast"),
+    },
+    "pipeline": {
+        "pairgs_full_300k_100views": lambda: _case_pipeline(300_000, "full", compare_dbscan=True),
+        "pairgs_fast_300k_100views": lambda: _case_pipeline(300_000, "fast"),
+        "pairgs_full_1M_100views": lambda: _case_pipeline(1_000_000, "full"),
+        "pairgs_full_2.5M_100views": lambda: _case_pipeline(2_500_000, "full"),
     },
 }
 
@@ -145,13 +214,13 @@ def _plot(path: str, title: str, rows: List[Dict]) -> None:
     import matplotlib.pyplot as plt
 
     names = [row["case"] for row in rows]
-    values = [row.get("s_per_view", row.get("read_s", 0.0)) for row in rows]
+    values = [row.get("s_per_view", row.get("total_s", row.get("read_s", 0.0))) for row in rows]
     fig, ax = plt.subplots(figsize=(8, 0.6 * len(rows) + 1.5))
     ax.barh(names, values, color="#3b7dd8")
     for y, (value, row) in enumerate(zip(values, rows)):
         extra = f"  {row['evaluations_per_s'] / 1e6:.0f} M eval/s" if "evaluations_per_s" in row else ""
         ax.text(value, y, f" {value:.3f} s{extra}", va="center", fontsize=8)
-    ax.set_xlabel("seconds per view" if "s_per_view" in rows[0] else "seconds")
+    ax.set_xlabel("seconds per view" if "s_per_view" in rows[0] else "seconds (total)")
     ax.set_title(title, fontsize=9)
     ax.invert_yaxis()
     fig.tight_layout()

@@ -37,6 +37,125 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _params(args: argparse.Namespace):
+    from .pipeline import PairGSParams
+
+    values = {"variant": args.variant, "feature_level": args.level}
+    for item in args.param or []:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise PairGSError(f"--param {item!r}: expected NAME=VALUE")
+        try:
+            values[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            values[key] = raw
+    return PairGSParams.from_dict(values)
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    from .pipeline import build, format_timings
+
+    model = build(args.scene, _params(args), device=args.device, cache_dir=args.cache_dir,
+                  use_cache=not args.no_cache, verbose=True)
+    info = model.info
+    print(format_timings(model))
+    print(f"{info['gaussians']} Gaussians, {info['views']} views, {info['edges']} edges, "
+          f"{len(model.tree)} tree nodes on {info['device']}; cache: {info.get('cache', 'off')}")
+    return 0
+
+
+def _find_camera(scene: str, name: str):
+    from .discovery import discover, read_cameras
+    from .features import image_stem
+
+    cameras = read_cameras(discover(scene).cameras)
+    if name is None:
+        return cameras[0]
+    for camera in cameras:
+        if camera.name == name or image_stem(camera.name) == image_stem(name):
+            return camera
+    raise PairGSError(f"no camera named {name!r} (e.g. {cameras[0].name!r})", scene)
+
+
+def _picture_camera(camera, max_width: int = 1024):
+    if camera.width <= max_width:
+        return camera
+    return camera.scaled(max_width, max(1, round(camera.height * max_width / camera.width)))
+
+
+def _cmd_query(args: argparse.Namespace) -> int:
+    from .discovery import discover
+    from .pipeline import QueryEngine, load_cached
+    from .query import check_query, make_encoder
+    from .raster import write_overlay_png
+    from .scene import read_ply, write_ply
+
+    text = check_query(args.text)
+    model = load_cached(args.scene, _params(args), cache_dir=args.cache_dir)
+    encoder = make_encoder(args.encoder or model.encoder or "openclip", checkpoint=args.clip_checkpoint)
+    result = QueryEngine(model, encoder).query(text, mode=args.mode, min_score=args.min_score,
+                                              relevancy=args.relevancy, margin=args.margin)
+    if args.out or args.png:
+        scene = read_ply(discover(args.scene).ply)
+        if args.out:
+            write_ply(scene.subset(result.indices), args.out)
+        if args.png:
+            camera = _picture_camera(_find_camera(args.scene, args.view))
+            write_overlay_png(args.png, scene, camera, result.indices)
+    if args.json:
+        print(json.dumps(result.to_dict()))
+        return 0
+    if not result.nodes:
+        print(f"no node reaches min_score {args.min_score} for {text!r}")
+    for node, level, score in zip(result.nodes, result.levels, result.scores):
+        print(f"{text!r}: node {node} (level {level}, score {score:.3f}, {model.tree.size(node)} Gaussians)")
+    print("top alternatives: " + ", ".join(f"node {c.node} L{c.level} {c.score:.3f} ({c.size})"
+                                           for c in result.alternatives))
+    return 0
+
+
+def _cmd_tree(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .discovery import discover
+    from .pipeline import load_cached
+    from .raster import overlay, render, save_png
+    from .scene import read_ply
+
+    model = load_cached(args.scene, _params(args), cache_dir=args.cache_dir)
+    tree = model.tree
+    print("level  threshold  nodes  members(min/median/max)")
+    for level in sorted(set(tree.level.tolist())):
+        nodes = np.nonzero(tree.level == level)[0]
+        sizes = tree.size()[nodes]
+        print(f"{level:5d}  {tree.thresholds[level - 1]:9.3f}  {len(nodes):5d}  "
+              f"{sizes.min()}/{int(np.median(sizes))}/{sizes.max()}")
+    roots = tree.roots()
+    print(f"{len(tree)} nodes, {len(roots)} top-level clusters covering "
+          f"{sum(tree.size(r) for r in roots)} of {tree.n_points} Gaussians")
+    if args.png:
+        scene = read_ply(discover(args.scene).ply)
+        palette = np.random.default_rng(0).uniform(0.15, 1.0, (max(len(roots), 1), 3))
+        colors = np.full((len(scene), 3), 0.35, np.float32)
+        for index, root in enumerate(roots):
+            colors[tree.members(root)] = palette[index]
+        camera = _picture_camera(_find_camera(args.scene, args.view))
+        rgb, alpha = render(scene, camera, colors=colors)
+        save_png(args.png, overlay(rgb, alpha, np.zeros_like(alpha)))
+        print(f"wrote {args.png}")
+    return 0
+
+
+def _add_model_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scene", help="scene folder (point_cloud/, cameras.json or sparse/0, language_features/)")
+    parser.add_argument("--variant", choices=["full", "fast"], default="full",
+                        help="full: contribution-weighted lifting (PairGS); fast: centre-based (PairGS-Fast)")
+    parser.add_argument("--level", type=int, default=0, help="SAM level of the masks: 0..3 = default/s/m/l")
+    parser.add_argument("--param", action="append", metavar="NAME=VALUE",
+                        help="any other PairGS parameter, e.g. k=10, rho_min=0.5, edge_mode=mutual")
+    parser.add_argument("--cache-dir", help="where models are cached (default: SCENE/.pairgs_cache)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pairgs", description="PairGS: open-vocabulary segmentation of 3D Gaussian Splatting scenes.")
@@ -48,6 +167,33 @@ def build_parser() -> argparse.ArgumentParser:
                                       "or a scene folder")
     inspect.add_argument("--json", action="store_true", help="print one JSON object")
     inspect.set_defaults(run=_cmd_inspect)
+    build = sub.add_parser("build", help="build (or load from cache) the PairGS cluster tree of a scene")
+    _add_model_options(build)
+    build.add_argument("--device", default="auto", help="auto (CUDA when available), cpu or cuda")
+    build.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    build.set_defaults(run=_cmd_build)
+
+    query = sub.add_parser("query", help="select the Gaussians a text names (needs a built model)")
+    _add_model_options(query)
+    query.add_argument("text", help="the query, e.g. 'red mug'")
+    query.add_argument("--mode", choices=["best", "plural"], default="best")
+    query.add_argument("--min-score", type=float, help="select nothing below this score")
+    query.add_argument("--margin", type=float, default=0.05, help="plural mode: score margin below the best")
+    query.add_argument("--relevancy", action="store_true", help="score by LangSplat relevancy, not cosine")
+    query.add_argument("--encoder", help="text encoder (default: the one the scene's meta.json names)")
+    query.add_argument("--clip-checkpoint", help="local OpenCLIP checkpoint file")
+    query.add_argument("--json", action="store_true", help="print one JSON object")
+    query.add_argument("--out", help="write the selected Gaussians to this PLY")
+    query.add_argument("--png", help="write an overlay PNG: the selection tinted over a render")
+    query.add_argument("--view", help="camera (image) name for --png (default: the first)")
+    query.set_defaults(run=_cmd_query)
+
+    tree = sub.add_parser("tree", help="levels, cluster counts and sizes of a built model")
+    _add_model_options(tree)
+    tree.add_argument("--png", help="write a PNG of the top-level clusters in distinct colours")
+    tree.add_argument("--view", help="camera (image) name for --png (default: the first)")
+    tree.set_defaults(run=_cmd_tree)
+
     demo = sub.add_parser("demo", help="generate (or reuse) the toy tabletop scene and inspect it")
     demo.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
     demo.set_defaults(run=_cmd_demo)

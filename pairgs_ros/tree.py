@@ -13,8 +13,10 @@ so that one tree holds objects and their parts. The rules are DESIGN.md section 
   ``rho_min`` of it drop the split (the cluster stops there), otherwise the children join the
   tree under it.
 
-Every level is one vectorised pass over all clusters at once (scipy.sparse connected components),
-and edges that leave every surviving cluster are dropped before the next level.
+Every level is one pass over the edges of all clusters at once, and edges that can no longer
+matter are dropped before the next level. The pass is a union-find written in numba rather than
+scipy.sparse.csgraph.connected_components: that needs a CSR matrix and its transpose built anew
+at every level, which alone costs more than the whole union-find over the same edge list.
 """
 
 from __future__ import annotations
@@ -23,8 +25,8 @@ import json
 from dataclasses import dataclass
 from typing import List, Optional, Sequence
 
+import numba
 import numpy as np
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .errors import PairGSError, PathLike
@@ -169,40 +171,91 @@ class LevelResult:
     core: np.ndarray
 
 
+@numba.njit(cache=True)
+def _find(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]  # path halving
+        i = parent[i]
+    return i
+
+
+@numba.njit(cache=True)
+def _cluster_kernel(src, dst, weight, core, theta, labels):
+    """Components of core nodes over core→core edges ≥ θ (union-find), then each non-core node
+    reached by an edge ≥ θ from a core node joins the cluster of its strongest such edge (ties:
+    the lower source). Returns the number of components; ``labels`` (n,) gets −1 for noise."""
+    n = core.shape[0]
+    parent = np.arange(n).astype(np.int32)
+    for e in range(src.shape[0]):
+        i, j = src[e], dst[e]
+        if weight[e] >= theta and core[i] and core[j]:
+            a, b = _find(parent, i), _find(parent, j)
+            if a != b:
+                parent[max(a, b)] = min(a, b)
+    n_components = 0
+    component_of_root = np.full(n, -1, np.int32)
+    for i in range(n):  # ids in order of each component's lowest node: deterministic
+        labels[i] = -1
+        if core[i]:
+            root = _find(parent, i)
+            if component_of_root[root] < 0:
+                component_of_root[root] = n_components
+                n_components += 1
+            labels[i] = component_of_root[root]
+    best_w = np.full(n, -1.0, weight.dtype)
+    best_src = np.full(n, -1, np.int32)
+    for e in range(src.shape[0]):
+        i, j = src[e], dst[e]
+        if weight[e] >= theta and core[i] and not core[j]:
+            if weight[e] > best_w[j] or (weight[e] == best_w[j] and i < best_src[j]):
+                best_w[j] = weight[e]
+                best_src[j] = i
+    for j in range(n):
+        if best_src[j] >= 0:
+            labels[j] = labels[best_src[j]]
+    return n_components
+
+
+@numba.njit(cache=True)
+def _shrink_edges(src, dst, weight, group, lost, weakest, theta):
+    """Mark sources of edges that left their cluster (and nodes weaker than θ) as lost, and keep
+    only edges inside a cluster whose source may still be core."""
+    for e in range(src.shape[0]):
+        if group[src[e]] < 0 or group[src[e]] != group[dst[e]]:
+            lost[src[e]] = True
+    for i in range(lost.shape[0]):
+        if weakest[i] < theta:
+            lost[i] = True
+    keep = np.zeros(src.shape[0], np.bool_)
+    for e in range(src.shape[0]):
+        keep[e] = not lost[src[e]] and group[src[e]] >= 0 and group[src[e]] == group[dst[e]]
+    return src[keep], dst[keep], weight[keep]
+
+
+def _cluster_cores(src, dst, weight, core, group, theta) -> LevelResult:
+    """Clusters of one DBSCAN pass over edges that all lie inside their group."""
+    labels = np.empty(len(core), np.int32)
+    n_components = _cluster_kernel(src, dst, weight, core, theta, labels)
+    labels = labels.astype(np.int64)
+    component_group = np.full(n_components, -1, np.int64)
+    core_ids = np.nonzero(core)[0]
+    component_group[labels[core_ids]] = group[core_ids]
+    return LevelResult(labels=labels, component_group=component_group, core=core)
+
+
 def dbscan_level(src, dst, weight, out_degree, group, k: int, theta: float) -> LevelResult:
     """Graph DBSCAN at threshold ``theta`` inside every group of ``group`` (n,) at once.
 
     ``group[i]`` is the cluster node i belongs to (−1: not taking part); only edges inside one
     group count. ``out_degree`` is each node's out-degree in the full graph, so that an edge
-    dropped as outside its group still makes its source non-core.
+    leaving the group still makes its source non-core.
     """
     n = len(group)
-    inside = group[src] >= 0
-    inside &= group[src] == group[dst]
-    strong = inside & (weight >= theta)
-    n_strong = np.bincount(src[strong], minlength=n)
+    src, dst, weight = np.asarray(src), np.asarray(dst), np.asarray(weight, np.float64)
+    inside = (group[src] >= 0) & (group[src] == group[dst])
+    n_strong = np.bincount(src[inside & (weight >= theta)], minlength=n)
     core = (group >= 0) & (out_degree >= k) & (n_strong == out_degree)
-    core_edge = strong & core[src] & core[dst]
-    core_ids = np.nonzero(core)[0]
-    local = np.full(n, -1, np.int64)
-    local[core_ids] = np.arange(len(core_ids))
-    graph = coo_matrix((np.ones(int(core_edge.sum()), np.int8), (local[src[core_edge]], local[dst[core_edge]])),
-                       shape=(len(core_ids), len(core_ids))).tocsr()
-    n_components, component = connected_components(graph, directed=True, connection="weak")
-    labels = np.full(n, -1, np.int64)
-    labels[core_ids] = component
-    # Border nodes: the strongest edge from a core node decides (ties: the lower source index).
-    border = strong & core[src] & ~core[dst]
-    if border.any():
-        b_src, b_dst, b_w = src[border], dst[border], weight[border]
-        order = np.lexsort((b_src, -b_w, b_dst))
-        first = np.ones(len(order), bool)
-        first[1:] = b_dst[order][1:] != b_dst[order][:-1]
-        pick = order[first]
-        labels[b_dst[pick]] = labels[b_src[pick]]
-    component_group = np.full(n_components, -1, np.int64)
-    component_group[component] = group[core_ids]
-    return LevelResult(labels=labels, component_group=component_group, core=core)
+    return _cluster_cores(src[inside], dst[inside], weight[inside], core, group, theta)
 
 
 def _csr_members(labels: np.ndarray, n_labels: int):
@@ -242,6 +295,14 @@ def tree_dbscan(src, dst, weight, n_nodes: int, k: int = 10, thresholds: Sequenc
     if not 0 <= rho_min <= 1:
         raise PairGSError(f"rho_min must lie in [0, 1], got {rho_min}")
     out_degree = np.bincount(src, minlength=n_nodes)
+    # A node is core at θ iff all its out-edges are inside its cluster and its weakest one is
+    # ≥ θ. θ only rises and clusters only split, so a node that fails once never becomes core
+    # again: its out-edges are dropped for good, and the edge set shrinks level by level.
+    weakest = np.full(n_nodes, np.inf)
+    np.minimum.at(weakest, src, weight)
+    lost = out_degree < k  # too few out-edges, or one that left its cluster
+    # 32-bit ids halve the memory traffic of the per-level passes (they are bound by it).
+    src, dst = src.astype(np.int32), dst.astype(np.int32)
 
     parents: List[np.ndarray] = []
     levels: List[np.ndarray] = []
@@ -252,7 +313,8 @@ def tree_dbscan(src, dst, weight, n_nodes: int, k: int = 10, thresholds: Sequenc
 
     group = np.zeros(n_nodes, np.int64)  # level 1: one group, the whole graph (not a tree node)
     for level, theta in enumerate(thresholds, start=1):
-        result = dbscan_level(src, dst, weight, out_degree, group, k, theta)
+        core = (group >= 0) & ~lost & (weakest >= theta)
+        result = _cluster_cores(src, dst, weight, core, group.astype(np.int32), theta)
         labels, component_group = result.labels, result.component_group
         n_comp = len(component_group)
         if level == 1:
@@ -290,8 +352,9 @@ def tree_dbscan(src, dst, weight, n_nodes: int, k: int = 10, thresholds: Sequenc
         group = new_group
         if not (group >= 0).any():
             break
-        keep = (group[src] >= 0) & (group[src] == group[dst])
-        src, dst, weight = src[keep], dst[keep], weight[keep]
+        # Edges from nodes that can no longer be core are never used again (borders and
+        # connectivity both start at a core node).
+        src, dst, weight = _shrink_edges(src, dst, weight, group.astype(np.int32), lost, weakest, theta)
 
     member_start = np.concatenate([[0]] + starts) if starts else np.zeros(1, np.int64)
     return ClusterTree(n_points=n_nodes,

@@ -62,3 +62,36 @@ def test_inspect_bad_paths(tmp_path, capsys, name):
     assert main(["inspect", str(tmp_path / name)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1
+
+
+def test_build_query_tree_commands(toy_scene_dir, tmp_path, capsys):
+    from PIL import Image
+
+    from pairgs_ros.scene import read_ply
+
+    folder, toy = toy_scene_dir
+    cache = str(tmp_path / "cache")
+    assert main(["query", str(folder), "red ball", "--cache-dir", cache]) == 2
+    assert "run 'pairgs build' first" in capsys.readouterr().err
+    assert main(["build", str(folder), "--cache-dir", cache]) == 0
+    out = capsys.readouterr().out
+    assert "total" in out and "tree nodes" in out
+    args = ["query", str(folder), "red ball", "--cache-dir", cache, "--json", "--out", str(tmp_path / "t.ply"),
+            "--png", str(tmp_path / "o.png"), "--view", toy.cameras[3].name]
+    assert main(args) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["points"] > 0 and len(result["alternatives"]) == 5
+    selected = read_ply(tmp_path / "t.ply")
+    ball = toy.names.index("red ball")
+    assert len(selected) == result["points"]
+    assert np.mean(np.isin(selected.means.view([("", "f4")] * 3), toy.scene.means[toy.labels == ball].view(
+        [("", "f4")] * 3))) > 0.9
+    assert np.asarray(Image.open(tmp_path / "o.png")).shape == (120, 160, 3)
+    assert main(["tree", str(folder), "--cache-dir", cache, "--png", str(tmp_path / "tree.png")]) == 0
+    assert "top-level clusters" in capsys.readouterr().out and (tmp_path / "tree.png").exists()
+    assert main(["query", str(folder), "   ", "--cache-dir", cache]) == 2
+    assert capsys.readouterr().err.strip() == "error: query is empty"
+    assert main(["query", str(folder), "x", "--cache-dir", cache, "--view", "nope", "--png", "p.png"]) == 2
+    assert "no camera named 'nope'" in capsys.readouterr().err
+    assert main(["build", str(folder), "--param", "k=0", "--cache-dir", cache]) == 2
+    assert "k=0 must be >= 1" in capsys.readouterr().err

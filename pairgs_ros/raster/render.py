@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -15,13 +16,18 @@ from .stats import composite, prepare
 
 
 def render(scene: Union[GaussianScene, PreparedScene], camera: Camera, subset=None, backend: str = "auto",
-           device="auto", near: float = DEFAULT_NEAR) -> Tuple[np.ndarray, np.ndarray]:
+           device="auto", near: float = DEFAULT_NEAR, colors: Optional[np.ndarray] = None
+           ) -> Tuple[np.ndarray, np.ndarray]:
     """(rgb (H, W, 3), alpha (H, W)) float32 of the degree-0 colours on a black background.
 
     ``subset`` (indices or an (N,) bool mask) renders only those Gaussians, as the evaluation
     protocol does for a selection; the others are not drawn at all (they do not occlude).
+    ``colors`` (N, 3) in [0, 1] replaces the scene's colours (e.g. one colour per cluster).
     """
     prepared = prepare(scene, device)
+    if colors is not None:
+        prepared = dataclasses.replace(prepared, colors=torch.as_tensor(
+            np.asarray(colors, np.float32).reshape(len(prepared), 3), device=prepared.device))
     if subset is not None:
         index = np.asarray(subset)
         if index.dtype == bool:
