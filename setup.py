@@ -28,5 +28,5 @@ setup(
         "dev": ["pytest"],
     },
     zip_safe=True,
-    entry_points={"console_scripts": ["pairgs = pairgs_ros.cli:main"]},
+    entry_points={"console_scripts": ["pairgs = pairgs_ros.cli:main", "pairgs_node = pairgs_ros.node:console_main"]},
 )

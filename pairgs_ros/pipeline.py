@@ -15,7 +15,7 @@ import os
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -236,13 +236,17 @@ def cache_path(cache_dir: str, params: PairGSParams) -> str:
 
 
 class StageTimer:
-    """Collects per-stage wall time and prints one line per finished stage when verbose."""
+    """Collects per-stage wall time, prints one line per finished stage when verbose and calls
+    ``on_stage(stage)`` as each stage starts."""
 
-    def __init__(self, verbose: bool):
+    def __init__(self, verbose: bool, on_stage: Optional[Callable[[str], None]] = None):
         self.timings: Dict[str, float] = {}
         self.verbose = verbose
+        self.on_stage = on_stage
 
     def run(self, stage: str, function, *args, **kwargs):
+        if self.on_stage is not None:
+            self.on_stage(stage)
         started = time.perf_counter()
         result = function(*args, **kwargs)
         self.timings[stage] = time.perf_counter() - started
@@ -291,10 +295,10 @@ def _stage_hc(edges, weights, n, params: PairGSParams) -> ClusterTree:
 
 
 def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progress: bool = True,
-                 verbose: bool = False) -> SegmentationModel:
+                 verbose: bool = False, on_stage: Optional[Callable[[str], None]] = None) -> SegmentationModel:
     """All stages on loaded inputs (no cache)."""
     device = resolve_device(device)
-    timer = StageTimer(verbose)
+    timer = StageTimer(verbose, on_stage)
     stats, pca = timer.run("IN", _stage_in, inputs, params, device, progress)
     descriptors, edges = timer.run("SP", _stage_sp, inputs, stats, params, device)
     weights = timer.run("PA", _stage_pa, stats, edges, params, device)
@@ -314,14 +318,19 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
 
 def build(scene: PathLike, params: Optional[PairGSParams] = None, device="auto", cache_dir: Optional[str] = None,
           use_cache: bool = True, progress: bool = True, verbose: bool = False,
-          files: Optional[SceneFiles] = None) -> SegmentationModel:
+          files: Optional[SceneFiles] = None, on_stage: Optional[Callable[[str], None]] = None
+          ) -> SegmentationModel:
     """Build (or load from cache) the model of the scene folder ``scene``.
 
-    ``files`` overrides discovery (explicit PLY / cameras / features paths).
+    ``files`` overrides discovery (explicit PLY / cameras / features paths); ``on_stage(name)``
+    is called as each stage starts (``cache`` while the inputs are hashed, ``load`` while they
+    are read).
     """
     params = params or PairGSParams()
     files = files or discover(scene)
     check_files(files)
+    if on_stage is not None:
+        on_stage("cache")
     key = cache_key(files, params)
     path = cache_path(cache_dir or default_cache_dir(files), params)
     if use_cache and os.path.exists(path):
@@ -333,8 +342,10 @@ def build(scene: PathLike, params: Optional[PairGSParams] = None, device="auto",
             warnings.warn(f"{path}: stale cache (inputs or parameters changed); rebuilding", stacklevel=2)
         except PairGSError as exc:
             warnings.warn(f"corrupt cache, rebuilding: {exc}", stacklevel=2)
+    if on_stage is not None:
+        on_stage("load")
     inputs = load_inputs(files, params.feature_level)
-    model = run_pipeline(inputs, params, device=device, progress=progress, verbose=verbose)
+    model = run_pipeline(inputs, params, device=device, progress=progress, verbose=verbose, on_stage=on_stage)
     model.key = key
     if use_cache:
         model.save(path)

@@ -4,10 +4,11 @@ A table top with a ball, a box, a mug-like cylinder touching the box and a flat 
 on their surfaces (see :mod:`pairgs_ros.surface`), a known object label per Gaussian, and
 cameras on hemisphere rings looking at the table.
 
-Its language features stand in for SAM + CLIP in the simplest way: each view's masks are the
-true object regions (the box and the mug touching it merge into one mask in every
-``merge_every``-th view), and a mask's feature is a text embedding of one of its object's
-captions plus a little noise. The realistic benchmark generator is ``pairgs synth``.
+The mug has a part, its handle. Its language features stand in for SAM + CLIP in the simplest
+way: each view's masks are the true object regions (the box and the mug touching it merge into
+one mask in every ``merge_every``-th view; the handle is its own mask in one view of four and
+part of the mug's in the rest), and a mask's feature is a text embedding of one of its
+object's captions plus a little noise. The realistic benchmark generator is ``pairgs synth``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ TOY_CAPTIONS = {
     "blue box": ("blue box", "a blue cube"),
     "green mug": ("green mug", "a green cup"),
     "book": ("book", "a closed book lying flat"),
+    "mug handle": ("mug handle", "a curved handle"),
 }
 
 #: name, shape, size parameters, centre (x, y, z), RGB
@@ -38,6 +40,8 @@ TOY_OBJECTS: Tuple[Tuple[str, str, Tuple[float, ...], Tuple[float, float, float]
     ("blue box", "box", (0.12, 0.12, 0.12), (0.05, 0.12, 0.06), (0.10, 0.25, 0.85)),
     ("green mug", "cylinder", (0.045, 0.11), (0.155, 0.12, 0.055), (0.15, 0.70, 0.20)),
     ("book", "box", (0.2, 0.14, 0.03), (0.05, -0.15, 0.015), (0.90, 0.85, 0.70)),
+    # a part: a ring standing on the mug's free side (its inner half hidden inside the mug)
+    ("mug handle", "torus", (0.028, 0.008), (0.205, 0.12, 0.06), (0.15, 0.55, 0.20)),
 )
 
 
@@ -65,6 +69,9 @@ def _mesh(shape: str, size, center):
 
     if shape == "box":
         mesh = trimesh.creation.box(extents=size)
+    elif shape == "torus":
+        mesh = trimesh.creation.torus(major_radius=size[0], minor_radius=size[1])
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
     elif shape == "sphere":
         mesh = trimesh.creation.icosphere(subdivisions=3, radius=size[0])
     else:
@@ -117,19 +124,21 @@ def make_toy_scene(n_gaussians: int = 20000, n_views: int = 24, width: int = 160
 
 
 def toy_masks(toy: ToyScene, merge_every: int = 4):
-    """Per view the (H, W) object-label map seen by the camera (−1 background) and whether the
-    box and the mug were merged into one mask in it."""
+    """Per view the (H, W) mask-label map seen by the camera (−1 background) and whether the box
+    and the mug were merged into one mask in it (the handle is its own mask in one view of four)."""
     from .raster import prepare, view_stats
 
     prepared = prepare(toy.scene, "cpu")
-    box, mug = toy.names.index("blue box"), toy.names.index("green mug")
+    box, mug, handle = (toy.names.index(name) for name in ("blue box", "green mug", "mug handle"))
     out = []
     for v, camera in enumerate(toy.cameras):
         ids = view_stats(prepared, camera).id_map
         labels = np.where(ids >= 0, toy.labels[np.maximum(ids, 0)], -1)
+        if v % 4 != 1:  # SAM's whole-object masks mostly include the handle
+            labels = np.where(labels == handle, mug, labels)
         merged = merge_every > 0 and v % merge_every == merge_every - 1
         if merged:
-            labels = np.where(labels == mug, box, labels)
+            labels = np.where(np.isin(labels, [mug, handle]), box, labels)
         out.append((labels, merged))
     return out
 

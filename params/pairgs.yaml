@@ -1,0 +1,37 @@
+# Parameters of pairgs_node (node name "pairgs"): ros2 run pairgs_ros pairgs_node --ros-args --params-file pairgs.yaml
+pairgs:
+  ros__parameters:
+    # --- scene and model
+    scene_dir: ""                 # scene folder: point_cloud/, cameras.json or sparse/0, language_features/
+    variant: "full"               # full (PairGS, contribution-weighted lifting) | fast (PairGS-Fast, centre-based)
+    device: "auto"                # auto (CUDA when available) | cpu | cuda
+    cache_dir: ""                 # model cache; empty: <scene_dir>/.pairgs_cache
+    text_encoder: "auto"          # auto (from the scene's meta.json) | minilm | openclip[:MODEL/PRETRAINED]
+    clip_checkpoint: ""           # local OpenCLIP checkpoint file; nothing is ever downloaded
+    # --- output frame: p_frame = scene_scale * R(scene_rotation) * p_scene + scene_translation
+    frame_id: "map"
+    scene_scale: 1.0
+    scene_rotation: [0.0, 0.0, 0.0, 1.0]   # quaternion x, y, z, w
+    scene_translation: [0.0, 0.0, 0.0]
+    min_opacity: 0.0              # publish only Gaussians at least this opaque
+    publish_background: true      # ~/background: every other Gaussian
+    publish_colored: false        # ~/target_colored: x, y, z + packed rgb
+    # --- queries
+    query_mode: "best"            # best | plural (every non-nested node within plural_margin of the best)
+    plural_margin: 0.05
+    min_score: -1.0               # below this best score nothing is selected; -1: always select
+    relevancy: false              # LangSplat relevancy (canonical negatives) instead of cosine
+    # --- PairGS hyper-parameters (the paper's defaults)
+    feature_level: 0              # SAM level: 0..3 = default / s / m / l
+    pca_dim: 6
+    k: 10
+    theta_min: 0.6
+    theta_max: 0.99
+    levels: 10
+    rho_min: 0.5
+    tau_iou: 0.5
+    edge_mode: "directed"         # directed | undirected | mutual (ablations)
+    index_mode: "max"             # max | center (ablation: centre index only)
+    use_contribution: true        # false: ω ≡ 1 (ablation)
+    scale_position: true          # false: λ = 1 (ablation)
+    clustering: "tree"            # tree (TreeDBSCAN) | dbscan | hdbscan (ablations)
