@@ -24,17 +24,9 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    import os
+    from .demo import run_demo
 
-    from .summary import format_summary, summarize_path
-    from .toy import make_toy_scene, write_toy_scene
-
-    scene_dir = os.path.join(args.out, "toy_scene")
-    if not os.path.isfile(os.path.join(scene_dir, "cameras.json")):
-        print(f"generating the toy tabletop in {scene_dir}")
-        write_toy_scene(make_toy_scene(seed=0), scene_dir)
-    print(format_summary(summarize_path(scene_dir)))
-    return 0
+    return run_demo(args.out)
 
 
 def _params(args: argparse.Namespace):
@@ -194,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     tree.add_argument("--view", help="camera (image) name for --png (default: the first)")
     tree.set_defaults(run=_cmd_tree)
 
-    demo = sub.add_parser("demo", help="generate (or reuse) the toy tabletop scene and inspect it")
+    demo = sub.add_parser("demo", help="run the node on the toy tabletop and ask it for objects, parts, plurals")
     demo.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
     demo.set_defaults(run=_cmd_demo)
     return parser

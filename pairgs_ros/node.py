@@ -262,6 +262,7 @@ class QueryClient:
         qos = latched_qos()
         self.status: Optional[dict] = None
         self.statuses = 0
+        self.states: list = []  # (state, stage) of every status seen, in order
         self.target: Optional[PointCloud2] = None
         self.target_received = 0.0
         self.background: Optional[PointCloud2] = None
@@ -275,6 +276,7 @@ class QueryClient:
     def _on_status(self, message: String) -> None:
         self.status = self._parse_status(message)
         self.statuses += 1
+        self.states.append((self.status.get("state"), self.status.get("stage")))
 
     def _on_target(self, message: PointCloud2) -> None:
         self.target, self.target_received = message, time.perf_counter()

@@ -37,6 +37,7 @@ TOY_CAPTIONS = {
 TOY_OBJECTS: Tuple[Tuple[str, str, Tuple[float, ...], Tuple[float, float, float], Tuple[float, float, float]], ...] = (
     ("table", "box", (0.9, 0.7, 0.02), (0.0, 0.0, -0.01), (0.55, 0.40, 0.25)),
     ("red ball", "sphere", (0.06,), (-0.2, 0.1, 0.06), (0.85, 0.10, 0.10)),
+    ("red ball", "sphere", (0.05,), (-0.3, -0.12, 0.05), (0.80, 0.12, 0.08)),  # a second one, for plurals
     ("blue box", "box", (0.12, 0.12, 0.12), (0.05, 0.12, 0.06), (0.10, 0.25, 0.85)),
     ("green mug", "cylinder", (0.045, 0.11), (0.155, 0.12, 0.055), (0.15, 0.70, 0.20)),
     ("book", "box", (0.2, 0.14, 0.03), (0.05, -0.15, 0.015), (0.90, 0.85, 0.70)),
@@ -55,6 +56,7 @@ class ToyScene:
     labels : (N,) int32
         Index into ``names`` of the object each Gaussian was sampled on (0 = table).
     names : list of str
+        One per object; two objects share the name "red ball".
     cameras : list of Camera
     """
 

@@ -82,9 +82,9 @@ def test_build_query_tree_commands(toy_scene_dir, tmp_path, capsys):
     result = json.loads(capsys.readouterr().out)
     assert result["points"] > 0 and len(result["alternatives"]) == 5
     selected = read_ply(tmp_path / "t.ply")
-    ball = toy.names.index("red ball")
+    balls = [label for label, name in enumerate(toy.names) if name == "red ball"]
     assert len(selected) == result["points"]
-    assert np.mean(np.isin(selected.means.view([("", "f4")] * 3), toy.scene.means[toy.labels == ball].view(
+    assert np.mean(np.isin(selected.means.view([("", "f4")] * 3), toy.scene.means[np.isin(toy.labels, balls)].view(
         [("", "f4")] * 3))) > 0.9
     assert np.asarray(Image.open(tmp_path / "o.png")).shape == (120, 160, 3)
     assert main(["tree", str(folder), "--cache-dir", cache, "--png", str(tmp_path / "tree.png")]) == 0

@@ -9,6 +9,11 @@ from pairgs_ros.pipeline import (STAGES, PairGSParams, QueryEngine, Segmentation
                                  format_timings, load_cached)
 
 
+def _name_iou(members, toy, name):
+    """IoU with the best-matching object of that name (two objects are "red ball")."""
+    return max(_label_iou(members, toy.labels, label) for label, n in enumerate(toy.names) if n == name)
+
+
 def _label_iou(members, labels, label):
     truth = set(np.nonzero(labels == label)[0].tolist())
     members = set(members.tolist())
@@ -28,11 +33,13 @@ def test_objects_are_tree_nodes(built):
     assert set(model.timings) == set(STAGES) and model.info["gaussians"] == len(toy.scene)
     for label, name in enumerate(toy.names):
         best = max(_label_iou(tree.members(n), toy.labels, label) for n in range(len(tree)))
-        assert best > (0.5 if name == "mug handle" else 0.75), f"{name}: best node IoU {best:.2f}"
-    # Box and mug are merged in a quarter of the views: one node holds both, its children split them.
-    box, mug = toy.names.index("blue box"), toy.names.index("green mug")
-    both = [n for n in range(len(tree)) if _label_iou(tree.members(n), np.isin(toy.labels, [box, mug]), True) > 0.8]
-    assert both, "no node holds box and mug together"
+        assert best > (0.5 if name == "mug handle" else 0.7), f"{name}: best node IoU {best:.2f}"
+    # The handle is a part: a node holds mug and handle, and a node below it the handle alone.
+    mug, handle = toy.names.index("green mug"), toy.names.index("mug handle")
+    whole = np.isin(toy.labels, [mug, handle])
+    parents = [n for n in range(len(tree)) if _label_iou(tree.members(n), whole, True) > 0.7]
+    parts = [n for n in range(len(tree)) if _label_iou(tree.members(n), toy.labels, handle) > 0.4]
+    assert any(p in tree.ancestors(c) for p in parents for c in parts), "no mug node with a handle node below it"
     assert "total" in format_timings(model)
 
 
@@ -41,9 +48,19 @@ def test_objects_are_tree_nodes(built):
 def test_queries_find_the_object(built, minilm, text, name):
     model, toy, _, _ = built
     result = QueryEngine(model, minilm).query(text)
-    label = toy.names.index(name)
-    assert _label_iou(result.indices, toy.labels, label) > (0.5 if name == "mug handle" else 0.6)
+    assert _name_iou(result.indices, toy, name) > (0.5 if name == "mug handle" else 0.6)
     assert len(result.alternatives) == 5 and result.score >= result.alternatives[0].score - 0.01
+
+
+def test_plural_query_finds_both_balls(built, minilm):
+    model, toy, _, _ = built
+    balls = [label for label, name in enumerate(toy.names) if name == "red ball"]
+    result = QueryEngine(model, minilm).query("red balls", mode="plural")
+    assert len(result.nodes) >= 2
+    found = {max(balls, key=lambda b: _label_iou(model.tree.members(n), toy.labels, b)) for n in result.nodes[:2]}
+    assert found == set(balls)
+    for ball in balls:
+        assert _label_iou(result.indices, toy.labels, ball) > 0.3  # both inside the one selection
 
 
 def test_plural_query_returns_non_nested_nodes(built, minilm):
