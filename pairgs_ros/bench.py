@@ -172,6 +172,46 @@ def _case_pipeline(n: int, variant: str, views: int = 100, width: int = 320, hei
         shutil.rmtree(folder, ignore_errors=True)
 
 
+def _case_node(n: int = 300_000, queries: int = 200) -> Dict:
+    """Restart from cache to ready, and query → target cloud latency in another process."""
+    import random
+    import shutil
+    import signal
+
+    from .node import QueryClient
+    from .pipeline import build
+
+    folder = _toy_scene_dir(n, 40, 320, 240)
+    try:
+        build(folder, progress=False)  # the cache the node restarts from
+        domain = random.randint(100, 200)
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        client = QueryClient(domain_id=domain)
+        started = time.perf_counter()
+        node = subprocess.Popen([sys.executable, "-m", "pairgs_ros.node", "--ros-args", "-p", f"scene_dir:={folder}"],
+                                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            client.wait_ready(300)
+            restart_s = time.perf_counter() - started
+            texts = ["red ball", "green mug", "mug handle", "a blue cube", "a book", "the table", "red balls",
+                     "a small sphere", "a green cup", "something to read"]
+            latencies, points = [], []
+            for i in range(queries):
+                last, cloud, latency = client.ask(texts[i % len(texts)])
+                latencies.append(latency)
+                points.append(len(cloud))
+        finally:
+            client.close()
+            node.send_signal(signal.SIGINT)
+            node.wait(timeout=30)
+        ms = 1000 * np.asarray(latencies)
+        return {"gaussians": n, "queries": queries, "restart_to_ready_s": restart_s,
+                "latency_p50_ms": float(np.percentile(ms, 50)), "latency_p99_ms": float(np.percentile(ms, 99)),
+                "latency_max_ms": float(ms.max()), "mean_points": float(np.mean(points))}
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 CASES: Dict[str, Dict[str, Callable[[], Dict]]] = {
     "ply": {
         "ply_1M_sh3": lambda: _case_ply(1_000_000),
@@ -188,6 +228,9 @@ CASES: Dict[str, Dict[str, Callable[[], Dict]]] = {
         "pairgs_fast_300k_100views": lambda: _case_pipeline(300_000, "fast"),
         "pairgs_full_1M_100views": lambda: _case_pipeline(1_000_000, "full"),
         "pairgs_full_2.5M_100views": lambda: _case_pipeline(2_500_000, "full"),
+    },
+    "node": {
+        "node_300k_200queries": lambda: _case_node(300_000, 200),
     },
 }
 
@@ -207,20 +250,26 @@ def _run_isolated(name: str) -> Dict:
     return json.loads(output.strip().splitlines()[-1])
 
 
-def _plot(path: str, title: str, rows: List[Dict]) -> None:
+#: per group: the figure drawn as bars, and its unit
+PLOTTED = {"ply": ("read_s", "s to read"), "raster": ("s_per_view", "s per view"),
+           "pipeline": ("total_s", "s end to end"), "node": ("latency_p50_ms", "ms, query to cloud (p50)")}
+
+
+def _plot(path: str, title: str, group: str, rows: List[Dict]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    key, unit = PLOTTED[group]
     names = [row["case"] for row in rows]
-    values = [row.get("s_per_view", row.get("total_s", row.get("read_s", 0.0))) for row in rows]
+    values = [row[key] for row in rows]
     fig, ax = plt.subplots(figsize=(8, 0.6 * len(rows) + 1.5))
     ax.barh(names, values, color="#3b7dd8")
     for y, (value, row) in enumerate(zip(values, rows)):
         extra = f"  {row['evaluations_per_s'] / 1e6:.0f} M eval/s" if "evaluations_per_s" in row else ""
-        ax.text(value, y, f" {value:.3f} s{extra}", va="center", fontsize=8)
-    ax.set_xlabel("seconds per view" if "s_per_view" in rows[0] else "seconds (total)")
+        ax.text(value, y, f" {value:.3g}{extra}", va="center", fontsize=8)
+    ax.set_xlabel(unit)
     ax.set_title(title, fontsize=9)
     ax.invert_yaxis()
     fig.tight_layout()
@@ -249,7 +298,7 @@ def main(argv=None) -> int:
             print(json.dumps(result))
         with open(os.path.join(args.out, f"{group}.json"), "w", encoding="utf-8") as handle:
             json.dump({"machine": where, "results": rows}, handle, indent=1)
-        _plot(os.path.join(args.out, f"{group}.png"), f"{group} — {where}", rows)
+        _plot(os.path.join(args.out, f"{group}.png"), f"{group} — {where}", group, rows)
     return 0
 
 

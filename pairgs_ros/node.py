@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import sys
 import threading
+from concurrent.futures import ThreadPoolExecutor
 import time
 import traceback
 from typing import Optional
@@ -40,6 +41,7 @@ from msg_adapters import selection_markers, status_message, xyz_to_pointcloud2
 
 from .discovery import discover
 from .errors import PairGSError
+from .features import read_language_features
 from .pipeline import STAGES, PairGSParams, QueryEngine, build, check_files
 from .query import MAX_QUERY_BYTES, MODES, check_query, make_encoder
 from .scene import read_ply
@@ -158,12 +160,17 @@ class PairGSNode(Node):
             self._publish_status(state="building", stage=stage, progress=round(progress, 2))
 
         started = time.perf_counter()
-        self.scene = read_ply(self.files.ply)
-        self.model = build(self.files.root, self.params, device=self.device, cache_dir=self.cache_dir,
-                           progress=False, files=self.files, on_stage=on_stage)
-        self._publish_status(state="building", stage="encoder", progress=1.0)
-        encoder = (self.model.encoder or "openclip") if self.encoder_name == "auto" else self.encoder_name
-        self.engine = QueryEngine(self.model, make_encoder(encoder, checkpoint=self.clip_checkpoint))
+        # The text encoder loads (mostly imports, seconds) while the model is hashed and loaded.
+        encoder_name = self.encoder_name
+        if encoder_name == "auto":
+            encoder_name = read_language_features(self.files.features).encoder or "openclip"
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            encoder = pool.submit(make_encoder, encoder_name, checkpoint=self.clip_checkpoint)
+            self.scene = read_ply(self.files.ply)
+            self.model = build(self.files.root, self.params, device=self.device, cache_dir=self.cache_dir,
+                               progress=False, files=self.files, on_stage=on_stage)
+            self._publish_status(state="building", stage="encoder", progress=1.0)
+            self.engine = QueryEngine(self.model, encoder.result())
         self.points = self.sim3.apply(self.scene.means)
         self.opaque = self.scene.opacities >= self.min_opacity
         self.get_logger().info(f"ready in {time.perf_counter() - started:.1f} s: {len(self.scene)} Gaussians, "
