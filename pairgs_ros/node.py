@@ -273,7 +273,10 @@ class QueryClient:
         self.target: Optional[PointCloud2] = None
         self.target_received = 0.0
         self.background: Optional[PointCloud2] = None
-        self.node.create_subscription(String, f"{namespace}/status", self._on_status, qos)
+        # A deep queue for status: stages can follow each other faster than this client spins.
+        status_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_subscription(String, f"{namespace}/status", self._on_status, status_qos)
         self.node.create_subscription(PointCloud2, f"{namespace}/target", self._on_target, qos)
         if background:
             self.node.create_subscription(PointCloud2, f"{namespace}/background",

@@ -97,11 +97,12 @@ def test_colored_and_background(running):
                                          latched_qos())
         colored.wait_ready(30)
         last, points, _ = colored.ask("book")
+        # Transient-local delivery first hands over the previous answer's clouds: wait for this one's.
         assert colored.spin_until(lambda: "c" in received and colored.background is not None
-                                  and received["c"].width == last["points"], 10)
+                                  and received["c"].width == last["points"]
+                                  and colored.background.width + last["points"] == len(toy.scene), 10)
         message = received["c"]
         assert _field_layout(message)[3] == ("rgb", 12, PointField.FLOAT32, 1) and message.point_step == 16
-        assert colored.background.width + last["points"] == len(toy.scene)
     finally:
         colored.close()
 
@@ -111,9 +112,9 @@ def test_late_subscriber_gets_the_last_answer(running):
     last, points, _ = client.ask("green mug")
     late = QueryClient(domain_id=domain)
     try:
-        assert late.spin_until(lambda: late.target is not None and late.status is not None, 15)
+        assert late.spin_until(lambda: late.target is not None and late.status is not None
+                               and late.status.get("last_query", {}).get("text") == "green mug", 15)
         np.testing.assert_array_equal(late._to_xyz(late.target), points)
-        assert late.status["last_query"]["text"] == "green mug"
     finally:
         late.close()
 
