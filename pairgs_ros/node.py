@@ -250,7 +250,8 @@ class PairGSNode(Node):
         self.markers_pub.publish(selection_markers(self.points[target], self.frame_id, label, header.stamp))
         self._publish_status(state="ready", last_query={
             **result.to_dict(), "points": int(target.sum()), "latency_ms": round(1000 * latency, 2),
-            "score": result.score if result.nodes else None})
+            "score": result.score if result.nodes else None,
+            "stamp": [header.stamp.sec, header.stamp.nanosec]})  # the clouds of this answer carry it
 
 
 class QueryClient:
@@ -271,7 +272,7 @@ class QueryClient:
         self.statuses = 0
         self.states: list = []  # (state, stage) of every status seen, in order
         self.target: Optional[PointCloud2] = None
-        self.target_received = 0.0
+        self.targets: dict = {}  # (sec, nanosec) -> (cloud, time received), the latest few
         self.background: Optional[PointCloud2] = None
         # A deep queue for status: stages can follow each other faster than this client spins.
         status_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
@@ -289,7 +290,10 @@ class QueryClient:
         self.states.append((self.status.get("state"), self.status.get("stage")))
 
     def _on_target(self, message: PointCloud2) -> None:
-        self.target, self.target_received = message, time.perf_counter()
+        self.target = message
+        self.targets[(message.header.stamp.sec, message.header.stamp.nanosec)] = (message, time.perf_counter())
+        while len(self.targets) > 8:
+            self.targets.pop(next(iter(self.targets)))
 
     def spin_until(self, condition, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -322,7 +326,8 @@ class QueryClient:
         """(last_query status, target points (N, 3), seconds from send to target received).
 
         The answer is the first status after sending whose ``last_query`` is for this text (or
-        an error for it); bad queries return their status and no points.
+        an error for it), with the target cloud of the same stamp; bad queries return their
+        status and no points.
         """
         text = query if isinstance(query, str) else query.get("text", "")
         before = self.statuses
@@ -334,14 +339,15 @@ class QueryClient:
             last = self.status["last_query"]
             if "error" in last:
                 return last.get("raw") == (text if isinstance(query, str) else json.dumps(query))[:200]
-            return last.get("text") == " ".join(str(text).split()) and self.target_received > sent
+            return last.get("text") == " ".join(str(text).split()) and tuple(last.get("stamp", ())) in self.targets
 
         if not self.spin_until(answered, timeout):
             raise TimeoutError(f"no answer to {query!r} within {timeout:.0f} s")
         last = self.status["last_query"]
         if "error" in last:
             return last, np.zeros((0, 3), np.float32), None
-        return last, self._to_xyz(self.target), self.target_received - sent
+        cloud, received = self.targets[tuple(last["stamp"])]
+        return last, self._to_xyz(cloud), received - sent
 
     def close(self) -> None:
         self.executor.shutdown()
