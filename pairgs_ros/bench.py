@@ -277,14 +277,75 @@ def _plot(path: str, title: str, group: str, rows: List[Dict]) -> None:
     plt.close(fig)
 
 
+def markdown(folder: str) -> str:
+    """The README tables of every group measured into ``folder``."""
+    out = []
+
+    def load(group):
+        path = os.path.join(folder, f"{group}.json")
+        if not os.path.exists(path):
+            return None
+        with open(path, encoding="utf-8") as handle:
+            return json.load(handle)
+
+    data = load("ply")
+    if data:
+        out += ["PLY I/O (1M Gaussians, SH degree 3, 248 MB, from the page cache):", "",
+                "| case | write MB/s | read MB/s | peak RSS |", "|---|---|---|---|"]
+        out += [f"| {r['case']} | {r['write_mb_s']:.0f} | {r['read_mb_s']:.0f} | {r['peak_rss_mb'] / 1024:.1f} GB |"
+                for r in data["results"]]
+        out.append("")
+    data = load("raster")
+    if data:
+        out += ["Rasterization statistics (numba back end; splat-pixel evaluations = α computed for a footprint "
+                "pixel not yet stopped; footprint pairs also count those skipped because their pixel had stopped):",
+                "", "| case | s/view | M evaluations/s | M footprint pairs/s | total | peak RSS |",
+                "|---|---|---|---|---|---|"]
+        for r in data["results"]:
+            total = f"{r['total_s']:.1f} s" if "total_s" in r else "—"
+            pairs = f"{r['footprint_pairs_per_s'] / 1e6:.0f}" if "footprint_pairs_per_s" in r else "—"
+            out.append(f"| {r['case']} | {r['s_per_view']:.3f} | {r['evaluations_per_s'] / 1e6:.0f} | {pairs} | "
+                       f"{total} | {r['peak_rss_mb'] / 1024:.1f} GB |")
+        out.append("")
+    data = load("pipeline")
+    if data:
+        out += ["PairGS end to end (100 views at 320×240; seconds per stage as in the paper's runtime table):", "",
+                "| case | IN | SP | PA | HC | SR | total | nodes | peak RSS |", "|---|---|---|---|---|---|---|---|---|"]
+        for r in data["results"]:
+            out.append(f"| {r['case']} | {r['IN_s']:.1f} | {r['SP_s']:.1f} | {r['PA_s']:.1f} | {r['HC_s']:.2f} | "
+                       f"{r['SR_s']:.1f} | {r['total_s']:.1f} | {r['nodes']} | {r['peak_rss_mb'] / 1024:.1f} GB |")
+        for r in data["results"]:
+            if "treedbscan_s" in r:
+                out += ["", f"HC on the {r['gaussians'] // 1000}k graph ({r['edges']} edges): TreeDBSCAN "
+                        f"{r['treedbscan_s']:.2f} s; DBSCAN once per threshold (10 runs): scikit-learn "
+                        f"{r['sklearn_dbscan_x_levels_s']:.1f} s ({r['speedup_vs_sklearn']:.1f}× slower), this "
+                        f"package's own single-level pass {r['own_dbscan_x_levels_s']:.2f} s "
+                        f"({r['speedup_vs_own']:.1f}× slower)."]
+        out.append("")
+    data = load("node")
+    if data:
+        out += ["The node (300k Gaussians; 200 queries, each timed from publishing the query to receiving the "
+                "target cloud in another process, text encoding included):", "",
+                "| case | restart from cache to ready | p50 | p99 | max | mean points |", "|---|---|---|---|---|---|"]
+        out += [f"| {r['case']} | {r['restart_to_ready_s']:.1f} s | {r['latency_p50_ms']:.0f} ms | "
+                f"{r['latency_p99_ms']:.0f} ms | {r['latency_max_ms']:.0f} ms | {r['mean_points']:.0f} |"
+                for r in data["results"]]
+        out.append("")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pairgs_ros.bench", description=__doc__)
-    parser.add_argument("group", nargs="?", choices=sorted(CASES) + ["all"], default="all")
+    parser.add_argument("group", nargs="?", choices=sorted(CASES) + ["all", "report"], default="all",
+                        help="a group of cases, all of them, or 'report' (markdown tables of what --out holds)")
     parser.add_argument("--out", default="bench_out", help="folder for JSON and PNG results")
     parser.add_argument("--case", help=argparse.SUPPRESS)  # internal: run one case, print JSON
     args = parser.parse_args(argv)
     if args.case:
         print(json.dumps(_run_case(args.case)))
+        return 0
+    if args.group == "report":
+        print(markdown(args.out))
         return 0
     groups = sorted(CASES) if args.group == "all" else [args.group]
     os.makedirs(args.out, exist_ok=True)

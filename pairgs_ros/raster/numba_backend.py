@@ -129,25 +129,42 @@ def _splat_bands(entries, start, band_height, width, height, splat, bounds, colo
         visits[b] = visited
 
 
-@numba.njit(cache=True)
+@numba.njit(parallel=True, cache=True)
 def _reduce_entries(order, entries, entry_weight, entry_max_w, entry_max_px, entry_feature, entry_feature_w,
                     best_rank, weight, max_px, feature_sum, feature_w, id_map):
-    """Per-entry sums into per-Gaussian ones (original indices), and ranks into Gaussian ids."""
-    # Entries are in band order, so on equal maxima the lower (earlier) pixel is kept.
-    max_w = np.zeros(order.shape[0], np.float32)
+    """Per-entry sums into per-Gaussian ones (original indices), and ranks into Gaussian ids.
+
+    Sums are formed in depth-rank order first (within a band entries come in rank order, so
+    this reads and writes nearly sequentially), then scattered to the original indices in
+    parallel (every rank has its own Gaussian, so the writes never collide).
+    """
+    k = order.shape[0]
     n_feat = entry_feature.shape[1]
+    weight_k = np.zeros(k, np.float32)
+    max_w_k = np.zeros(k, np.float32)
+    max_px_k = np.full(k, -1, np.int64)
+    feature_k = np.zeros((k if n_feat else 0, n_feat), np.float32)
+    feature_w_k = np.zeros(k if n_feat else 0, np.float32)
+    # Entries are in band order, so on equal maxima the lower (earlier) pixel is kept.
     for e in range(entries.shape[0]):
         j = entries[e]
-        g = order[j]
-        weight[g] += entry_weight[e]
-        if entry_max_w[e] > max_w[j]:
-            max_w[j] = entry_max_w[e]
-            max_px[g] = entry_max_px[e]
+        weight_k[j] += entry_weight[e]
+        if entry_max_w[e] > max_w_k[j]:
+            max_w_k[j] = entry_max_w[e]
+            max_px_k[j] = entry_max_px[e]
         if n_feat > 0:
-            feature_w[g] += entry_feature_w[e]
+            feature_w_k[j] += entry_feature_w[e]
             for c in range(n_feat):
-                feature_sum[g, c] += entry_feature[e, c]
-    for y in range(best_rank.shape[0]):
+                feature_k[j, c] += entry_feature[e, c]
+    for j in numba.prange(k):
+        g = order[j]
+        weight[g] = weight_k[j]
+        max_px[g] = max_px_k[j]
+        if n_feat > 0:
+            feature_w[g] = feature_w_k[j]
+            for c in range(n_feat):
+                feature_sum[g, c] = feature_k[j, c]
+    for y in numba.prange(best_rank.shape[0]):
         for x in range(best_rank.shape[1]):
             id_map[y, x] = order[best_rank[y, x]] if best_rank[y, x] >= 0 else -1
 
