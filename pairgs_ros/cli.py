@@ -10,7 +10,7 @@ import argparse
 import json
 import sys
 import warnings
-from typing import Callable, Dict, List, Optional
+from typing import List, Optional
 
 from .errors import PairGSError
 

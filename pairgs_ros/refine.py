@@ -16,7 +16,7 @@ are disjoint, so each level is one pass of the numba kernels over all its nodes.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, List, Sequence
+from typing import Callable, Sequence
 
 import numba
 import numpy as np

@@ -13,6 +13,7 @@ object's captions plus a little noise. The realistic benchmark generator is ``pa
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from typing import List, Tuple
 
@@ -20,6 +21,7 @@ import numpy as np
 
 from .cameras import orbit_cameras, write_cameras_json
 from .errors import PairGSError, PathLike
+from .features import write_meta, write_view
 from .scene import Camera, GaussianScene, write_ply
 from .surface import concatenate, sample_surface
 
@@ -149,10 +151,6 @@ def write_toy_scene(toy: ToyScene, folder: PathLike, encoder=None, merge_every: 
                     seed: int = 0) -> None:
     """Write the standard scene layout: point_cloud/iteration_0/point_cloud.ply and cameras.json,
     and with a text ``encoder`` also language_features/ (all four SAM levels alike) + meta.json."""
-    import os
-
-    from .features import write_meta, write_view
-
     folder = os.fspath(folder)
     write_ply(toy.scene, os.path.join(folder, "point_cloud", "iteration_0", "point_cloud.ply"))
     write_cameras_json(toy.cameras, os.path.join(folder, "cameras.json"))

@@ -1,6 +1,5 @@
 """The node across processes: real rclpy, its own ROS_DOMAIN_ID, discovery on localhost only."""
 
-import json
 import os
 import random
 import subprocess

@@ -27,13 +27,6 @@ class Graph:
         self.dst.append(j)
         self.w.append(w)
 
-    def set(self, i, j, w):
-        for e, (a, b) in enumerate(zip(self.src, self.dst)):
-            if (a, b) == (i, j):
-                self.w[e] = w
-                return
-        raise KeyError((i, j))
-
     def rewire(self, i, old, new, w):
         for e, (a, b) in enumerate(zip(self.src, self.dst)):
             if (a, b) == (i, old):
@@ -54,8 +47,8 @@ def test_two_cliques_split_at_the_right_level():
     a = g.clique(8, 0.95)
     b = g.clique(8, 0.95)
     for i in range(3):  # weak links between the cliques
-        g.rewire(a[i], a[(i + 1) % 8 if a[(i + 1) % 8] != a[i] else 2], b[i], 0.75)
-        g.rewire(b[i], b[(i + 1) % 8], a[i], 0.75)
+        g.rewire(a[i], a[i + 1], b[i], 0.75)
+        g.rewire(b[i], b[i + 1], a[i], 0.75)
     tree = tree_dbscan(*g.arrays(), k=4, thresholds=THETAS, rho_min=0.5)
     roots = tree.roots()
     assert len(roots) == 1 and tree.size(roots[0]) == 16 and tree.level[roots[0]] == 1

@@ -52,7 +52,7 @@ def rasterize(order, xy, conic, opacity, bounds, width, height, colors=None, pix
 
     weight = torch.zeros(n, dtype=torch.float32, device=device)
     max_w = torch.zeros(n, dtype=torch.float32, device=device)
-    pair_max_w, pair_max_px = [], []
+    tile_maxima = []  # per chunk: (Gaussian, its largest weight in the tile, that pixel)
     feature_sum = torch.zeros((n, n_feat), dtype=torch.float32, device=device) if n_feat else None
     feature_w = torch.zeros(n, dtype=torch.float32, device=device) if n_feat else None
     id_map = torch.full((height * width,), -1, dtype=torch.int64, device=device)
@@ -112,7 +112,7 @@ def rasterize(order, xy, conic, opacity, bounds, width, height, colors=None, pix
         weight.index_add_(0, g_sel, w.sum(dim=1).flatten()[sel])
         tile_max_w, tile_max_p = w.max(dim=1)  # first maximum: the lowest pixel of the tile
         tile_max_px = torch.gather(flat_px, 1, tile_max_p)
-        pair_max_w.append((g_sel, tile_max_w.flatten()[sel], tile_max_px.flatten()[sel]))
+        tile_maxima.append((g_sel, tile_max_w.flatten()[sel], tile_max_px.flatten()[sel]))
         max_w.scatter_reduce_(0, g_sel, tile_max_w.flatten()[sel], reduce="amax")
         if n_feat:
             pf = flat_features[flat_px] * (flat_valid[flat_px] & pixel_ok)[..., None]  # (C, P, D)
@@ -122,7 +122,7 @@ def rasterize(order, xy, conic, opacity, bounds, width, height, colors=None, pix
 
     # max_px: among a Gaussian's tiles holding its maximum weight, the lowest pixel index.
     max_px = torch.full((n,), height * width, dtype=torch.int64, device=device)
-    for g_sel, tile_w, tile_px in pair_max_w:
+    for g_sel, tile_w, tile_px in tile_maxima:
         hit = (tile_w == max_w[g_sel]) & (tile_w > 0)
         max_px.scatter_reduce_(0, g_sel[hit], tile_px[hit], reduce="amin")
     max_px = torch.where(max_px == height * width, torch.full_like(max_px, -1), max_px)
