@@ -23,6 +23,16 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_synth(args: argparse.Namespace) -> int:
+    from .synth import SynthOptions, generate
+
+    options = SynthOptions(n_gaussians=args.size, train_views=args.views, eval_views=args.eval_views,
+                           width=args.width, height=args.height)
+    summary = generate(args.out, seed=args.seed, options=options, force=args.force)
+    print(json.dumps(summary))
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -185,6 +195,17 @@ def build_parser() -> argparse.ArgumentParser:
     tree.add_argument("--png", help="write a PNG of the top-level clusters in distinct colours")
     tree.add_argument("--view", help="camera (image) name for --png (default: the first)")
     tree.set_defaults(run=_cmd_tree)
+
+    synth = sub.add_parser("synth", help="generate a tabletop benchmark scene with ground truth (SAM/CLIP emulated)")
+    synth.add_argument("out", help="output folder (must not exist unless --force)")
+    synth.add_argument("--seed", type=int, default=0)
+    synth.add_argument("--size", type=int, default=200_000, help="Gaussians (10000..5000000)")
+    synth.add_argument("--views", type=int, default=100, help="training views")
+    synth.add_argument("--eval-views", type=int, default=8, help="held-out evaluation views")
+    synth.add_argument("--width", type=int, default=320)
+    synth.add_argument("--height", type=int, default=240)
+    synth.add_argument("--force", action="store_true", help="replace an existing output folder")
+    synth.set_defaults(run=_cmd_synth)
 
     demo = sub.add_parser("demo", help="run the node on the toy tabletop and ask it for objects, parts, plurals")
     demo.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")

@@ -171,6 +171,7 @@ class PairGSNode(Node):
                                progress=False, files=self.files, on_stage=on_stage)
             self._publish_status(state="building", stage="encoder", progress=1.0)
             self.engine = QueryEngine(self.model, encoder.result())
+        self.engine.encoder.encode(["warm up"])  # the first forward pass is slow; not the first query's
         self.points = self.sim3.apply(self.scene.means)
         self.opaque = self.scene.opacities >= self.min_opacity
         self.get_logger().info(f"ready in {time.perf_counter() - started:.1f} s: {len(self.scene)} Gaussians, "
