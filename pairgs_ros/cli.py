@@ -33,6 +33,25 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from .evaluate import METHODS, default_suite_folder, evaluate, suite_scenes
+    from .query import make_encoder
+
+    methods = [m.strip() for m in args.methods.split(",")] if args.methods else list(METHODS)
+    encoder = make_encoder("minilm")
+    scenes = list(args.scenes)
+    if args.suite:
+        scenes += suite_scenes(args.suite, args.scene_dir or default_suite_folder(), encoder)
+    if not scenes:
+        raise PairGSError("give scene folders or --suite ci|dev")
+    report = evaluate(scenes, args.out, methods=methods, encoder=encoder)
+    print(f"{'method':<22} {'mIoU':>6} {'mAcc@.25':>9} {'mAcc@.5':>8} {'3D IoU':>7} {'seconds':>8}")
+    for name, m in report["methods"].items():
+        print(f"{name:<22} {m['miou']:6.3f} {m['macc25']:9.3f} {m['macc50']:8.3f} {m['iou3d']:7.3f} {m['seconds']:8.1f}")
+    print(f"wrote {args.out}/results.json, report.md, miou.png, gallery.png")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -206,6 +225,14 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--height", type=int, default=240)
     synth.add_argument("--force", action="store_true", help="replace an existing output folder")
     synth.set_defaults(run=_cmd_synth)
+
+    evaluation = sub.add_parser("eval", help="PairGS, ablations and baselines against ground truth (pairgs synth scenes)")
+    evaluation.add_argument("scenes", nargs="*", help="scene folders made by pairgs synth")
+    evaluation.add_argument("--out", required=True, help="folder for results.json, report.md and the PNGs")
+    evaluation.add_argument("--methods", help="comma-separated subset of the methods (default: all)")
+    evaluation.add_argument("--suite", choices=["ci", "dev"], help="also generate (or reuse) a suite's scenes")
+    evaluation.add_argument("--scene-dir", help="where suite scenes are generated (default: a temp folder)")
+    evaluation.set_defaults(run=_cmd_eval)
 
     demo = sub.add_parser("demo", help="run the node on the toy tabletop and ask it for objects, parts, plurals")
     demo.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")

@@ -294,12 +294,34 @@ def _stage_hc(edges, weights, n, params: PairGSParams) -> ClusterTree:
                        rho_min=params.rho_min)
 
 
+@dataclass(frozen=True)
+class Lifted:
+    """Stage IN's output, reusable by runs that differ only in later stages (ablations)."""
+
+    stats: object
+    pca: object
+    seconds: float
+
+
+def lift(inputs: SceneInputs, params: PairGSParams, device="auto", progress: bool = True) -> Lifted:
+    """Stage IN alone."""
+    started = time.perf_counter()
+    stats, pca = _stage_in(inputs, params, resolve_device(device), progress)
+    return Lifted(stats, pca, time.perf_counter() - started)
+
+
 def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progress: bool = True,
-                 verbose: bool = False, on_stage: Optional[Callable[[str], None]] = None) -> SegmentationModel:
-    """All stages on loaded inputs (no cache)."""
+                 verbose: bool = False, on_stage: Optional[Callable[[str], None]] = None,
+                 lifted: Optional[Lifted] = None) -> SegmentationModel:
+    """All stages on loaded inputs (no cache). ``lifted`` reuses a stage IN run with the same
+    variant and feature level; its time is reported as IN."""
     device = resolve_device(device)
     timer = StageTimer(verbose, on_stage)
-    stats, pca = timer.run("IN", _stage_in, inputs, params, device, progress)
+    if lifted is None:
+        stats, pca = timer.run("IN", _stage_in, inputs, params, device, progress)
+    else:
+        stats, pca = lifted.stats, lifted.pca
+        timer.timings["IN"] = lifted.seconds
     descriptors, edges = timer.run("SP", _stage_sp, inputs, stats, params, device)
     weights = timer.run("PA", _stage_pa, stats, edges, params, device)
     tree = timer.run("HC", _stage_hc, edges, weights, len(inputs.scene), params)

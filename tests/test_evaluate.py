@@ -1,0 +1,52 @@
+import json
+
+import numpy as np
+import pytest
+
+from pairgs_ros.cli import main
+from pairgs_ros.errors import PairGSError
+from pairgs_ros.evaluate import METHODS, evaluate, load_benchmark, score_selection, suite_scenes
+from pairgs_ros.raster import prepare
+
+
+@pytest.fixture(scope="module")
+def ci_scene(tmp_path_factory, minilm):
+    return suite_scenes("ci", str(tmp_path_factory.mktemp("suite")), minilm)[0]
+
+
+def test_scoring_the_truth_and_nothing(ci_scene):
+    scene = load_benchmark(ci_scene)
+    prepared = prepare(scene.inputs.scene, "cpu")
+    query = next(q for q in scene.queries if q["kind"] == "object" and q["text"] == "mug")
+    truth = np.nonzero(scene.truth(query))[0]
+    perfect = score_selection(scene, query, truth, prepared)
+    assert perfect["iou3d"] == 1.0 and perfect["ious"] and min(perfect["ious"]) > 0.6
+    empty = score_selection(scene, query, np.zeros(0, np.int64), prepared)
+    assert empty["iou3d"] == 0.0 and max(empty["ious"]) == 0.0
+
+
+def test_ci_suite_end_to_end(ci_scene, tmp_path, minilm):
+    report = evaluate([ci_scene], tmp_path / "out", encoder=minilm, progress=False)
+    assert set(report["methods"]) == set(METHODS)
+    written = json.loads((tmp_path / "out" / "results.json").read_text())
+    with open(f"{ci_scene}/queries.json") as handle:
+        n_queries = len(json.load(handle))
+    for name, method in written["methods"].items():
+        assert {"miou", "macc25", "macc50", "iou3d", "seconds", "per_query"} <= set(method)
+        assert 0 <= method["miou"] <= 1 and method["macc50"] <= method["macc25"]
+        assert len(method["per_query"]) == n_queries
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "## Methods" in text and "## Ablations" in text and "emulated SAM" in text
+    for png in ("miou.png", "gallery.png"):
+        assert (tmp_path / "out" / png).stat().st_size > 1000
+    threshold = written["methods"]["lang-per-gaussian"]["scenes"][0]["threshold"]
+    assert 0.2 <= threshold <= 0.9
+
+
+def test_bad_input(tmp_path, ci_scene, capsys):
+    with pytest.raises(PairGSError, match="no gt/ folder"):
+        load_benchmark(tmp_path)
+    with pytest.raises(PairGSError, match="unknown method"):
+        evaluate([ci_scene], tmp_path / "x", methods=["magic"])
+    assert main(["eval", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "no gt/ folder" in capsys.readouterr().err
