@@ -27,7 +27,7 @@ from .cameras import read_cameras_json
 from .discovery import discover
 from .errors import PairGSError, PathLike
 from .io_utils import atomic_write_text
-from .pipeline import PairGSParams, QueryEngine, SceneInputs, lift, load_inputs, run_pipeline
+from .pipeline import PairGSParams, QueryEngine, SceneInputs, lift, lift_reduced, load_inputs, run_pipeline
 from .query import TextEncoder, make_encoder
 
 ABLATIONS = {
@@ -141,18 +141,10 @@ def _pairgs_selections(scene, encoder, overrides, lifted_by_variant, progress) -
 
 
 def _per_gaussian_features(scene, progress):
-    """Features lifted in a PCA of BASELINE_PCA_DIM dimensions (both baselines start here)."""
-    from .graph import fit_pca
-    from .raster import ViewInput, gather_views
-
+    """Features lifted in a PCA of BASELINE_PCA_DIM dimensions (both baselines start here),
+    back in the full space and normalised: f_i = lifted_i · components + mean."""
     started = time.perf_counter()
-    levels = scene.inputs.levels
-    tables = np.concatenate([lv.features for lv in levels])
-    areas = np.concatenate([np.bincount(lv.mask_ids[lv.mask_ids >= 0], minlength=lv.n_masks) for lv in levels])
-    pca = fit_pca(tables, dim=BASELINE_PCA_DIM, weights=areas.astype(np.float64))
-    views = [ViewInput(c, lv.mask_ids, pca.transform(lv.features)) for c, lv in zip(scene.inputs.cameras, levels)]
-    stats = gather_views(scene.inputs.scene, views, lift="full", device="cpu", keep_id_maps=False, progress=progress)
-    # Back in the full space: f_i = lifted_i · components + mean, normalised.
+    stats, pca = lift_reduced(scene.inputs, BASELINE_PCA_DIM, "full", progress=progress, keep_id_maps=False)
     full = stats.lifted @ pca.components + pca.mean
     full /= np.maximum(np.linalg.norm(full, axis=1, keepdims=True), 1e-12)
     full[stats.lifted_weight <= 0] = 0.0

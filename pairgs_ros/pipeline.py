@@ -255,22 +255,30 @@ class StageTimer:
         return result
 
 
-def _stage_in(inputs: SceneInputs, params: PairGSParams, device, progress: bool):
-    # PCA of the mask features, fitted on all views' masks weighted by their pixel area, is applied
-    # before lifting: lifting is a weighted mean, so lifting the reduced features equals reducing
-    # the lifted ones, and no (N, 512) array is ever formed.
+def lift_reduced(inputs: SceneInputs, dim: int, variant: str, device="cpu", near: float = 0.01,
+                 progress: bool = True, keep_id_maps: bool = True):
+    """Stage IN with the mask features reduced to ``dim`` by PCA: (MultiViewStats, PCA).
+
+    The PCA is fitted on all views' masks weighted by their pixel area and applied before
+    lifting: lifting is a weighted mean, so lifting the reduced features equals reducing the
+    lifted ones, and no (N, 512) array is ever formed.
+    """
     tables = np.concatenate([lv.features for lv in inputs.levels])
     areas = np.concatenate([np.bincount(lv.mask_ids[lv.mask_ids >= 0].ravel(), minlength=lv.n_masks)
                             for lv in inputs.levels]).astype(np.float64)
     if len(tables) == 0 or areas.sum() <= 0:
         raise PairGSError("no masks in any view at the chosen feature level", inputs.files.features)
-    pca = fit_pca(tables, dim=params.pca_dim, weights=areas)
+    pca = fit_pca(tables, dim=dim, weights=areas)
     views = [ViewInput(camera, lv.mask_ids, pca.transform(lv.features) if lv.n_masks else
-                       np.zeros((0, params.pca_dim), np.float32))
+                       np.zeros((0, dim), np.float32))
              for camera, lv in zip(inputs.cameras, inputs.levels)]
-    prepared = prepare(inputs.scene, device)
-    stats = gather_views(prepared, views, lift=params.variant, near=params.near, progress=progress)
+    stats = gather_views(prepare(inputs.scene, device), views, lift=variant, near=near, progress=progress,
+                         keep_id_maps=keep_id_maps)
     return stats, pca
+
+
+def _stage_in(inputs: SceneInputs, params: PairGSParams, device, progress: bool):
+    return lift_reduced(inputs, params.pca_dim, params.variant, device, params.near, progress)
 
 
 def _stage_sp(inputs: SceneInputs, stats, params: PairGSParams, device):
