@@ -26,8 +26,9 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 def _cmd_synth(args: argparse.Namespace) -> int:
     from .synth import SynthOptions, generate
 
+    objects = tuple(name.strip() for name in args.objects.split(",")) if args.objects else ()
     options = SynthOptions(n_gaussians=args.size, train_views=args.views, eval_views=args.eval_views,
-                           width=args.width, height=args.height)
+                           width=args.width, height=args.height, objects=objects)
     summary = generate(args.out, seed=args.seed, options=options, force=args.force)
     print(json.dumps(summary))
     return 0
@@ -223,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--eval-views", type=int, default=8, help="held-out evaluation views")
     synth.add_argument("--width", type=int, default=320)
     synth.add_argument("--height", type=int, default=240)
+    synth.add_argument("--objects", help="comma-separated subset of the objects (default: all)")
     synth.add_argument("--force", action="store_true", help="replace an existing output folder")
     synth.set_defaults(run=_cmd_synth)
 

@@ -36,6 +36,8 @@ from .scene import SH_C0, Camera, GaussianScene, write_ply
 from .surface import concatenate, normal_frames
 
 NO_LABEL = -1
+#: the objects of the layout (the table is always there)
+OBJECT_NAMES = ("mug", "duck", "teddy bear", "soccer ball", "bunny", "tray", "lego brick", "jenga block", "camera")
 
 
 @dataclass(frozen=True)
@@ -65,8 +67,12 @@ class SynthOptions:
     miss_rate: float = 0.5           # ... are missed at this rate
     no_mask_rate: float = 0.02       # share of pixels left without a mask (in blobs)
     feature_noise: float = 0.08      # view-dependent noise on mask features
+    objects: Tuple[str, ...] = ()    # objects to place (their parts come along); empty: all
 
     def __post_init__(self):
+        unknown = sorted(set(self.objects) - set(OBJECT_NAMES))
+        if unknown:
+            raise PairGSError(f"unknown object name(s) {', '.join(unknown)}; known: {', '.join(OBJECT_NAMES)}")
         if not 10_000 <= self.n_gaussians <= 5_000_000:
             raise PairGSError(f"size {self.n_gaussians} Gaussians is out of range 10000..5000000")
         if not (1 <= self.train_views <= 1000 and 0 <= self.eval_views <= 100):
@@ -123,6 +129,18 @@ class Layout:
     plural: Dict[str, List[int]] = field(default_factory=dict)
 
 
+def select_objects(layout: Layout, names: Sequence[str]) -> Layout:
+    """The layout with only the table and the named objects (with their parts)."""
+    if not names:
+        return layout
+    keep_objects = {e.id for e in layout.entities if e.parent < 0 and (e.name in names or e.name == "table")}
+    keep = {e.id for e in layout.entities if e.id in keep_objects or e.parent in keep_objects}
+    root = {e.id: (e.parent if e.parent >= 0 else e.id) for e in layout.entities}
+    return Layout(pieces=[p for p in layout.pieces if p.entity in keep], entities=layout.entities,
+                  touching=[(a, b) for a, b in layout.touching if a in keep and b in keep],
+                  plural={text: ids for text, ids in layout.plural.items() if all(root[i] in keep_objects for i in ids)})
+
+
 def build_layout(rng: np.random.Generator) -> Layout:
     """The tabletop: the same objects every seed, positions and turns jittered by the seed."""
     import trimesh
@@ -137,13 +155,13 @@ def build_layout(rng: np.random.Generator) -> Layout:
         return x + rng.uniform(-amount, amount), y + rng.uniform(-amount, amount)
 
     pieces: List[Piece] = []
-    table = entity("table", ["table", "a wooden table top"])
+    table = entity("table", ["table", "a wooden table top", "a brown desk surface"])
     top = trimesh.creation.box(extents=(1.0, 0.7, 0.03))
     top.apply_translation([0, 0, -0.015])
     pieces.append(Piece(top, table, (0.55, 0.40, 0.26)))
 
-    mug = entity("mug", ["mug", "a white coffee mug"])
-    handle = entity("mug handle", ["mug handle", "the handle of the mug"], parent=mug)
+    mug = entity("mug", ["mug", "a white coffee mug", "a ceramic cup"])
+    handle = entity("mug handle", ["mug handle", "the handle of the mug", "a curved grip"], parent=mug)
     mesh = _place(_pybullet_mesh("objects/mug.obj"), 0.11, rng.uniform(0, 360), (*jitter(-0.3, 0.18), 0.0))
     centre = mesh.bounds.mean(axis=0)
     radial = np.linalg.norm(mesh.triangles_center[:, :2] - centre[:2], axis=1)
@@ -152,30 +170,30 @@ def build_layout(rng: np.random.Generator) -> Layout:
     pieces.append(Piece(mesh.submesh([np.nonzero(~is_handle)[0]], append=True), mug, (0.92, 0.92, 0.88)))
     pieces.append(Piece(mesh.submesh([np.nonzero(is_handle)[0]], append=True), handle, (0.90, 0.90, 0.86)))
 
-    duck = entity("duck", ["duck", "a yellow rubber duck"])
-    head = entity("duck head", ["duck head", "the head of the duck"], parent=duck)
+    duck = entity("duck", ["duck", "a yellow rubber duck", "a toy duck"])
+    head = entity("duck head", ["duck head", "the head of the duck", "a duck's beak and eyes"], parent=duck)
     mesh = _place(_pybullet_mesh("duck.obj"), 0.12, rng.uniform(0, 360), (*jitter(-0.05, 0.2), 0.0), up_fix=(90, [1, 0, 0]))
     height = mesh.triangles_center[:, 2]
     is_head = height > mesh.bounds[0, 2] + 0.62 * mesh.extents[2]
     pieces.append(Piece(mesh.submesh([np.nonzero(~is_head)[0]], append=True), duck, (0.95, 0.80, 0.10)))
     pieces.append(Piece(mesh.submesh([np.nonzero(is_head)[0]], append=True), head, (0.95, 0.75, 0.10)))
 
-    teddy = entity("teddy bear", ["teddy bear", "a brown plush teddy"])
+    teddy = entity("teddy bear", ["teddy bear", "a brown plush teddy", "a soft toy bear"])
     mesh = _place(_pybullet_mesh("teddy2_VHACD_CHs.obj"), 0.16, rng.uniform(0, 360), (*jitter(0.22, 0.18), 0.0))
     pieces.append(Piece(mesh, teddy, (0.50, 0.32, 0.18)))
-    ball = entity("soccer ball", ["soccer ball", "a black and white football"])
+    ball = entity("soccer ball", ["soccer ball", "a black and white football", "a round ball"])
     x = mesh.bounds[0, 0] - 0.05  # touching the teddy's left side
     pieces.append(Piece(_place(_pybullet_mesh("soccerball.obj"), 0.1, 0, (x, mesh.bounds.mean(0)[1], 0.0)), ball,
                         (0.9, 0.9, 0.9)))
 
-    bunny = entity("bunny", ["bunny", "a white ceramic rabbit"])
+    bunny = entity("bunny", ["bunny", "a white ceramic rabbit", "a small rabbit statue"])
     pieces.append(Piece(_place(_pybullet_mesh("bunny.obj"), 0.12, rng.uniform(0, 360), (*jitter(0.35, -0.05), 0.0)),
                         bunny, (0.85, 0.83, 0.80)))
 
-    tray = entity("tray", ["tray", "a shallow serving tray"])
+    tray = entity("tray", ["tray", "a shallow serving tray", "a grey plastic tray"])
     tray_mesh = _place(_pybullet_mesh("tray/tray_textured2.obj"), 0.3, rng.uniform(-10, 10), (*jitter(0.05, -0.15), 0.0))
     pieces.append(Piece(tray_mesh, tray, (0.35, 0.35, 0.40)))
-    lego = entity("lego brick", ["lego brick", "a small red toy brick"])
+    lego = entity("lego brick", ["lego brick", "a small red toy brick", "a red block with studs"])
     floor = tray_mesh.bounds[0, 2] + 0.02 * tray_mesh.extents[2] / 0.27  # the tray's floor plate
     pieces.append(Piece(_place(_pybullet_mesh("lego/lego.obj"), 0.06, rng.uniform(0, 360),
                                (*tray_mesh.bounds.mean(0)[:2], floor)), lego, (0.85, 0.1, 0.1)))
@@ -184,17 +202,17 @@ def build_layout(rng: np.random.Generator) -> Layout:
     x, y = jitter(-0.3, -0.15)
     turn = rng.uniform(0, 180)
     for level in range(2):
-        block = entity("jenga block", ["jenga block", "a wooden block"])
+        block = entity("jenga block", ["jenga block", "a wooden block", "a small wooden plank"])
         mesh = trimesh.creation.box(extents=(0.075, 0.025, 0.015))
         mesh.apply_transform(trimesh.transformations.rotation_matrix(np.radians(turn + 25 * level), [0, 0, 1]))
         mesh.apply_translation([x, y, 0.0075 + 0.015 * level])
         pieces.append(Piece(mesh, block, (0.80, 0.62, 0.40)))
         blocks.append(block)
 
-    camera = entity("camera", ["camera", "a black photo camera"])
-    body = entity("camera body", ["camera body", "the body of the camera"], parent=camera)
-    lens = entity("camera lens", ["camera lens", "the lens of the camera"], parent=camera)
-    strap = entity("camera strap", ["camera strap", "the strap of the camera"], parent=camera)
+    camera = entity("camera", ["camera", "a black photo camera", "a compact camera"])
+    body = entity("camera body", ["camera body", "the body of the camera", "a black box"], parent=camera)
+    lens = entity("camera lens", ["camera lens", "the lens of the camera", "a round black lens"], parent=camera)
+    strap = entity("camera strap", ["camera strap", "the strap of the camera", "a thin black strap"], parent=camera)
     cx, cy = jitter(-0.1, -0.05)
     box = trimesh.creation.box(extents=(0.12, 0.05, 0.075))
     box.apply_translation([cx, cy, 0.0375])
@@ -207,6 +225,8 @@ def build_layout(rng: np.random.Generator) -> Layout:
     pieces += [Piece(box, body, (0.12, 0.12, 0.13)), Piece(cylinder, lens, (0.05, 0.05, 0.06)),
                Piece(ring, strap, (0.20, 0.18, 0.16))]
 
+    for piece in pieces:  # colours come from the texture where the mesh has one
+        piece.textured = type(piece.mesh.visual).__name__ == "TextureVisuals"
     touching = [(lego, tray), (blocks[0], blocks[1]), (ball, teddy), (strap, body)]
     return Layout(pieces=pieces, entities=entities, touching=touching,
                   plural={"jenga blocks": blocks})
@@ -386,8 +406,10 @@ PARAPHRASES = {"mug": "a cup for coffee", "duck": "a bath toy bird", "teddy bear
 
 def _queries(layout: Layout) -> List[Dict]:
     queries = []
+    placed = {piece.entity for piece in layout.pieces} | {e.parent for e in layout.entities
+                                                           if e.id in {p.entity for p in layout.pieces}}
     for e in layout.entities:
-        if e.name in ("table", "jenga block"):
+        if e.name in ("table", "jenga block") or e.id not in placed:
             continue
         kind = "part" if e.parent >= 0 else "object"
         queries.append({"text": e.name, "targets": [e.id], "kind": kind})
@@ -434,12 +456,12 @@ def generate(out: PathLike, seed: int = 0, options: Optional[SynthOptions] = Non
     out = os.fspath(out)
     if not 0 <= int(seed) < 2**31:
         raise PairGSError(f"seed {seed} is out of range 0..2^31-1")
-    if os.path.exists(out) and os.listdir(out):
+    if os.path.exists(out):
         if not force:
-            raise PairGSError("output folder exists and is not empty (use --force to replace it)", out)
+            raise PairGSError("output folder exists (use --force to replace it)", out)
         shutil.rmtree(out)
     rng = np.random.default_rng(seed)
-    layout = build_layout(rng)
+    layout = select_objects(build_layout(rng), options.objects)
     cameras = orbit_cameras((0.0, 0.0, 0.05), 1.0, (25, 45, 65), options.train_views, options.width, options.height,
                             fov_x_deg=55, prefix="train")
     eval_cameras = orbit_cameras((0.0, 0.0, 0.05), 0.95, (35, 55), options.eval_views, options.width, options.height,

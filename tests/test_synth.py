@@ -50,6 +50,18 @@ def test_language_features_and_queries(synth_dir, minilm):
     assert all(q["text"] not in captions for q in queries if q["kind"] == "paraphrase")
 
 
+def test_object_subset(tmp_path, minilm):
+    options = SynthOptions(n_gaussians=10000, train_views=3, eval_views=1, width=64, height=48,
+                           objects=("mug", "camera"))
+    generate(tmp_path / "s", seed=0, options=options, encoder=minilm)
+    queries = json.loads((tmp_path / "s" / "queries.json").read_text())
+    assert {q["text"] for q in queries if q["kind"] in ("object", "part")} == {
+        "mug", "mug handle", "camera", "camera body", "camera lens", "camera strap"}
+    gt = np.load(tmp_path / "s" / "gt" / "gaussians.npz")
+    entities = {e["name"]: e["id"] for e in json.loads((tmp_path / "s" / "gt" / "entities.json").read_text())}
+    assert entities["duck"] not in set(gt["object"].tolist())
+
+
 def test_deterministic_for_a_seed(synth_dir, tmp_path, minilm):
     folder, _ = synth_dir
     again = tmp_path / "again"
@@ -61,8 +73,10 @@ def test_deterministic_for_a_seed(synth_dir, tmp_path, minilm):
 
 def test_bad_input(synth_dir, capsys):
     folder, _ = synth_dir
-    with pytest.raises(PairGSError, match="exists and is not empty"):
+    with pytest.raises(PairGSError, match="exists"):
         generate(folder, seed=3, options=SMALL)
+    with pytest.raises(PairGSError, match="unknown object name.*spaceship"):
+        SynthOptions(objects=("mug", "spaceship"))
     with pytest.raises(PairGSError, match="out of range"):
         SynthOptions(n_gaussians=10)
     with pytest.raises(PairGSError, match="seed"):
