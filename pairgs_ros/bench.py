@@ -137,24 +137,24 @@ def _case_pipeline(n: int, variant: str, views: int = 100, width: int = 320, hei
     import shutil
 
     from .discovery import discover
-    from .pipeline import STAGES, PairGSParams, load_inputs, run_pipeline
+    from .pipeline import STAGES, PairGSParams, lift, load_inputs, run_pipeline
     from .tree import single_level_dbscan, tree_dbscan
 
     folder = _toy_scene_dir(n, views, width, height)
     try:
         params = PairGSParams(variant=variant)
         inputs = load_inputs(discover(folder), params.feature_level)
-        model = run_pipeline(inputs, params, device="cpu", progress=False)
+        lifted = lift(inputs, params, device="cpu", progress=False)  # timed; reported as IN
+        model = run_pipeline(inputs, params, device="cpu", progress=False, lifted=lifted)
         result = {"gaussians": n, "views": views, "resolution": f"{width}x{height}", "variant": variant,
                   **{f"{stage}_s": model.timings[stage] for stage in STAGES},
                   "total_s": sum(model.timings.values()), "nodes": len(model.tree), "edges": model.info["edges"]}
         if compare_dbscan:
             # HC against DBSCAN run once per threshold on the whole graph, on the same edges.
-            from .pipeline import _stage_in, _stage_pa, _stage_sp
+            from .pipeline import _stage_pa, _stage_sp
 
-            stats, _ = _stage_in(inputs, params, "cpu", False)
-            _, edges = _stage_sp(inputs, stats, params, "cpu")
-            weights = _stage_pa(stats, edges, params, "cpu")
+            _, edges = _stage_sp(inputs, lifted.stats, params, "cpu")
+            weights = _stage_pa(lifted.stats, edges, params, "cpu")
             started = time.perf_counter()
             tree_dbscan(edges.src, edges.dst, weights, n, k=params.k, thresholds=params.thresholds,
                         rho_min=params.rho_min)

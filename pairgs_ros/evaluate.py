@@ -19,7 +19,7 @@ import os
 import tempfile
 import time
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -128,7 +128,7 @@ def score_selection(scene: BenchmarkScene, query: Dict, selected: np.ndarray, pr
 # --------------------------------------------------------------------------- methods
 
 
-def _pairgs_selections(scene, encoder, overrides, lifted_by_variant, progress) -> (List[np.ndarray], float):
+def _pairgs_selections(scene, encoder, overrides, lifted_by_variant, progress) -> Tuple[List[np.ndarray], float]:
     params = PairGSParams(**overrides)
     if params.variant not in lifted_by_variant:
         lifted_by_variant[params.variant] = lift(scene.inputs, params, device="cpu", progress=progress)
@@ -155,11 +155,12 @@ def _lang_per_gaussian(scene, encoder, features, seconds):
     texts = encoder.encode([q["text"] for q in scene.queries])
     cosines = features @ texts.T  # (N, Q)
     thresholds = np.round(np.linspace(0.2, 0.9, 15), 3)
+    truths = [scene.truth(query) for query in scene.queries]
     mean_iou = []
     for threshold in thresholds:  # the sweep: the best threshold on the 3D IoU, reported
         ious = []
-        for q, query in enumerate(scene.queries):
-            chosen, truth = cosines[:, q] >= threshold, scene.truth(query)
+        for q, truth in enumerate(truths):
+            chosen = cosines[:, q] >= threshold
             union = (truth | (chosen & ~scene.noise)).sum()
             ious.append((truth & chosen).sum() / union if union else 0.0)
         mean_iou.append(np.mean(ious))

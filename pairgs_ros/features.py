@@ -191,6 +191,21 @@ class MatchedViews:
     unmatched_cameras: List[str]
 
 
+def read_meta(folder: PathLike) -> Dict:
+    """The folder's ``meta.json`` (``encoder``, ``dim``), ``{}`` when there is none."""
+    path = os.path.join(os.fspath(folder), META_FILE)
+    if not os.path.isfile(path):
+        return {}
+    try:
+        with open(path, "r", encoding="utf-8") as handle:
+            meta = json.load(handle)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise PairGSError(f"not valid JSON ({exc})", path) from None
+    if not isinstance(meta, dict):
+        raise PairGSError("expected a JSON object", path)
+    return meta
+
+
 def read_language_features(folder: PathLike) -> LanguageFeatures:
     """Open and validate a LangSplat ``language_features`` folder."""
     folder = os.fspath(folder)
@@ -216,18 +231,9 @@ def read_language_features(folder: PathLike) -> LanguageFeatures:
     if len(dims) > 1:
         raise PairGSError(f"views have different feature dimensions {sorted(dims)}", folder)
     dim = dims.pop()
-    meta = {}
-    meta_path = os.path.join(folder, META_FILE)
-    if os.path.isfile(meta_path):
-        try:
-            with open(meta_path, "r", encoding="utf-8") as handle:
-                meta = json.load(handle)
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise PairGSError(f"not valid JSON ({exc})", meta_path) from None
-        if not isinstance(meta, dict):
-            raise PairGSError("expected a JSON object", meta_path)
-        if "dim" in meta and meta["dim"] != dim:
-            raise PairGSError(f"declares dim {meta['dim']} but the features have {dim}", meta_path)
+    meta = read_meta(folder)
+    if "dim" in meta and meta["dim"] != dim:
+        raise PairGSError(f"declares dim {meta['dim']} but the features have {dim}", os.path.join(folder, META_FILE))
     return LanguageFeatures(folder=folder, views=views, dim=dim, meta=meta)
 
 

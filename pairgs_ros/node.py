@@ -41,7 +41,7 @@ from msg_adapters import selection_markers, status_message, xyz_to_pointcloud2
 
 from .discovery import discover
 from .errors import PairGSError
-from .features import read_language_features
+from .features import read_meta
 from .pipeline import STAGES, PairGSParams, QueryEngine, build, check_files
 from .query import MAX_QUERY_BYTES, MODES, check_query, make_encoder
 from .scene import read_ply
@@ -163,7 +163,7 @@ class PairGSNode(Node):
         # The text encoder loads (mostly imports, seconds) while the model is hashed and loaded.
         encoder_name = self.encoder_name
         if encoder_name == "auto":
-            encoder_name = read_language_features(self.files.features).encoder or "openclip"
+            encoder_name = read_meta(self.files.features).get("encoder") or "openclip"
         with ThreadPoolExecutor(max_workers=1) as pool:
             encoder = pool.submit(make_encoder, encoder_name, checkpoint=self.clip_checkpoint)
             self.scene = read_ply(self.files.ply)
