@@ -14,12 +14,12 @@ $(STAMP): setup.py constraints.txt scripts/install-debian-deps.sh
 demo: $(STAMP)
 	$(VENV)/bin/pairgs demo
 
-# pytest exits 5 when it collects nothing: that is "no tests", not a failure of the suite.
+# A suite that collects nothing fails (pytest exits 5): tests that silently vanish must not pass.
 test: $(STAMP)
-	$(VENV)/bin/python -m pytest -q tests; rc=$$?; [ $$rc -eq 5 ] && echo "no tests collected" && rc=0; exit $$rc
+	$(VENV)/bin/python -m pytest -q tests
 
 bench: $(STAMP)
-	$(VENV)/bin/python -m pairgs_ros.bench all
+	$(VENV)/bin/python -m pairgs_ros.bench all --out bench_out
 
 clean-venv:
 	rm -rf $(VENV)

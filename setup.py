@@ -11,7 +11,7 @@ setup(
     version="0.1.0",
     description="PairGS open-vocabulary 3D Gaussian Splatting segmentation as a ROS 2 node",
     license="Apache-2.0",
-    packages=[PACKAGE, f"{PACKAGE}.raster", "msg_adapters"],
+    packages=[PACKAGE] + [f"{PACKAGE}.{sub}" for sub in ("io", "raster", "ros", "bench")] + ["msg_adapters"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -28,5 +28,5 @@ setup(
         "dev": ["pytest", "pyyaml"],
     },
     zip_safe=True,
-    entry_points={"console_scripts": ["pairgs = pairgs_ros.cli:main", "pairgs_node = pairgs_ros.node:console_main"]},
+    entry_points={"console_scripts": ["pairgs = pairgs_ros.cli:main", "pairgs_node = pairgs_ros.ros.node:console_main"]},
 )

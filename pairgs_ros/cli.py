@@ -16,7 +16,7 @@ from .errors import PairGSError
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from .summary import format_summary, summarize_path
+    from .io.summary import format_summary, summarize_path
 
     summary = summarize_path(args.path)
     print(json.dumps(summary) if args.json else format_summary(summary))
@@ -24,7 +24,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
-    from .synth import SynthOptions, generate
+    from .bench.synth import SynthOptions, generate
 
     objects = tuple(name.strip() for name in args.objects.split(",")) if args.objects else ()
     options = SynthOptions(n_gaussians=args.size, train_views=args.views, eval_views=args.eval_views,
@@ -35,8 +35,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from .evaluate import METHODS, default_suite_folder, evaluate, suite_scenes
-    from .query import make_encoder
+    from .bench.evaluate import METHODS, default_suite_folder, evaluate, suite_scenes
+    from .encoders import make_encoder
 
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else list(METHODS)
     encoder = make_encoder("minilm")
@@ -54,13 +54,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from .demo import run_demo
+    from .bench.demo import run_demo
 
     return run_demo(args.out)
 
 
 def _params(args: argparse.Namespace):
-    from .pipeline import PairGSParams
+    from .params import PairGSParams
 
     values = {"variant": args.variant, "feature_level": args.level}
     for item in args.param or []:
@@ -87,8 +87,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
 
 def _find_camera(scene: str, name: str):
-    from .discovery import discover, read_cameras
-    from .features import image_stem
+    from .io.discovery import discover, read_cameras
+    from .io.features import image_stem
 
     cameras = read_cameras(discover(scene).cameras)
     if name is None:
@@ -106,17 +106,21 @@ def _picture_camera(camera, max_width: int = 1024):
 
 
 def _cmd_query(args: argparse.Namespace) -> int:
-    from .discovery import discover
-    from .pipeline import QueryEngine, load_cached
-    from .query import check_query, make_encoder
+    from .encoders import make_encoder
+    from .io.discovery import discover
+    from .io.scene import read_ply, write_ply
+    from .params import Interval
+    from .pipeline import load_cached
+    from .query import QueryEngine, parse_request
     from .raster import write_overlay_png
-    from .scene import read_ply, write_ply
 
-    text = check_query(args.text)
+    request = parse_request(args.text, mode=args.mode, min_score=args.min_score)
+    margin = Interval("float", 0, 2).check("--margin", args.margin)
+    text = request.text
     model = load_cached(args.scene, _params(args), cache_dir=args.cache_dir)
     encoder = make_encoder(args.encoder or model.encoder or "openclip", checkpoint=args.clip_checkpoint)
-    result = QueryEngine(model, encoder).query(text, mode=args.mode, min_score=args.min_score,
-                                              relevancy=args.relevancy, margin=args.margin)
+    result = QueryEngine(model, encoder).query(text, mode=request.mode, min_score=request.min_score,
+                                              relevancy=args.relevancy, margin=margin)
     if args.out or args.png:
         scene = read_ply(discover(args.scene).ply)
         if args.out:
@@ -128,7 +132,7 @@ def _cmd_query(args: argparse.Namespace) -> int:
         print(json.dumps(result.to_dict()))
         return 0
     if not result.nodes:
-        print(f"no node reaches min_score {args.min_score} for {text!r}")
+        print(f"no node reaches min_score {request.min_score} for {text!r}")
     for node, level, score in zip(result.nodes, result.levels, result.scores):
         print(f"{text!r}: node {node} (level {level}, score {score:.3f}, {model.tree.size(node)} Gaussians)")
     print("top alternatives: " + ", ".join(f"node {c.node} L{c.level} {c.score:.3f} ({c.size})"
@@ -139,10 +143,10 @@ def _cmd_query(args: argparse.Namespace) -> int:
 def _cmd_tree(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .discovery import discover
+    from .io.discovery import discover
+    from .io.scene import read_ply
     from .pipeline import load_cached
     from .raster import overlay, render, save_png
-    from .scene import read_ply
 
     model = load_cached(args.scene, _params(args), cache_dir=args.cache_dir)
     tree = model.tree

@@ -21,9 +21,8 @@ import torch
 from scipy.spatial import cKDTree
 
 from .errors import PairGSError
+from .params import EDGE_MODES
 from .raster.conventions import INVISIBLE, NOISE
-
-EDGE_MODES = ("directed", "undirected", "mutual")
 
 
 @dataclass(frozen=True)

@@ -1,155 +1,42 @@
-"""The PairGS pipeline: IN → SP → PA → HC → SR with timings, progress and an on-disk cache.
+"""The PairGS pipeline: IN → SP → PA → HC → SR, with per-stage timings, progress and the cache.
 
-``build(scene, params)`` returns a :class:`SegmentationModel` (the cluster tree and one feature
-per node); ``QueryEngine`` answers text queries on it. A built model is cached under a key
-hashed from the input files' contents and the parameters, written atomically; a corrupt or stale
-cache file is rebuilt with a warning.
+``build(scene, params)`` returns a :class:`~pairgs_ros.cache.SegmentationModel` (the cluster tree
+and one feature per node), loading it from the model cache when it is there and current;
+:class:`~pairgs_ros.query.QueryEngine` answers text queries on it. The stages are
+``docs/method.md``'s; each lives in its own module (raster, graph, tree, refine).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
 import os
 import time
 import warnings
-from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional, Sequence
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
-from .discovery import SceneFiles, discover, read_cameras
+from .cache import (
+    SegmentationModel,
+    cache_key,
+    cache_path,
+    check_cache_dir,
+    default_cache_dir,
+)
 from .errors import PairGSError, PathLike
-from .features import LEVEL_NAMES, FeatureLevel, read_language_features
-from .graph import EDGE_MODES, affinity, centre_only_codes, fit_pca, knn_edges, node_descriptors
-from .io_utils import atomic_path
-from .query import (CANONICAL_NEGATIVES, QueryResult, TextEncoder, check_encoder, check_query, score_nodes,
-                    select)
+from .graph import affinity, centre_only_codes, fit_pca, knn_edges, node_descriptors
+from .io.discovery import SceneFiles, discover, read_cameras
+from .io.features import FeatureLevel, read_language_features
+from .io.scene import GaussianScene, read_ply
+from .params import STAGES, PairGSParams
 from .raster import ViewInput, gather_views, prepare
 from .raster.conventions import INVISIBLE
 from .raster.stats import resolve_device
 from .refine import refine
-from .scene import GaussianScene, read_ply
 from .tree import ClusterTree, hdbscan_tree, single_level_dbscan, tree_dbscan
 
-MODEL_FORMAT = "pairgs-model/1"
-STAGES = ("IN", "SP", "PA", "HC", "SR")
-VARIANTS = ("full", "fast")
-CLUSTERINGS = ("tree", "dbscan", "hdbscan")
-INDEX_MODES = ("max", "center")
-
-
-@dataclass(frozen=True)
-class PairGSParams:
-    """Every knob of the method, validated; the defaults are the paper's.
-
-    ``variant`` full lifts by contribution (PairGS), fast by projected centre (PairGS-Fast).
-    The ablation switches (``edge_mode``, ``index_mode``, ``use_contribution``,
-    ``scale_position``, ``clustering``) reproduce the paper's ablation table.
-    """
-
-    variant: str = "full"
-    feature_level: int = 0
-    pca_dim: int = 6
-    k: int = 10
-    lambda_sample: int = 20000
-    theta_min: float = 0.6
-    theta_max: float = 0.99
-    levels: int = 10
-    rho_min: float = 0.5
-    tau_iou: float = 0.5
-    near: float = 0.01
-    edge_mode: str = "directed"
-    index_mode: str = "max"
-    use_contribution: bool = True
-    scale_position: bool = True
-    clustering: str = "tree"
-    seed: int = 0
-
-    def __post_init__(self):
-        choices = {"variant": VARIANTS, "edge_mode": EDGE_MODES, "index_mode": INDEX_MODES,
-                   "clustering": CLUSTERINGS}
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise PairGSError(f"parameter {name}={getattr(self, name)!r}: choose one of {', '.join(allowed)}")
-        if self.feature_level not in range(len(LEVEL_NAMES)):
-            raise PairGSError(f"parameter feature_level={self.feature_level}: choose 0..3 ({'/'.join(LEVEL_NAMES)})")
-        for name in ("pca_dim", "k", "lambda_sample", "levels"):
-            if int(getattr(self, name)) < 1:
-                raise PairGSError(f"parameter {name}={getattr(self, name)} must be >= 1")
-        if not 0 <= self.theta_min < self.theta_max <= 1:
-            raise PairGSError(f"parameters theta_min={self.theta_min}, theta_max={self.theta_max}: "
-                              "need 0 <= theta_min < theta_max <= 1")
-        if not 0 <= self.rho_min <= 1 or not 0 < self.tau_iou <= 1 or not self.near > 0:
-            raise PairGSError("parameters rho_min in [0, 1], tau_iou in (0, 1] and near > 0 are required")
-
-    @property
-    def thresholds(self) -> np.ndarray:
-        return np.linspace(self.theta_min, self.theta_max, self.levels)
-
-    def to_dict(self) -> Dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, values: Dict) -> "PairGSParams":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise PairGSError(f"unknown PairGS parameter(s): {', '.join(unknown)}")
-        return cls(**values)
-
-
-@dataclass
-class SegmentationModel:
-    """A built scene: the cluster tree and a feature per node.
-
-    Attributes
-    ----------
-    tree : ClusterTree over the scene's Gaussians
-    node_features : (M, D) float32, L2-normalised (zeros where ``node_valid`` is False)
-    node_valid : (M,) bool
-    encoder : str, the encoder the features belong to (the scene's meta.json), or None
-    timings : seconds per stage (IN, SP, PA, HC, SR)
-    info : what else was measured (Gaussians, views, edges, λ, …)
-    key : the cache key of the inputs and parameters
-    """
-
-    tree: ClusterTree
-    node_features: np.ndarray
-    node_valid: np.ndarray
-    encoder: Optional[str]
-    params: PairGSParams
-    timings: Dict[str, float] = field(default_factory=dict)
-    info: Dict = field(default_factory=dict)
-    key: str = ""
-
-    def save(self, path: PathLike) -> None:
-        meta = {"format": MODEL_FORMAT, "encoder": self.encoder, "params": self.params.to_dict(),
-                "timings": self.timings, "info": self.info, "key": self.key}
-        with atomic_path(path) as tmp:
-            np.savez(tmp, model_meta=np.array(json.dumps(meta)), node_features=self.node_features,
-                     node_valid=self.node_valid, **self.tree.to_arrays("tree_"))
-
-    @classmethod
-    def load(cls, path: PathLike) -> "SegmentationModel":
-        try:
-            with np.load(path, allow_pickle=False) as arrays:
-                meta = json.loads(str(arrays["model_meta"]))
-                if meta.get("format") != MODEL_FORMAT:
-                    raise PairGSError(f"not a model of format {MODEL_FORMAT}", path)
-                tree = ClusterTree.from_arrays(arrays, "tree_")
-                features, valid = arrays["node_features"], arrays["node_valid"]
-        except PairGSError as exc:
-            raise exc.with_path(path) from None
-        except (OSError, ValueError, KeyError, EOFError, json.JSONDecodeError) as exc:
-            raise PairGSError(f"not a readable model file ({type(exc).__name__}: {exc})", path) from None
-        if len(features) != len(tree) or len(valid) != len(tree):
-            raise PairGSError("model arrays disagree with the tree", path)
-        return cls(tree=tree, node_features=features, node_valid=valid, encoder=meta["encoder"],
-                   params=PairGSParams.from_dict(meta["params"]), timings=meta["timings"], info=meta["info"],
-                   key=meta["key"])
-
+__all__ = ["STAGES", "SceneInputs", "Lifted", "build", "check_files", "format_timings", "lift", "load_cached",
+           "load_inputs", "run_pipeline"]
 
 # --------------------------------------------------------------------------- inputs
 
@@ -176,9 +63,10 @@ def check_files(files: SceneFiles) -> None:
             raise PairGSError(f"scene has no {description}", files.root or "the given paths")
 
 
-def load_inputs(files: SceneFiles, feature_level: int = 0) -> SceneInputs:
+def load_inputs(files: SceneFiles, feature_level: int = 0, gaussians: Optional[GaussianScene] = None) -> SceneInputs:
+    """Read a scene's Gaussians (unless given), cameras and features at ``feature_level``."""
     check_files(files)
-    scene = read_ply(files.ply)
+    scene = gaussians if gaussians is not None else read_ply(files.ply)
     features = read_language_features(files.features)
     matched = features.match(read_cameras(files.cameras))
     if not matched.views:
@@ -186,50 +74,6 @@ def load_inputs(files: SceneFiles, feature_level: int = 0) -> SceneInputs:
     levels = [view.level(feature_level) for view in matched.views]
     return SceneInputs(files=files, scene=scene, cameras=matched.cameras, levels=levels,
                        encoder=features.encoder, dim=features.dim)
-
-
-def hash_files(paths: Sequence[str]) -> str:
-    """sha256 over the files' names (relative to their folder) and contents."""
-    digest = hashlib.sha256()
-    for path in paths:
-        digest.update(os.path.basename(path).encode() + b"\0")
-        with open(path, "rb") as handle:
-            for block in iter(lambda: handle.read(1 << 23), b""):
-                digest.update(block)
-    return digest.hexdigest()
-
-
-def input_files(files: SceneFiles) -> List[str]:
-    out = [files.ply]
-    cams = files.cameras
-    out += sorted(os.path.join(cams, f) for f in os.listdir(cams) if f.startswith(("cameras.", "images."))) \
-        if os.path.isdir(cams) else [cams]
-    feats = files.features
-    out += sorted(os.path.join(feats, f) for f in os.listdir(feats) if f.endswith((".npy", ".json")))
-    return out
-
-
-def cache_key(files: SceneFiles, params: PairGSParams) -> str:
-    digest = hashlib.sha256()
-    digest.update(MODEL_FORMAT.encode())
-    digest.update(hash_files(input_files(files)).encode())
-    digest.update(json.dumps(params.to_dict(), sort_keys=True).encode())
-    return digest.hexdigest()
-
-
-def default_cache_dir(files: SceneFiles) -> str:
-    """``<scene>/.pairgs_cache`` when the scene folder is writable, else a per-scene folder in
-    ``$XDG_CACHE_HOME/pairgs_ros`` (or ~/.cache)."""
-    root = files.root or os.path.dirname(os.path.abspath(files.ply))
-    if os.access(root, os.W_OK):
-        return os.path.join(root, ".pairgs_cache")
-    base = os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache"))
-    return os.path.join(base, "pairgs_ros", hashlib.sha256(os.path.abspath(root).encode()).hexdigest()[:16])
-
-
-def cache_path(cache_dir: str, params: PairGSParams) -> str:
-    tag = hashlib.sha256(json.dumps(params.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
-    return os.path.join(cache_dir, f"model-{params.variant}-{tag}.npz")
 
 
 # --------------------------------------------------------------------------- stages
@@ -346,35 +190,39 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
                              encoder=inputs.encoder, params=params, timings=timer.timings, info=info)
 
 
-def build(scene: PathLike, params: Optional[PairGSParams] = None, device="auto", cache_dir: Optional[str] = None,
-          use_cache: bool = True, progress: bool = True, verbose: bool = False,
-          files: Optional[SceneFiles] = None, on_stage: Optional[Callable[[str], None]] = None
-          ) -> SegmentationModel:
+def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, device="auto",
+          cache_dir: Optional[str] = None, use_cache: bool = True, progress: bool = True, verbose: bool = False,
+          files: Optional[SceneFiles] = None, on_stage: Optional[Callable[[str], None]] = None,
+          gaussians: Optional[GaussianScene] = None) -> SegmentationModel:
     """Build (or load from cache) the model of the scene folder ``scene``.
 
-    ``files`` overrides discovery (explicit PLY / cameras / features paths); ``on_stage(name)``
+    ``files`` overrides discovery (explicit PLY / cameras / features paths); ``gaussians`` is the
+    scene's PLY when the caller has read it already (it is then not read again); ``on_stage(name)``
     is called as each stage starts (``cache`` while the inputs are hashed, ``load`` while they
     are read).
     """
     params = params or PairGSParams()
     files = files or discover(scene)
     check_files(files)
+    cache_dir = cache_dir or default_cache_dir(files)
+    if use_cache:
+        check_cache_dir(cache_dir)  # before the build, not after it
     if on_stage is not None:
         on_stage("cache")
     key = cache_key(files, params)
-    path = cache_path(cache_dir or default_cache_dir(files), params)
+    path = cache_path(cache_dir, files, params)
     if use_cache and os.path.exists(path):
         try:
             cached = SegmentationModel.load(path)
             if cached.key == key:
                 cached.info["cache"] = path
                 return cached
-            warnings.warn(f"{path}: stale cache (inputs or parameters changed); rebuilding", stacklevel=2)
+            warnings.warn(f"{path}: stale cache (inputs, parameters or algorithm changed); rebuilding", stacklevel=2)
         except PairGSError as exc:
-            warnings.warn(f"corrupt cache, rebuilding: {exc}", stacklevel=2)
+            warnings.warn(f"unreadable model cache, rebuilding it: {exc}", stacklevel=2)
     if on_stage is not None:
         on_stage("load")
-    inputs = load_inputs(files, params.feature_level)
+    inputs = load_inputs(files, params.feature_level, gaussians=gaussians)
     model = run_pipeline(inputs, params, device=device, progress=progress, verbose=verbose, on_stage=on_stage)
     model.key = key
     if use_cache:
@@ -383,13 +231,13 @@ def build(scene: PathLike, params: Optional[PairGSParams] = None, device="auto",
     return model
 
 
-def load_cached(scene: PathLike, params: Optional[PairGSParams] = None, cache_dir: Optional[str] = None,
+def load_cached(scene: Optional[PathLike], params: Optional[PairGSParams] = None, cache_dir: Optional[str] = None,
                 files: Optional[SceneFiles] = None) -> SegmentationModel:
     """The cached model of ``scene`` for ``params``; PairGSError when none is built or it is stale."""
     params = params or PairGSParams()
     files = files or discover(scene)
     check_files(files)
-    path = cache_path(cache_dir or default_cache_dir(files), params)
+    path = cache_path(cache_dir or default_cache_dir(files), files, params)
     if not os.path.exists(path):
         raise PairGSError(f"no model built for these parameters (expected {path}); run 'pairgs build' first",
                           files.root or scene)
@@ -398,29 +246,6 @@ def load_cached(scene: PathLike, params: Optional[PairGSParams] = None, cache_di
         raise PairGSError("the cached model is stale (inputs changed); run 'pairgs build' again", path)
     model.info["cache"] = path
     return model
-
-
-class QueryEngine:
-    """Answers text queries on a model with one encoder (the canonical negatives are encoded once)."""
-
-    def __init__(self, model: SegmentationModel, encoder: TextEncoder):
-        check_encoder(encoder, model.encoder, model.node_features.shape[1] if len(model.node_features)
-                      else encoder.dim)
-        self.model = model
-        self.encoder = encoder
-        self._negatives = None
-
-    def query(self, text: str, mode: str = "best", min_score: Optional[float] = None, relevancy: bool = False,
-              margin: float = 0.05) -> QueryResult:
-        text = check_query(text)
-        embedding = self.encoder.encode([text])[0]
-        negatives = None
-        if relevancy:
-            if self._negatives is None:
-                self._negatives = self.encoder.encode(list(CANONICAL_NEGATIVES))
-            negatives = self._negatives
-        scores = score_nodes(self.model.node_features, self.model.node_valid, embedding, negatives)
-        return select(self.model.tree, scores, text, mode=mode, margin=margin, min_score=min_score)
 
 
 def format_timings(model: SegmentationModel) -> str:

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from .errors import PairGSError, PathLike
-from .io_utils import atomic_path
+from .io.atomic import atomic_path
 
 TREE_FORMAT = "pairgs-cluster-tree/1"
 

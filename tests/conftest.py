@@ -16,7 +16,7 @@ def real_data():
 
 
 def random_scene(n=200, seed=0, degree=0, normals=False):
-    from pairgs_ros.scene import GaussianScene
+    from pairgs_ros.io.scene import GaussianScene
 
     rng = np.random.default_rng(seed)
     k = (degree + 1) ** 2
@@ -33,7 +33,7 @@ def _unit(q):
 @pytest.fixture(scope="session")
 def minilm():
     """The offline MiniLM text encoder, loaded once per test session (a few seconds)."""
-    from pairgs_ros.query import make_encoder
+    from pairgs_ros.encoders import make_encoder
 
     return make_encoder("minilm")
 
@@ -41,7 +41,7 @@ def minilm():
 @pytest.fixture(scope="session")
 def toy_scene_dir(tmp_path_factory, minilm):
     """A toy tabletop with language features (box and mug merged in every 4th view)."""
-    from pairgs_ros.toy import make_toy_scene, write_toy_scene
+    from pairgs_ros.bench.toy import make_toy_scene, write_toy_scene
 
     folder = tmp_path_factory.mktemp("toy") / "scene"
     toy = make_toy_scene(n_gaussians=15000, n_views=20, width=160, height=120, seed=0)

@@ -5,11 +5,11 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import ROOT, random_scene
+
 from pairgs_ros.cli import main
-from pairgs_ros.features import write_view
-from pairgs_ros.scene import write_ply
+from pairgs_ros.io.features import write_view
+from pairgs_ros.io.scene import write_ply
 
 
 def _inspect_json(capsys, path):
@@ -67,7 +67,7 @@ def test_inspect_bad_paths(tmp_path, capsys, name):
 def test_build_query_tree_commands(toy_scene_dir, tmp_path, capsys):
     from PIL import Image
 
-    from pairgs_ros.scene import read_ply
+    from pairgs_ros.io.scene import read_ply
 
     folder, toy = toy_scene_dir
     cache = str(tmp_path / "cache")
@@ -94,4 +94,4 @@ def test_build_query_tree_commands(toy_scene_dir, tmp_path, capsys):
     assert main(["query", str(folder), "x", "--cache-dir", cache, "--view", "nope", "--png", "p.png"]) == 2
     assert "no camera named 'nope'" in capsys.readouterr().err
     assert main(["build", str(folder), "--param", "k=0", "--cache-dir", cache]) == 2
-    assert "k=0 must be >= 1" in capsys.readouterr().err
+    assert "parameter k=0: expected an integer >= 1" in capsys.readouterr().err

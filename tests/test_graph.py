@@ -3,8 +3,16 @@ import pytest
 import torch
 
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.graph import (EdgeSet, affinity, affinity_torch, centre_only_codes, fit_pca, knn_edges, knn_torch,
-                              node_descriptors)
+from pairgs_ros.graph import (
+    EdgeSet,
+    affinity,
+    affinity_torch,
+    centre_only_codes,
+    fit_pca,
+    knn_edges,
+    knn_torch,
+    node_descriptors,
+)
 from pairgs_ros.raster import INVISIBLE, NOISE
 
 I, N = INVISIBLE, NOISE

@@ -4,9 +4,12 @@ import shutil
 import numpy as np
 import pytest
 
+from pairgs_ros.cache import SegmentationModel, cache_path
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.pipeline import (STAGES, PairGSParams, QueryEngine, SegmentationModel, build, cache_path,
-                                 format_timings, load_cached)
+from pairgs_ros.io.discovery import discover
+from pairgs_ros.params import STAGES, PairGSParams
+from pairgs_ros.pipeline import build, format_timings, load_cached
+from pairgs_ros.query import QueryEngine
 
 
 def _name_iou(members, toy, name):
@@ -73,18 +76,18 @@ def test_plural_query_returns_non_nested_nodes(built, minilm):
 
 def test_cache_hit_miss_stale_and_corrupt(built):
     model, _, folder, cache = built
-    path = cache_path(str(cache), model.params)
+    path = cache_path(str(cache), discover(folder), model.params)
     assert os.path.exists(path) and model.info["cache"] == path
     again = build(folder, cache_dir=str(cache), progress=False)
     assert again.key == model.key and again.timings == model.timings  # loaded, not rebuilt
     assert load_cached(folder, cache_dir=str(cache)).key == model.key
     fast = PairGSParams(variant="fast")
-    assert cache_path(str(cache), fast) != path
+    assert cache_path(str(cache), discover(folder), fast) != path
     with pytest.raises(PairGSError, match="no model built"):
         load_cached(folder, fast, cache_dir=str(cache))
     with open(path, "r+b") as handle:  # corrupt
         handle.write(b"garbage")
-    with pytest.warns(UserWarning, match="corrupt cache"):
+    with pytest.warns(UserWarning, match="unreadable model cache"):
         rebuilt = build(folder, cache_dir=str(cache), progress=False)
     assert rebuilt.key == model.key and SegmentationModel.load(path).key == model.key
 

@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
+from pairgs_ros.encoders import MINILM, check_encoder, make_encoder
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.query import (MINILM, check_encoder, check_query, make_encoder, score_nodes, select)
+from pairgs_ros.query import check_query, score_nodes, select
 from pairgs_ros.tree import ClusterTree
 
 

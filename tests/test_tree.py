@@ -2,7 +2,13 @@ import numpy as np
 import pytest
 
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.tree import ClusterTree, dbscan_level, hdbscan_tree, single_level_dbscan, tree_dbscan
+from pairgs_ros.tree import (
+    ClusterTree,
+    dbscan_level,
+    hdbscan_tree,
+    single_level_dbscan,
+    tree_dbscan,
+)
 
 THETAS = [0.6, 0.7, 0.8, 0.9]
 

@@ -29,7 +29,8 @@ import numpy as np
 import torch
 
 from ..errors import PairGSError
-from ..scene import Camera, GaussianScene
+from ..io.cameras import Camera
+from ..io.scene import GaussianScene
 
 ALPHA_MAX = 0.99
 ALPHA_MIN = 1.0 / 255.0

@@ -9,8 +9,9 @@ import numpy as np
 import torch
 
 from ..errors import PathLike
-from ..io_utils import atomic_path
-from ..scene import Camera, GaussianScene
+from ..io.atomic import atomic_path
+from ..io.cameras import Camera
+from ..io.scene import GaussianScene
 from .conventions import DEFAULT_NEAR, PreparedScene
 from .stats import composite, prepare
 

@@ -10,10 +10,21 @@ import numpy as np
 import torch
 
 from ..errors import PairGSError
-from ..scene import Camera, GaussianScene
+from ..io.cameras import Camera
+from ..io.scene import GaussianScene
 from . import numba_backend, torch_backend
-from .conventions import (DEFAULT_NEAR, INVISIBLE, NOISE, VISIBLE_EPS, PreparedScene, as_numpy,
-                          depth_order, footprint_bounds, project, project_cpu)
+from .conventions import (
+    DEFAULT_NEAR,
+    INVISIBLE,
+    NOISE,
+    VISIBLE_EPS,
+    PreparedScene,
+    as_numpy,
+    depth_order,
+    footprint_bounds,
+    project,
+    project_cpu,
+)
 
 BACKENDS = ("auto", "numba", "torch")
 

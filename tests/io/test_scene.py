@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
+from conftest import random_scene
 from plyfile import PlyData, PlyElement
 
-from conftest import random_scene
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.scene import SH_C0, Camera, GaussianScene, read_ply, write_ply
+from pairgs_ros.io.cameras import Camera
+from pairgs_ros.io.scene import SH_C0, GaussianScene, read_ply, write_ply
 
 
 def _arrays_equal(a, b):

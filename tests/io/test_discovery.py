@@ -1,11 +1,11 @@
 import shutil
 
 import pytest
-
 from conftest import random_scene
-from pairgs_ros.discovery import discover, read_cameras
+
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.scene import write_ply
+from pairgs_ros.io.discovery import discover, read_cameras
+from pairgs_ros.io.scene import write_ply
 
 
 def test_discover_latest_iteration_and_cameras(tmp_path):

@@ -7,7 +7,7 @@ import os
 import tempfile
 from typing import Iterator
 
-from .errors import PathLike
+from ..errors import PathLike
 
 
 @contextlib.contextmanager

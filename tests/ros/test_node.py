@@ -9,12 +9,16 @@ import time
 import numpy as np
 import pytest
 import yaml
+from conftest import ROOT
 from sensor_msgs.msg import PointCloud2, PointField
 
-from conftest import ROOT
-from pairgs_ros.node import NODE_PARAMETERS, QueryClient, latched_qos
-from pairgs_ros.pipeline import PairGSParams, load_cached
-from pairgs_ros.scene import read_ply
+from msg_adapters import pointcloud2_to_xyz
+from pairgs_ros.io.scene import read_ply
+from pairgs_ros.params import PairGSParams
+from pairgs_ros.pipeline import load_cached
+from pairgs_ros.ros.client import QueryClient
+from pairgs_ros.ros.node import NODE_PARAMETERS, PAIRGS_NODE_PARAMETERS
+from pairgs_ros.ros.qos import latched_qos
 from pairgs_ros.transform import Sim3
 
 SIM3 = {"scale": 2.0, "rotation": [0.0, 0.0, float(np.sin(np.pi / 4)), float(np.cos(np.pi / 4))],
@@ -26,7 +30,7 @@ def _env(domain):
 
 
 def _start(domain, *ros_args):
-    return subprocess.Popen([sys.executable, "-m", "pairgs_ros.node", "--ros-args", *ros_args], env=_env(domain),
+    return subprocess.Popen([sys.executable, "-m", "pairgs_ros.ros.node", "--ros-args", *ros_args], env=_env(domain),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -113,7 +117,7 @@ def test_late_subscriber_gets_the_last_answer(running):
     try:
         assert late.spin_until(lambda: late.target is not None and late.status is not None
                                and late.status.get("last_query", {}).get("text") == "green mug", 15)
-        np.testing.assert_array_equal(late._to_xyz(late.target), points)
+        np.testing.assert_array_equal(pointcloud2_to_xyz(late.target), points)
     finally:
         late.close()
 
@@ -121,7 +125,7 @@ def test_late_subscriber_gets_the_last_answer(running):
 @pytest.mark.parametrize("query, message", [
     ("", "query is empty"), ("   ", "query is empty"), ("x" * 5000, "longer than 4096 bytes"),
     ("{not json", "not valid JSON"), ({"text": "book", "mode": "everything"}, "unknown query mode"),
-    ({"mode": "best"}, '"text" string'), ({"text": "book", "min_score": "high"}, "min_score must be a number"),
+    ({"mode": "best"}, '"text" string'), ({"text": "book", "min_score": "high"}, "min_score must be a finite number"),
 ])
 def test_bad_queries_report_errors(running, query, message):
     client, node, _, _, _, _ = running
@@ -157,11 +161,9 @@ def test_flood_keeps_the_node_alive_and_answering(running):
 def test_parameter_file_lists_every_parameter():
     with open(ROOT / "params" / "pairgs.yaml") as handle:
         params = yaml.safe_load(handle)["pairgs"]["ros__parameters"]
-    from pairgs_ros.node import _PAIRGS_PARAMETERS
-
-    assert set(params) == set(NODE_PARAMETERS) | set(_PAIRGS_PARAMETERS)
+    assert set(params) == set(NODE_PARAMETERS) | set(PAIRGS_NODE_PARAMETERS)
     defaults = PairGSParams()
-    for name in _PAIRGS_PARAMETERS:
+    for name in PAIRGS_NODE_PARAMETERS:
         assert params[name] == getattr(defaults, name)
 
 
@@ -169,7 +171,7 @@ def test_parameter_file_lists_every_parameter():
     (["-p", "scene_dir:=/nonexistent/scene"], "scene folder does not exist"),
     ([], "scene_dir is not set"),
     (["-p", "scene_dir:={folder}", "-p", "query_mode:=all"], "query_mode='all'"),
-    (["-p", "scene_dir:={folder}", "-p", "scene_scale:=-1.0"], "scene_scale must be a positive number"),
+    (["-p", "scene_dir:={folder}", "-p", "scene_scale:=-1.0"], "scene_scale=-1.0: expected a number > 0"),
 ])
 def test_bad_configuration_fails_fast(toy_scene_dir, args, message):
     folder, _ = toy_scene_dir

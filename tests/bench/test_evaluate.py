@@ -3,9 +3,15 @@ import json
 import numpy as np
 import pytest
 
+from pairgs_ros.bench.evaluate import (
+    METHODS,
+    evaluate,
+    load_benchmark,
+    score_selection,
+    suite_scenes,
+)
 from pairgs_ros.cli import main
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.evaluate import METHODS, evaluate, load_benchmark, score_selection, suite_scenes
 from pairgs_ros.raster import prepare
 
 

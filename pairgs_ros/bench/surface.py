@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .scene import SH_C0, GaussianScene
+from ..io.scene import SH_C0, GaussianScene
 
 
 @dataclass(frozen=True)

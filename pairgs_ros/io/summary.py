@@ -8,11 +8,11 @@ from typing import Dict, List, Sequence
 
 import numpy as np
 
-from .cameras import read_colmap_intrinsics
+from ..errors import PairGSError, PathLike
+from .cameras import Camera, read_colmap_intrinsics
 from .discovery import discover, is_colmap_model, read_cameras
-from .errors import PairGSError, PathLike
 from .features import LEVEL_NAMES, read_language_features
-from .scene import Camera, GaussianScene, read_ply
+from .scene import GaussianScene, read_ply
 
 
 def _stats(values: np.ndarray) -> Dict[str, float]:

@@ -1,14 +1,23 @@
 import numpy as np
 import pytest
-
 from raster_reference import reference
-from pairgs_ros.cameras import look_at
+
+from pairgs_ros.bench.toy import make_toy_scene
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.raster import (INVISIBLE, NOISE, ViewInput, gather_views, prepare, reconcile_masks, render,
-                               view_stats, write_overlay_png)
+from pairgs_ros.io.cameras import Camera, look_at
+from pairgs_ros.io.scene import GaussianScene
+from pairgs_ros.raster import (
+    INVISIBLE,
+    NOISE,
+    ViewInput,
+    gather_views,
+    prepare,
+    reconcile_masks,
+    render,
+    view_stats,
+    write_overlay_png,
+)
 from pairgs_ros.raster.conventions import project, project_cpu
-from pairgs_ros.scene import Camera, GaussianScene
-from pairgs_ros.toy import make_toy_scene
 
 BACKENDS = ["numba", "torch"]
 

@@ -1,11 +1,8 @@
-"""Gaussian scenes and pinhole cameras: the two types every stage works on.
+"""Gaussian scenes (the type every stage works on) and INRIA 3DGS PLY files.
 
 ``GaussianScene`` keeps the parameters the way 3DGS optimises and stores them (log scales,
 opacity logits, SH coefficients), so that a PLY read and written again is bit-exact; the
 activated values (``scales``, ``opacities``, ``colors``) are derived on first access.
-
-``Camera`` is a pinhole camera with OpenCV axes (x right, y down, z forward); pixel (x, y)
-covers [x, x+1) × [y, y+1) and is sampled at its centre (x+0.5, y+0.5).
 """
 
 from __future__ import annotations
@@ -19,8 +16,8 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from .errors import PairGSError, PathLike
-from .io_utils import atomic_path
+from ..errors import PairGSError, PathLike
+from .atomic import atomic_path
 
 #: Zeroth-order real spherical harmonic; colour = SH_C0 · f_dc + 0.5 (INRIA 3DGS convention).
 SH_C0 = 0.28209479177387814
@@ -190,7 +187,7 @@ def read_ply(path: PathLike) -> GaussianScene:
     Gaussians with NaN/inf in their means, scales, quaternions or opacity, or a zero-norm
     quaternion, are dropped with a warning that counts them; a file where none remain is refused.
     """
-    from plyfile import PlyData, PlyHeaderParseError, PlyElementParseError
+    from plyfile import PlyData, PlyElementParseError, PlyHeaderParseError
 
     path = os.fspath(path)
     try:
@@ -269,93 +266,3 @@ def write_ply(scene: GaussianScene, path: PathLike, normals: bool = True) -> Non
     records = matrix.view([(name, "<f4") for name in names]).reshape(n)
     with atomic_path(path) as tmp:
         PlyData([PlyElement.describe(records, "vertex")], byte_order="<").write(tmp)
-
-
-# --------------------------------------------------------------------------- cameras
-
-
-@dataclass(frozen=True, eq=False)
-class Camera:
-    """A pinhole camera with OpenCV axes (x right, y down, z forward).
-
-    Attributes
-    ----------
-    world_to_camera : (4, 4) float64
-        Rigid transform from scene to camera coordinates (rotation must be orthonormal).
-    fx, fy, cx, cy : float
-        Intrinsics in pixels; pixel (x, y) is sampled at (x+0.5, y+0.5).
-    width, height : int
-    name : str
-        The image's name (its stem matches language-feature files).
-    distortion : tuple of float
-        Lens distortion of the source model (COLMAP order), kept for reference; rendering and
-        lifting ignore it because 3DGS trains on undistorted images.
-    model : str
-        Source camera model name (e.g. ``PINHOLE``, ``SIMPLE_RADIAL``).
-    """
-
-    world_to_camera: np.ndarray
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-    name: str = ""
-    distortion: Tuple[float, ...] = ()
-    model: str = "PINHOLE"
-
-    def __post_init__(self):
-        label = f"camera {self.name!r}" if self.name else "camera"
-        w2c = np.asarray(self.world_to_camera, dtype=np.float64)
-        if w2c.shape != (4, 4):
-            raise PairGSError(f"{label}: world_to_camera has shape {w2c.shape}, expected (4, 4)")
-        if not np.isfinite(w2c).all():
-            raise PairGSError(f"{label}: pose contains NaN or inf")
-        rotation = w2c[:3, :3]
-        if np.abs(rotation @ rotation.T - np.eye(3)).max() > 1e-4 or np.linalg.det(rotation) < 0:
-            raise PairGSError(f"{label}: rotation is not orthonormal (a proper rotation)")
-        for key in ("fx", "fy"):
-            value = float(getattr(self, key))
-            if not (math.isfinite(value) and value > 0):
-                raise PairGSError(f"{label}: focal length {key} must be > 0, got {value:g}")
-            object.__setattr__(self, key, value)
-        for key in ("cx", "cy"):
-            value = float(getattr(self, key))
-            if not math.isfinite(value):
-                raise PairGSError(f"{label}: principal point {key} is not finite")
-            object.__setattr__(self, key, value)
-        for key in ("width", "height"):
-            value = getattr(self, key)
-            if int(value) != value or int(value) < 1:
-                raise PairGSError(f"{label}: {key} must be a positive integer, got {value}")
-            object.__setattr__(self, key, int(value))
-        object.__setattr__(self, "world_to_camera", w2c)
-        object.__setattr__(self, "distortion", tuple(float(d) for d in self.distortion))
-
-    @property
-    def rotation(self) -> np.ndarray:
-        """(3, 3) world-to-camera rotation."""
-        return self.world_to_camera[:3, :3]
-
-    @property
-    def translation(self) -> np.ndarray:
-        """(3,) world-to-camera translation."""
-        return self.world_to_camera[:3, 3]
-
-    @property
-    def center(self) -> np.ndarray:
-        """(3,) camera centre in scene coordinates."""
-        return -self.rotation.T @ self.translation
-
-    @property
-    def K(self) -> np.ndarray:
-        """(3, 3) intrinsic matrix."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    def scaled(self, width: int, height: int) -> "Camera":
-        """The same camera at another resolution (intrinsics scaled per axis)."""
-        sx, sy = width / self.width, height / self.height
-        return Camera(world_to_camera=self.world_to_camera, fx=self.fx * sx, fy=self.fy * sy,
-                      cx=self.cx * sx, cy=self.cy * sy, width=width, height=height, name=self.name,
-                      distortion=self.distortion, model=self.model)

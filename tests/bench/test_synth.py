@@ -3,11 +3,11 @@ import json
 import numpy as np
 import pytest
 
+from pairgs_ros.bench.synth import SynthOptions, generate
 from pairgs_ros.cli import main
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.features import read_language_features
-from pairgs_ros.scene import read_ply
-from pairgs_ros.synth import SynthOptions, generate
+from pairgs_ros.io.features import read_language_features
+from pairgs_ros.io.scene import read_ply
 
 SMALL = SynthOptions(n_gaussians=12000, train_views=6, eval_views=2, width=96, height=72)
 

@@ -16,9 +16,8 @@ import re
 from dataclasses import dataclass
 from typing import List, Optional
 
-from .cameras import read_cameras_json, read_colmap
-from .errors import PairGSError, PathLike
-from .scene import Camera
+from ..errors import PairGSError, PathLike
+from .cameras import Camera, read_cameras_json, read_colmap
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.features import read_language_features, write_meta, write_view
-from pairgs_ros.scene import Camera
+from pairgs_ros.io.cameras import Camera
+from pairgs_ros.io.features import read_language_features, write_meta, write_view
 
 
 def _segments(h=6, w=8):

@@ -1,4 +1,8 @@
-"""Camera readers: 3DGS ``cameras.json`` and COLMAP models (``cameras`` / ``images``, .bin or .txt).
+"""Pinhole cameras, and their readers: 3DGS ``cameras.json`` and COLMAP models (``cameras`` /
+``images``, .bin or .txt).
+
+``Camera`` has OpenCV axes (x right, y down, z forward); pixel (x, y) covers [x, x+1) × [y, y+1)
+and is sampled at its centre (x+0.5, y+0.5).
 
 COLMAP is read by a small reader here rather than pycolmap: pycolmap needs a complete model
 (cameras, images and points3D) where PairGS needs only the poses, and ``pairgs inspect`` must
@@ -9,6 +13,7 @@ read a lone ``cameras.bin``. The formats are COLMAP's documented ones
 from __future__ import annotations
 
 import json
+import math
 import os
 import struct
 import warnings
@@ -16,10 +21,10 @@ from dataclasses import dataclass
 from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from .errors import PairGSError, PathLike
-from .io_utils import atomic_write_text
-from .scene import Camera
+from ..errors import PairGSError, PathLike
+from .atomic import atomic_write_text
 
 #: COLMAP camera model id -> (name, number of parameters)
 COLMAP_MODELS = {0: ("SIMPLE_PINHOLE", 3), 1: ("PINHOLE", 4), 2: ("SIMPLE_RADIAL", 4),
@@ -29,12 +34,97 @@ COLMAP_MODELS = {0: ("SIMPLE_PINHOLE", 3), 1: ("PINHOLE", 4), 2: ("SIMPLE_RADIAL
 _SUPPORTED = {"SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"}
 
 
+@dataclass(frozen=True, eq=False)
+class Camera:
+    """A pinhole camera with OpenCV axes (x right, y down, z forward).
+
+    Attributes
+    ----------
+    world_to_camera : (4, 4) float64
+        Rigid transform from scene to camera coordinates (rotation must be orthonormal).
+    fx, fy, cx, cy : float
+        Intrinsics in pixels; pixel (x, y) is sampled at (x+0.5, y+0.5).
+    width, height : int
+    name : str
+        The image's name (its stem matches language-feature files).
+    distortion : tuple of float
+        Lens distortion of the source model (COLMAP order), kept for reference; rendering and
+        lifting ignore it because 3DGS trains on undistorted images.
+    model : str
+        Source camera model name (e.g. ``PINHOLE``, ``SIMPLE_RADIAL``).
+    """
+
+    world_to_camera: np.ndarray
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    name: str = ""
+    distortion: Tuple[float, ...] = ()
+    model: str = "PINHOLE"
+
+    def __post_init__(self):
+        label = f"camera {self.name!r}" if self.name else "camera"
+        w2c = np.asarray(self.world_to_camera, dtype=np.float64)
+        if w2c.shape != (4, 4):
+            raise PairGSError(f"{label}: world_to_camera has shape {w2c.shape}, expected (4, 4)")
+        if not np.isfinite(w2c).all():
+            raise PairGSError(f"{label}: pose contains NaN or inf")
+        rotation = w2c[:3, :3]
+        if np.abs(rotation @ rotation.T - np.eye(3)).max() > 1e-4 or np.linalg.det(rotation) < 0:
+            raise PairGSError(f"{label}: rotation is not orthonormal (a proper rotation)")
+        for key in ("fx", "fy"):
+            value = float(getattr(self, key))
+            if not (math.isfinite(value) and value > 0):
+                raise PairGSError(f"{label}: focal length {key} must be > 0, got {value:g}")
+            object.__setattr__(self, key, value)
+        for key in ("cx", "cy"):
+            value = float(getattr(self, key))
+            if not math.isfinite(value):
+                raise PairGSError(f"{label}: principal point {key} is not finite")
+            object.__setattr__(self, key, value)
+        for key in ("width", "height"):
+            value = getattr(self, key)
+            if int(value) != value or int(value) < 1:
+                raise PairGSError(f"{label}: {key} must be a positive integer, got {value}")
+            object.__setattr__(self, key, int(value))
+        object.__setattr__(self, "world_to_camera", w2c)
+        object.__setattr__(self, "distortion", tuple(float(d) for d in self.distortion))
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """(3, 3) world-to-camera rotation."""
+        return self.world_to_camera[:3, :3]
+
+    @property
+    def translation(self) -> np.ndarray:
+        """(3,) world-to-camera translation."""
+        return self.world_to_camera[:3, 3]
+
+    @property
+    def center(self) -> np.ndarray:
+        """(3,) camera centre in scene coordinates."""
+        return -self.rotation.T @ self.translation
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) intrinsic matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def scaled(self, width: int, height: int) -> "Camera":
+        """The same camera at another resolution (intrinsics scaled per axis)."""
+        sx, sy = width / self.width, height / self.height
+        return Camera(world_to_camera=self.world_to_camera, fx=self.fx * sx, fy=self.fy * sy,
+                      cx=self.cx * sx, cy=self.cy * sy, width=width, height=height, name=self.name,
+                      distortion=self.distortion, model=self.model)
+
+
 def _rotation_from_quat(qvec) -> np.ndarray:
-    w, x, y, z = np.asarray(qvec, dtype=np.float64) / np.linalg.norm(qvec)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    """(3, 3) rotation of a COLMAP quaternion (w, x, y, z)."""
+    w, x, y, z = np.asarray(qvec, dtype=np.float64)
+    return Rotation.from_quat([x, y, z, w]).as_matrix()
 
 
 def _rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:

@@ -20,9 +20,9 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .errors import PairGSError, PathLike
-from .io_utils import atomic_path, atomic_write_text
-from .scene import Camera
+from ..errors import PairGSError, PathLike
+from .atomic import atomic_path, atomic_write_text
+from .cameras import Camera
 
 LEVEL_NAMES = ("default", "s", "m", "l")
 META_FILE = "meta.json"

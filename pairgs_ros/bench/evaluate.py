@@ -23,12 +23,14 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .cameras import read_cameras_json
-from .discovery import discover
-from .errors import PairGSError, PathLike
-from .io_utils import atomic_write_text
-from .pipeline import PairGSParams, QueryEngine, SceneInputs, lift, lift_reduced, load_inputs, run_pipeline
-from .query import TextEncoder, make_encoder
+from ..encoders import TextEncoder, make_encoder
+from ..errors import PairGSError, PathLike
+from ..io.atomic import atomic_write_text
+from ..io.cameras import read_cameras_json
+from ..io.discovery import discover
+from ..params import PairGSParams
+from ..pipeline import SceneInputs, lift, lift_reduced, load_inputs, run_pipeline
+from ..query import QueryEngine
 
 ABLATIONS = {
     "pairgs": {},
@@ -102,7 +104,7 @@ def load_benchmark(path: PathLike) -> BenchmarkScene:
 
 def score_selection(scene: BenchmarkScene, query: Dict, selected: np.ndarray, prepared) -> Dict:
     """2D IoUs over the evaluation views and the 3D IoU of one selection (indices)."""
-    from .raster import render
+    from ..raster import render
 
     chosen = np.zeros(len(scene.entity), bool)
     chosen[selected] = True
@@ -216,7 +218,7 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
     ``progress`` prints one line per scene and method. Seconds are a method's own build time
     (stage IN included; the ablations share one IN run per variant and each reports its time).
     """
-    from .raster import prepare
+    from ..raster import prepare
 
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
@@ -322,7 +324,7 @@ def write_gallery(path: str, scene: BenchmarkScene, prepared, selections: Dict[s
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .raster import overlay, render
+    from ..raster import overlay, render
 
     columns = [c for c in columns if c in selections]
     rows = []

@@ -43,7 +43,7 @@ def peak_rss_mb() -> float:
 
 
 def _case_ply(n: int) -> Dict:
-    from .scene import GaussianScene, read_ply, write_ply
+    from ..io.scene import GaussianScene, read_ply, write_ply
 
     rng = np.random.default_rng(0)
     scene = GaussianScene(means=rng.normal(size=(n, 3)), quats=np.tile([1.0, 0, 0, 0], (n, 1)),
@@ -71,8 +71,8 @@ def _toy(n: int, views: int, width: int, height: int):
 
 
 def _case_raster(n: int, width: int, height: int, views: int = 12) -> Dict:
-    from .raster import prepare
-    from .raster.stats import composite
+    from ..raster import prepare
+    from ..raster.stats import composite
 
     toy = _toy(n, views, width, height)
     prepared = prepare(toy.scene, "cpu")
@@ -91,7 +91,7 @@ def _case_raster(n: int, width: int, height: int, views: int = 12) -> Dict:
 
 
 def _case_lifting(n: int, width: int, height: int, views: int, lift: str) -> Dict:
-    from .raster import ViewInput, gather_views, prepare, view_stats
+    from ..raster import ViewInput, gather_views, prepare, view_stats
 
     toy = _toy(n, views, width, height)
     prepared = prepare(toy.scene, "cpu")
@@ -111,7 +111,7 @@ def _case_lifting(n: int, width: int, height: int, views: int, lift: str) -> Dic
 
 def _toy_scene_dir(n: int, views: int, width: int, height: int) -> str:
     """A generated toy scene with language features in a temporary folder (made before timing)."""
-    from .query import make_encoder
+    from ..encoders import make_encoder
     from .toy import write_toy_scene
 
     folder = tempfile.mkdtemp(prefix="pairgs-bench-")
@@ -136,9 +136,10 @@ def _case_pipeline(n: int, variant: str, views: int = 100, width: int = 320, hei
                    compare_dbscan: bool = False) -> Dict:
     import shutil
 
-    from .discovery import discover
-    from .pipeline import STAGES, PairGSParams, lift, load_inputs, run_pipeline
-    from .tree import single_level_dbscan, tree_dbscan
+    from ..io.discovery import discover
+    from ..params import STAGES, PairGSParams
+    from ..pipeline import lift, load_inputs, run_pipeline
+    from ..tree import single_level_dbscan, tree_dbscan
 
     folder = _toy_scene_dir(n, views, width, height)
     try:
@@ -151,7 +152,7 @@ def _case_pipeline(n: int, variant: str, views: int = 100, width: int = 320, hei
                   "total_s": sum(model.timings.values()), "nodes": len(model.tree), "edges": model.info["edges"]}
         if compare_dbscan:
             # HC against DBSCAN run once per threshold on the whole graph, on the same edges.
-            from .pipeline import _stage_pa, _stage_sp
+            from ..pipeline import _stage_pa, _stage_sp
 
             _, edges = _stage_sp(inputs, lifted.stats, params, "cpu")
             weights = _stage_pa(lifted.stats, edges, params, "cpu")
@@ -178,8 +179,8 @@ def _case_node(n: int = 300_000, queries: int = 200) -> Dict:
     import shutil
     import signal
 
-    from .node import QueryClient
-    from .pipeline import build
+    from ..pipeline import build
+    from ..ros.client import QueryClient
 
     folder = _toy_scene_dir(n, 40, 320, 240)
     try:
@@ -188,7 +189,7 @@ def _case_node(n: int = 300_000, queries: int = 200) -> Dict:
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         client = QueryClient(domain_id=domain)
         started = time.perf_counter()
-        node = subprocess.Popen([sys.executable, "-m", "pairgs_ros.node", "--ros-args", "-p", f"scene_dir:={folder}"],
+        node = subprocess.Popen([sys.executable, "-m", "pairgs_ros.ros.node", "--ros-args", "-p", f"scene_dir:={folder}"],
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             client.wait_ready(300)

@@ -19,10 +19,10 @@ from typing import List, Tuple
 
 import numpy as np
 
-from .cameras import orbit_cameras, write_cameras_json
-from .errors import PairGSError, PathLike
-from .features import write_meta, write_view
-from .scene import Camera, GaussianScene, write_ply
+from ..errors import PairGSError, PathLike
+from ..io.cameras import Camera, orbit_cameras, write_cameras_json
+from ..io.features import write_meta, write_view
+from ..io.scene import GaussianScene, write_ply
 from .surface import concatenate, sample_surface
 
 #: captions per object; the first is its name
@@ -130,7 +130,7 @@ def make_toy_scene(n_gaussians: int = 20000, n_views: int = 24, width: int = 160
 def toy_masks(toy: ToyScene, merge_every: int = 4):
     """Per view the (H, W) mask-label map seen by the camera (−1 background) and whether the box
     and the mug were merged into one mask in it (the handle is its own mask in one view of four)."""
-    from .raster import prepare, view_stats
+    from ..raster import prepare, view_stats
 
     prepared = prepare(toy.scene, "cpu")
     box, mug, handle = (toy.names.index(name) for name in ("blue box", "green mug", "mug handle"))

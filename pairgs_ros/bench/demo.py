@@ -17,7 +17,7 @@ from typing import List, Tuple
 
 import numpy as np
 
-from .errors import PairGSError
+from ..errors import PairGSError
 
 #: (kind, query) asked by the demo
 DEMO_QUERIES: List[Tuple[str, object]] = [
@@ -33,7 +33,7 @@ def ensure_scene(folder: str, n_gaussians: int = 60000, n_views: int = 40, width
                  height: int = 240) -> bool:
     """Generate the toy tabletop with language features unless ``folder`` already has it;
     returns whether it was generated."""
-    from .query import make_encoder
+    from ..encoders import make_encoder
     from .toy import make_toy_scene, write_toy_scene
 
     if os.path.isfile(os.path.join(folder, "language_features", "meta.json")):
@@ -51,10 +51,10 @@ def _query_text(query) -> str:
 def run_demo(out: str = "demo_out", timeout: float = 900.0) -> int:
     from scipy.spatial import cKDTree
 
-    from .discovery import discover, read_cameras
-    from .node import QueryClient
-    from .raster import write_overlay_png
-    from .scene import read_ply, write_ply
+    from ..io.discovery import discover, read_cameras
+    from ..io.scene import read_ply, write_ply
+    from ..raster import write_overlay_png
+    from ..ros.client import QueryClient
 
     scene_dir = os.path.join(out, "tabletop")
     ensure_scene(scene_dir)
@@ -67,7 +67,7 @@ def run_demo(out: str = "demo_out", timeout: float = 900.0) -> int:
     client = QueryClient(domain_id=domain)
     started = time.perf_counter()
     with open(log_path, "w", encoding="utf-8") as log:
-        node = subprocess.Popen([sys.executable, "-m", "pairgs_ros.node", "--ros-args", "-p", f"scene_dir:={scene_dir}"],
+        node = subprocess.Popen([sys.executable, "-m", "pairgs_ros.ros.node", "--ros-args", "-p", f"scene_dir:={scene_dir}"],
                                 env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
         print(f"node started (pid {node.pid}, ROS_DOMAIN_ID={domain}, log {log_path}); "

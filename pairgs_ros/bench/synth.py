@@ -28,11 +28,11 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .cameras import orbit_cameras, write_cameras_json
-from .errors import PairGSError, PathLike
-from .features import write_meta, write_view
-from .io_utils import atomic_write_text
-from .scene import SH_C0, Camera, GaussianScene, write_ply
+from ..errors import PairGSError, PathLike
+from ..io.atomic import atomic_write_text
+from ..io.cameras import Camera, orbit_cameras, write_cameras_json
+from ..io.features import write_meta, write_view
+from ..io.scene import SH_C0, GaussianScene, write_ply
 from .surface import concatenate, normal_frames
 
 NO_LABEL = -1
@@ -450,7 +450,7 @@ def _mask_tables(levels, entities, entity_features, rng, noise):
 def generate(out: PathLike, seed: int = 0, options: Optional[SynthOptions] = None, encoder=None,
              force: bool = False) -> Dict:
     """Write a benchmark scene to ``out``; returns a summary. Deterministic for a seed."""
-    from .query import make_encoder
+    from ..encoders import make_encoder
 
     options = options or SynthOptions()
     out = os.fspath(out)

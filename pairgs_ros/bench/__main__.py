@@ -1,0 +1,5 @@
+import sys
+
+from .perf import main
+
+sys.exit(main())
