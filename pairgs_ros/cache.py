@@ -90,7 +90,7 @@ class SegmentationModel:
 
 def input_files(files: SceneFiles) -> List[str]:
     """The files a model is built from, in a fixed order."""
-    out = [files.ply]
+    out = [files.gaussians]
     cams = files.cameras
     out += sorted(os.path.join(cams, f) for f in os.listdir(cams) if f.startswith(("cameras.", "images."))) \
         if os.path.isdir(cams) else [cams]
@@ -124,13 +124,13 @@ def cache_key(files: SceneFiles, params: PairGSParams) -> str:
 
 def scene_identity(files: SceneFiles) -> str:
     """The scene's folder (or its PLY when given alone), as an absolute path."""
-    return os.path.abspath(files.root or files.ply)
+    return os.path.abspath(files.root or files.gaussians)
 
 
 def default_cache_dir(files: SceneFiles) -> str:
     """``<scene>/.pairgs_cache`` when the scene folder is writable, else a per-scene folder in
     ``$XDG_CACHE_HOME/pairgs_ros`` (or ~/.cache)."""
-    root = files.root or os.path.dirname(os.path.abspath(files.ply))
+    root = files.root or os.path.dirname(os.path.abspath(files.gaussians))
     if os.access(root, os.W_OK):
         return os.path.join(root, ".pairgs_cache")
     base = os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache"))

@@ -78,7 +78,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from .pipeline import build, format_timings
 
     model = build(args.scene, _params(args), device=args.device, cache_dir=args.cache_dir,
-                  use_cache=not args.no_cache, verbose=True)
+                  use_cache=not args.no_cache)
     info = model.info
     print(format_timings(model))
     print(f"{info['gaussians']} Gaussians, {info['views']} views, {info['edges']} edges, "
@@ -108,7 +108,8 @@ def _picture_camera(camera, max_width: int = 1024):
 def _cmd_query(args: argparse.Namespace) -> int:
     from .encoders import make_encoder
     from .io.discovery import discover
-    from .io.scene import read_ply, write_ply
+    from .io.gaussians import read_gaussians
+    from .io.scene import write_ply
     from .params import Interval
     from .pipeline import load_cached
     from .query import QueryEngine, parse_request
@@ -122,7 +123,7 @@ def _cmd_query(args: argparse.Namespace) -> int:
     result = QueryEngine(model, encoder).query(text, mode=request.mode, min_score=request.min_score,
                                               relevancy=args.relevancy, margin=margin)
     if args.out or args.png:
-        scene = read_ply(discover(args.scene).ply)
+        scene = read_gaussians(discover(args.scene).gaussians)
         if args.out:
             write_ply(scene.subset(result.indices), args.out)
         if args.png:
@@ -144,7 +145,7 @@ def _cmd_tree(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .io.discovery import discover
-    from .io.scene import read_ply
+    from .io.gaussians import read_gaussians
     from .pipeline import load_cached
     from .raster import overlay, render, save_png
 
@@ -160,7 +161,7 @@ def _cmd_tree(args: argparse.Namespace) -> int:
     print(f"{len(tree)} nodes, {len(roots)} top-level clusters covering "
           f"{sum(tree.size(r) for r in roots)} of {tree.n_points} Gaussians")
     if args.png:
-        scene = read_ply(discover(args.scene).ply)
+        scene = read_gaussians(discover(args.scene).gaussians)
         palette = np.random.default_rng(0).uniform(0.15, 1.0, (max(len(roots), 1), 3))
         colors = np.full((len(scene), 3), 0.35, np.float32)
         for index, root in enumerate(roots):

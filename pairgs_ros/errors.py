@@ -8,6 +8,7 @@ the node reports it on ``~/status``.
 from __future__ import annotations
 
 import os
+import threading
 from typing import Optional, Union
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -26,3 +27,13 @@ class PairGSError(Exception):
         if self.path is not None:
             return self
         return PairGSError(self.message, path)
+
+
+class BuildCancelled(Exception):
+    """A build stopped on request (its ``cancel`` event was set); nothing was written."""
+
+
+def check_cancel(cancel: Optional[threading.Event]) -> None:
+    """Raise BuildCancelled when ``cancel`` is set; long loops call this once per step."""
+    if cancel is not None and cancel.is_set():
+        raise BuildCancelled("build cancelled")

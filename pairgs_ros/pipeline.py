@@ -9,6 +9,7 @@ and one feature per node), loading it from the model cache when it is there and 
 from __future__ import annotations
 
 import os
+import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -23,11 +24,12 @@ from .cache import (
     check_cache_dir,
     default_cache_dir,
 )
-from .errors import PairGSError, PathLike
+from .errors import PairGSError, PathLike, check_cancel
 from .graph import affinity, centre_only_codes, fit_pca, knn_edges, node_descriptors
 from .io.discovery import SceneFiles, discover, read_cameras
 from .io.features import FeatureLevel, read_language_features
-from .io.scene import GaussianScene, read_ply
+from .io.gaussians import read_gaussians
+from .io.scene import GaussianScene
 from .params import STAGES, PairGSParams
 from .raster import ViewInput, gather_views, prepare
 from .raster.conventions import INVISIBLE
@@ -56,7 +58,7 @@ class SceneInputs:
 
 def check_files(files: SceneFiles) -> None:
     """PairGSError naming the first input a build needs and the scene lacks."""
-    what = {"ply": "point_cloud/iteration_*/point_cloud.ply", "cameras": "cameras.json or sparse/0",
+    what = {"gaussians": "point_cloud/iteration_*/point_cloud.ply", "cameras": "cameras.json or sparse/0",
             "features": "language_features/ folder"}
     for name, description in what.items():
         if getattr(files, name) is None:
@@ -66,7 +68,7 @@ def check_files(files: SceneFiles) -> None:
 def load_inputs(files: SceneFiles, feature_level: int = 0, gaussians: Optional[GaussianScene] = None) -> SceneInputs:
     """Read a scene's Gaussians (unless given), cameras and features at ``feature_level``."""
     check_files(files)
-    scene = gaussians if gaussians is not None else read_ply(files.ply)
+    scene = gaussians if gaussians is not None else read_gaussians(files.gaussians)
     features = read_language_features(files.features)
     matched = features.match(read_cameras(files.cameras))
     if not matched.views:
@@ -80,27 +82,26 @@ def load_inputs(files: SceneFiles, feature_level: int = 0, gaussians: Optional[G
 
 
 class StageTimer:
-    """Collects per-stage wall time, prints one line per finished stage when verbose and calls
-    ``on_stage(stage)`` as each stage starts."""
+    """Collects per-stage wall time; calls ``on_stage(stage)`` as each stage starts and stops
+    with BuildCancelled before a stage when ``cancel`` is set."""
 
-    def __init__(self, verbose: bool, on_stage: Optional[Callable[[str], None]] = None):
+    def __init__(self, on_stage: Optional[Callable[[str], None]] = None, cancel: Optional[threading.Event] = None):
         self.timings: Dict[str, float] = {}
-        self.verbose = verbose
         self.on_stage = on_stage
+        self.cancel = cancel
 
     def run(self, stage: str, function, *args, **kwargs):
+        check_cancel(self.cancel)
         if self.on_stage is not None:
             self.on_stage(stage)
         started = time.perf_counter()
         result = function(*args, **kwargs)
         self.timings[stage] = time.perf_counter() - started
-        if self.verbose:
-            print(f"  {stage}: {self.timings[stage]:.2f} s", flush=True)
         return result
 
 
 def lift_reduced(inputs: SceneInputs, dim: int, variant: str, device="cpu", near: float = 0.01,
-                 progress: bool = True, keep_id_maps: bool = True):
+                 progress: bool = True, keep_id_maps: bool = True, cancel: Optional[threading.Event] = None):
     """Stage IN with the mask features reduced to ``dim`` by PCA: (MultiViewStats, PCA).
 
     The PCA is fitted on all views' masks weighted by their pixel area and applied before
@@ -117,12 +118,12 @@ def lift_reduced(inputs: SceneInputs, dim: int, variant: str, device="cpu", near
                        np.zeros((0, dim), np.float32))
              for camera, lv in zip(inputs.cameras, inputs.levels)]
     stats = gather_views(prepare(inputs.scene, device), views, lift=variant, near=near, progress=progress,
-                         keep_id_maps=keep_id_maps)
+                         keep_id_maps=keep_id_maps, cancel=cancel)
     return stats, pca
 
 
-def _stage_in(inputs: SceneInputs, params: PairGSParams, device, progress: bool):
-    return lift_reduced(inputs, params.pca_dim, params.variant, device, params.near, progress)
+def _stage_in(inputs: SceneInputs, params: PairGSParams, device, progress: bool, cancel=None):
+    return lift_reduced(inputs, params.pca_dim, params.variant, device, params.near, progress, cancel=cancel)
 
 
 def _stage_sp(inputs: SceneInputs, stats, params: PairGSParams, device):
@@ -163,14 +164,15 @@ def lift(inputs: SceneInputs, params: PairGSParams, device="auto", progress: boo
 
 
 def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progress: bool = True,
-                 verbose: bool = False, on_stage: Optional[Callable[[str], None]] = None,
-                 lifted: Optional[Lifted] = None) -> SegmentationModel:
+                 on_stage: Optional[Callable[[str], None]] = None, lifted: Optional[Lifted] = None,
+                 cancel: Optional[threading.Event] = None) -> SegmentationModel:
     """All stages on loaded inputs (no cache). ``lifted`` reuses a stage IN run with the same
-    variant and feature level; its time is reported as IN."""
+    variant and feature level; its time is reported as IN. Setting ``cancel`` stops the run
+    with BuildCancelled at the next view, level or stage."""
     device = resolve_device(device)
-    timer = StageTimer(verbose, on_stage)
+    timer = StageTimer(on_stage, cancel)
     if lifted is None:
-        stats, pca = timer.run("IN", _stage_in, inputs, params, device, progress)
+        stats, pca = timer.run("IN", _stage_in, inputs, params, device, progress, cancel)
     else:
         stats, pca = lifted.stats, lifted.pca
         timer.timings["IN"] = lifted.seconds
@@ -181,7 +183,7 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
         warnings.warn("the cluster tree is empty: no Gaussian is core at the lowest threshold", stacklevel=2)
     refined = timer.run("SR", refine, tree, stats.m_iv, stats.weight, stats.id_maps,
                         [lv.mask_ids for lv in inputs.levels], lambda v: inputs.levels[v].features,
-                        inputs.scene.opacities, tau=params.tau_iou, progress=progress)
+                        inputs.scene.opacities, tau=params.tau_iou, progress=progress, cancel=cancel)
     info = {"gaussians": len(inputs.scene), "views": len(inputs.cameras), "edges": int(len(edges.src)),
             "lambda": descriptors.scale, "nodes": len(tree), "device": str(device),
             "evaluations": int(stats.evaluations), "pca_explained": float(pca.explained.sum()),
@@ -191,15 +193,16 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
 
 
 def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, device="auto",
-          cache_dir: Optional[str] = None, use_cache: bool = True, progress: bool = True, verbose: bool = False,
+          cache_dir: Optional[str] = None, use_cache: bool = True, progress: bool = True,
           files: Optional[SceneFiles] = None, on_stage: Optional[Callable[[str], None]] = None,
-          gaussians: Optional[GaussianScene] = None) -> SegmentationModel:
+          gaussians: Optional[GaussianScene] = None, cancel: Optional[threading.Event] = None
+          ) -> SegmentationModel:
     """Build (or load from cache) the model of the scene folder ``scene``.
 
     ``files`` overrides discovery (explicit PLY / cameras / features paths); ``gaussians`` is the
     scene's PLY when the caller has read it already (it is then not read again); ``on_stage(name)``
     is called as each stage starts (``cache`` while the inputs are hashed, ``load`` while they
-    are read).
+    are read); setting ``cancel`` stops the build (BuildCancelled) and writes nothing.
     """
     params = params or PairGSParams()
     files = files or discover(scene)
@@ -223,7 +226,7 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
     if on_stage is not None:
         on_stage("load")
     inputs = load_inputs(files, params.feature_level, gaussians=gaussians)
-    model = run_pipeline(inputs, params, device=device, progress=progress, verbose=verbose, on_stage=on_stage)
+    model = run_pipeline(inputs, params, device=device, progress=progress, on_stage=on_stage, cancel=cancel)
     model.key = key
     if use_cache:
         model.save(path)

@@ -15,14 +15,15 @@ are disjoint, so each level is one pass of the numba kernels over all its nodes.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, Optional, Sequence
 
 import numba
 import numpy as np
 from tqdm import tqdm
 
-from .errors import PairGSError
+from .errors import PairGSError, check_cancel
 from .tree import ClusterTree
 
 
@@ -120,7 +121,7 @@ def _coefficient_pass(node_of, n_nodes, m_vn, major, weight, share, opacity, coe
 
 def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Sequence[np.ndarray],
            masks: Sequence[np.ndarray], feature_tables: Callable[[int], np.ndarray], opacities: np.ndarray,
-           tau: float = 0.5, progress: bool = True) -> NodeFeatures:
+           tau: float = 0.5, progress: bool = True, cancel: Optional[threading.Event] = None) -> NodeFeatures:
     """Cluster features for every node of ``tree``.
 
     Parameters
@@ -136,6 +137,8 @@ def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Seq
     opacities : (N,)
     tau : float
         IoU threshold of the view check.
+    cancel : threading.Event, optional
+        When set, stops before the next level with BuildCancelled.
     """
     n, n_views = m_iv.shape
     if weight.shape != (n, n_views) or len(id_maps) != n_views or len(masks) != n_views:
@@ -159,6 +162,7 @@ def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Seq
     alpha_sum = np.zeros(m_nodes, np.float64)
     levels = sorted(set(tree.level.tolist()))
     for level in tqdm(levels, desc="SR: refine levels", unit="level", disable=not progress, leave=False):
+        check_cancel(cancel)
         nodes = np.nonzero(tree.level == level)[0]
         node_of = np.full(n, -1, np.int64)
         for local, node in enumerate(nodes):

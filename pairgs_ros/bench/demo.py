@@ -52,7 +52,8 @@ def run_demo(out: str = "demo_out", timeout: float = 900.0) -> int:
     from scipy.spatial import cKDTree
 
     from ..io.discovery import discover, read_cameras
-    from ..io.scene import read_ply, write_ply
+    from ..io.gaussians import read_gaussians
+    from ..io.scene import write_ply
     from ..raster import write_overlay_png
     from ..ros.client import QueryClient
 
@@ -80,7 +81,7 @@ def run_demo(out: str = "demo_out", timeout: float = 900.0) -> int:
         stages = [stage for state, stage in client.states if state == "building" and stage]
         print(f"node ready after {ready_s:.1f} s ({status['gaussians']} Gaussians, {status['nodes']} tree nodes; "
               f"stages seen: {', '.join(dict.fromkeys(stages)) or 'none'})", flush=True)
-        scene = read_ply(discover(scene_dir).ply)
+        scene = read_gaussians(discover(scene_dir).gaussians)
         cameras = read_cameras(discover(scene_dir).cameras)
         lookup = cKDTree(scene.means)
         rows = []

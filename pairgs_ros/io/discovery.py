@@ -22,10 +22,13 @@ from .cameras import Camera, read_cameras_json, read_colmap
 
 @dataclass(frozen=True)
 class SceneFiles:
-    """Paths of a scene's inputs; ``None`` where a file is absent."""
+    """Paths of a scene's inputs; ``None`` where a file is absent.
+
+    ``gaussians`` is the splat file (an INRIA PLY, or another format :mod:`.gaussians` reads).
+    """
 
     root: Optional[str]
-    ply: Optional[str]
+    gaussians: Optional[str]
     cameras: Optional[str]
     features: Optional[str]
 
@@ -49,7 +52,7 @@ def _latest_iteration_ply(root: str) -> Optional[str]:
     return os.path.join(base, max(iterations)[1], "point_cloud.ply")
 
 
-def discover(root: Optional[PathLike] = None, ply: Optional[PathLike] = None,
+def discover(root: Optional[PathLike] = None, gaussians: Optional[PathLike] = None,
              cameras: Optional[PathLike] = None, features: Optional[PathLike] = None) -> SceneFiles:
     """The scene's files: explicit paths as given, the rest found under ``root``."""
     root = os.fspath(root) if root is not None else None
@@ -68,7 +71,7 @@ def discover(root: Optional[PathLike] = None, ply: Optional[PathLike] = None,
         if os.path.isdir(os.path.join(root, "language_features")):
             found_features = os.path.join(root, "language_features")
     return SceneFiles(root=root,
-                      ply=os.fspath(ply) if ply is not None else found_ply,
+                      gaussians=os.fspath(gaussians) if gaussians is not None else found_ply,
                       cameras=os.fspath(cameras) if cameras is not None else found_cameras,
                       features=os.fspath(features) if features is not None else found_features)
 

@@ -12,7 +12,8 @@ from ..errors import PairGSError, PathLike
 from .cameras import Camera, read_colmap_intrinsics
 from .discovery import discover, is_colmap_model, read_cameras
 from .features import LEVEL_NAMES, read_language_features
-from .scene import GaussianScene, read_ply
+from .gaussians import read_gaussians
+from .scene import GaussianScene
 
 
 def _stats(values: np.ndarray) -> Dict[str, float]:
@@ -72,7 +73,7 @@ def summarize_path(path: PathLike) -> Dict:
     if os.path.isfile(path):
         name = os.path.basename(path)
         if name.endswith(".ply"):
-            return {"kind": "ply", "path": path, **summarize_scene(read_ply(path))}
+            return {"kind": "ply", "path": path, **summarize_scene(read_gaussians(path))}
         if name.endswith(".json"):
             return {"kind": "cameras.json", "path": path, **summarize_cameras(read_cameras(path))}
         if name in ("cameras.bin", "cameras.txt") or name.endswith(("cameras.bin", "cameras.txt")):
@@ -81,11 +82,11 @@ def summarize_path(path: PathLike) -> Dict:
     if is_colmap_model(path) and not os.path.isdir(os.path.join(path, "point_cloud")):
         return {"kind": "colmap model", "path": path, **summarize_cameras(read_cameras(path))}
     files = discover(path)
-    if files.ply is None and files.cameras is None and files.features is None:
+    if files.gaussians is None and files.cameras is None and files.features is None:
         raise PairGSError("no point_cloud/, cameras.json, sparse/ or language_features/ found", path)
     summary: Dict = {"kind": "scene", "path": path, "files": files.__dict__}
-    if files.ply:
-        summary.update(summarize_scene(read_ply(files.ply)))
+    if files.gaussians:
+        summary.update(summarize_scene(read_gaussians(files.gaussians)))
     cameras: List[Camera] = []
     if files.cameras:
         cameras = read_cameras(files.cameras)

@@ -6,6 +6,7 @@ are filled), so peak memory is the (N, V) arrays plus one view's buffers.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 from typing import List, Optional, Sequence, Union
@@ -14,7 +15,7 @@ import numba
 import numpy as np
 from tqdm import tqdm
 
-from ..errors import PairGSError
+from ..errors import PairGSError, check_cancel
 from ..io.cameras import Camera
 from ..io.scene import GaussianScene
 from .conventions import DEFAULT_NEAR, INVISIBLE, PreparedScene
@@ -120,8 +121,8 @@ def _check_view(view: ViewInput, lift: Optional[str]) -> Optional[np.ndarray]:
 
 def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[ViewInput],
                  lift: Optional[str] = None, backend: str = "auto", device="auto",
-                 near: float = DEFAULT_NEAR, keep_id_maps: bool = True, progress: bool = True
-                 ) -> MultiViewStats:
+                 near: float = DEFAULT_NEAR, keep_id_maps: bool = True, progress: bool = True,
+                 cancel: Optional[threading.Event] = None) -> MultiViewStats:
     """Composite every view and collect (N, V) weights and mask indices, lifting if asked.
 
     Parameters
@@ -133,6 +134,8 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
         ``full`` (PairGS): F_i = Σ_v Σ_p w_ip F_v(M_v(p)) / Σ_v Σ_p w_ip over pixels that have a
         mask. ``fast`` (PairGS-Fast): F_i = Σ_v ω_iv F_v(m_center) / Σ_v ω_iv over views where
         the centre is visible and has a mask.
+    cancel : threading.Event, optional
+        When set, the loop stops before the next view with BuildCancelled.
     """
     if lift is not None and lift not in LIFT_VARIANTS:
         raise PairGSError(f"unknown lifting variant {lift!r}; choose one of {', '.join(LIFT_VARIANTS)}")
@@ -151,6 +154,7 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
     evaluations = 0
     for v, view in enumerate(tqdm(views, total=n_views, desc="IN: rasterize views", unit="view",
                                   disable=not progress, leave=False)):
+        check_cancel(cancel)
         mask = _check_view(view, lift)
         pixel_features = pixel_valid = None
         if lift == "full":

@@ -44,7 +44,7 @@ from ..encoders import make_encoder
 from ..errors import PairGSError
 from ..io.discovery import discover
 from ..io.features import read_meta
-from ..io.scene import read_ply
+from ..io.gaussians import read_gaussians
 from ..params import (
     BOOLEAN,
     PARAM_CONSTRAINTS,
@@ -223,7 +223,7 @@ class PairGSNode(Node):
             encoder_name = read_meta(self.files.features).get("encoder") or "openclip"
         with ThreadPoolExecutor(max_workers=1) as pool:
             encoder = pool.submit(make_encoder, encoder_name, checkpoint=self.clip_checkpoint)
-            self.scene = read_ply(self.files.ply)
+            self.scene = read_gaussians(self.files.gaussians)
             self.model = build(self.files.root, self.params, device=self.device, cache_dir=self.cache_dir,
                                progress=False, files=self.files, on_stage=on_stage, gaussians=self.scene)
             self._publish_status(state="building", stage="encoder", progress=1.0)

@@ -14,16 +14,16 @@ def test_discover_latest_iteration_and_cameras(tmp_path):
     (tmp_path / "cameras.json").write_text("[]")
     (tmp_path / "language_features").mkdir()
     files = discover(tmp_path)
-    assert files.ply.endswith("iteration_30000/point_cloud.ply")
+    assert files.gaussians.endswith("iteration_30000/point_cloud.ply")
     assert files.cameras.endswith("cameras.json")
     assert files.features.endswith("language_features")
 
 
 def test_explicit_files_win(tmp_path):
     write_ply(random_scene(n=3), tmp_path / "point_cloud.ply")
-    files = discover(tmp_path, ply="/elsewhere/x.ply")
-    assert files.ply == "/elsewhere/x.ply" and files.cameras is None and files.features is None
-    assert discover(tmp_path).ply.endswith("point_cloud.ply")
+    files = discover(tmp_path, gaussians="/elsewhere/x.ply")
+    assert files.gaussians == "/elsewhere/x.ply" and files.cameras is None and files.features is None
+    assert discover(tmp_path).gaussians.endswith("point_cloud.ply")
 
 
 def test_colmap_sparse_folder(tmp_path, real_data):
