@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from tree_reference import reference_tree, tree_as_triples
 
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.tree import (
@@ -97,6 +98,30 @@ def test_low_erosion_split_is_dropped_and_not_carried():
     assert sorted(lenient.size(c) for c in lenient.children(0)) == [7, 7]
 
 
+def test_a_carried_parent_keeps_its_noise_members():
+    # Level 1 (0.6): one cluster of 26. Level 2 (0.7): the 10 fringe nodes turn noise and a ∪ b
+    # is the only child, so the parent is carried on, fringe included. Level 3 (0.8): a and b
+    # split, covering 16 of the carried 26 (0.62): below rho_min 0.7 the split is dropped. A parent
+    # that shed its noise when carried would see 16 of 16 and keep it.
+    g = Graph(k=4)
+    a = g.clique(8, 0.95)
+    b = g.clique(8, 0.95)
+    for i in range(3):
+        g.rewire(a[i], a[i + 1], b[i], 0.75)
+        g.rewire(b[i], b[i + 1], a[i], 0.75)
+    fringe = list(range(g.n, g.n + 10))
+    g.n += 10
+    for f in fringe:  # core at 0.6 only; nothing core points to them
+        for j in a[:4]:
+            g.add(f, j, 0.65)
+    src, dst, w, n = g.arrays()
+    strict = tree_dbscan(src, dst, w, n, k=4, thresholds=THETAS, rho_min=0.7)
+    assert len(strict) == 1 and strict.size(0) == 26
+    lenient = tree_dbscan(src, dst, w, n, k=4, thresholds=THETAS, rho_min=0.6)
+    assert sorted(map(tuple, (lenient.members(c) for c in lenient.children(0)))) == [tuple(a), tuple(b)]
+    assert tree_as_triples(strict) == reference_tree(src, dst, w, n, 4, THETAS, 0.7)
+
+
 def test_boundary_node_is_not_core_but_joins():
     g = Graph(k=3)
     a = g.clique(6, 0.95)
@@ -178,3 +203,45 @@ def test_bad_edges():
         tree_dbscan([0], [5], [0.5], 2)
     with pytest.raises(PairGSError, match="one length"):
         tree_dbscan([0, 1], [1], [0.5], 2)
+
+
+def _planted_digraph(seed, n=160, k=4):
+    """Out-degree k digraph over three communities of two sub-communities each: strong edges
+    inside a sub-community, medium inside a community, weak across, a few random ones, and a
+    fringe of nodes whose out-edges are all weak (noise from the second level on)."""
+    rng = np.random.default_rng(seed)
+    sub = rng.integers(0, 6, n)
+    top = sub // 2
+    fringe = rng.uniform(size=n) < 0.15
+    src, dst, weight = [], [], []
+    for i in range(n):
+        for _ in range(k):
+            if fringe[i]:
+                src.append(i)
+                dst.append(int(rng.choice(np.flatnonzero((sub == sub[i]) & ~fringe))))
+                weight.append(round(rng.uniform(0.6, 0.68), 3))
+                continue
+            draw = rng.uniform()
+            pool = (sub == sub[i]) if draw < 0.7 else (top == top[i]) if draw < 0.9 else np.ones(n, bool)
+            pool[i] = False
+            j = int(rng.choice(np.flatnonzero(pool)))
+            w = rng.uniform(0.85, 1.0) if sub[j] == sub[i] else rng.uniform(0.6, 0.92) if top[j] == top[i] \
+                else rng.uniform(0.3, 0.8)
+            src.append(i)
+            dst.append(j)
+            weight.append(round(w, 3))  # ties between border candidates happen
+    return np.array(src), np.array(dst), np.array(weight), n
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_tree_dbscan_equals_the_per_parent_reference(seed):
+    # Each rule of Algorithm 1 changes this tree when broken: an out-edge leaving the parent must
+    # stop a node from being core, a border node joins its strongest core neighbour, a carried
+    # parent keeps its noise members for the next level.
+    src, dst, weight, n = _planted_digraph(seed)
+    thresholds = np.linspace(0.6, 0.99, 10)
+    rho_min = (0.5, 0.3, 0.7, 0.0)[seed % 4]
+    tree = tree_dbscan(src, dst, weight, n, k=4, thresholds=thresholds, rho_min=rho_min)
+    expected = reference_tree(src, dst, weight, n, 4, thresholds, rho_min)
+    assert len(expected) >= 3, "the graph should make a tree with some depth"
+    assert tree_as_triples(tree) == expected

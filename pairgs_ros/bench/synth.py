@@ -32,8 +32,8 @@ from ..errors import PairGSError, PathLike
 from ..io.atomic import atomic_write_text
 from ..io.cameras import Camera, orbit_cameras, write_cameras_json
 from ..io.features import write_meta, write_view
-from ..io.scene import SH_C0, GaussianScene, write_ply
-from .surface import concatenate, normal_frames
+from ..io.scene import GaussianScene, logit, write_ply
+from .surface import concatenate, raycaster, visible_surface
 
 NO_LABEL = -1
 #: the objects of the layout (the table is always there)
@@ -235,73 +235,20 @@ def build_layout(rng: np.random.Generator) -> Layout:
 # --------------------------------------------------------------------------- Gaussians
 
 
-def _raycaster(pieces):
-    import open3d as o3d
-
-    scene = o3d.t.geometry.RaycastingScene()
-    for piece in pieces:
-        scene.add_triangles(np.asarray(piece.mesh.vertices, np.float32), np.asarray(piece.mesh.faces, np.uint32))
-    return scene
-
-
-def _visible(caster, points, normals, centres, batch=1 << 21):
-    """(N,) bool: some camera centre sees the point's front side with nothing in between."""
-    import open3d as o3d
-
-    seen = np.zeros(len(points), bool)
-    for centre in centres:
-        to_camera = centre[None, :] - points
-        distance = np.linalg.norm(to_camera, axis=1)
-        direction = to_camera / distance[:, None]
-        front = (np.einsum("ij,ij->i", direction, normals) > 0.05) & ~seen
-        index = np.nonzero(front)[0]
-        for start in range(0, len(index), batch):
-            chunk = index[start:start + batch]
-            origin = points[chunk] + 1e-4 * normals[chunk]
-            rays = o3d.core.Tensor(np.hstack([origin, direction[chunk]]).astype(np.float32))
-            hit = caster.cast_rays(rays)["t_hit"].numpy()
-            seen[chunk[hit >= distance[chunk] - 2e-4]] = True
-    return seen
-
-
-def _surface_samples(piece, count, rng):
-    import trimesh
-
-    if piece.textured:
-        points, faces, colors = trimesh.sample.sample_surface(piece.mesh, count, sample_color=True,
-                                                              seed=int(rng.integers(2**31)))
-        colors = np.asarray(colors, np.float64)[:, :3] / 255.0
-    else:
-        points, faces = trimesh.sample.sample_surface(piece.mesh, count, seed=int(rng.integers(2**31)))
-        colors = np.clip(np.asarray(piece.color) + rng.normal(0, 0.04, (count, 3)), 0.02, 0.98)
-    return np.asarray(points), piece.mesh.face_normals[faces], colors
-
-
-def _logit(p):
-    return np.log(p / (1 - p))
-
-
 def sample_gaussians(layout: Layout, cameras: Sequence[Camera], options: SynthOptions, rng: np.random.Generator):
     """(scene, entity per Gaussian (−1 noise), noise flag): visible-surface Gaussians plus noise."""
-    caster = _raycaster(layout.pieces)
+    caster = raycaster([piece.mesh for piece in layout.pieces])
     centres = np.array([c.center for c in cameras[:: max(1, len(cameras) // 16)]])
     n_surface = int(round(options.n_gaussians * (1 - options.noise_fraction)))
     areas = np.array([piece.mesh.area for piece in layout.pieces])
     counts = np.maximum(20, np.round(n_surface * areas / areas.sum()).astype(int))
     parts, entities, spacing_all = [], [], []
     for piece, count in zip(layout.pieces, counts):
-        points, normals, colors = _surface_samples(piece, int(3 * count), rng)
-        visible = np.nonzero(_visible(caster, points, normals, centres))[0]
-        keep = visible[:count]
-        visible_area = piece.mesh.area * len(visible) / len(points)
-        spacing = np.sqrt(visible_area / max(len(keep), 1))
-        in_plane = 0.5 * spacing * rng.uniform(0.8, 1.25, (len(keep), 2))
-        scales = np.column_stack([in_plane, 0.15 * in_plane.mean(1)])
-        parts.append(GaussianScene(means=points[keep], quats=normal_frames(normals[keep]), log_scales=np.log(scales),
-                                   opacity_logits=np.full(len(keep), np.log(0.9 / 0.1)),
-                                   sh=((colors[keep] - 0.5) / SH_C0)[:, None, :]))
-        entities.append(np.full(len(keep), piece.entity, np.int32))
-        spacing_all.append(np.full(len(keep), spacing))
+        part, spacing = visible_surface(piece.mesh, int(count), caster, centres, rng,
+                                        color=None if piece.textured else piece.color)
+        parts.append(part)
+        entities.append(np.full(len(part), piece.entity, np.int32))
+        spacing_all.append(np.full(len(part), spacing))
     surface = concatenate(parts)
     entity = np.concatenate(entities)
     # Boundary noise: larger, semi-transparent Gaussians straddling silhouettes and contacts.
@@ -312,12 +259,11 @@ def sample_gaussians(layout: Layout, cameras: Sequence[Camera], options: SynthOp
         pool = np.concatenate([objects, near_table, near_table])  # contacts twice as likely
         pick = pool[rng.integers(len(pool), size=n_noise)]
         size = np.concatenate(spacing_all)[pick][:, None] * rng.uniform(1.5, 3.0, (n_noise, 3))
-        noise = GaussianScene(means=surface.means[pick] + rng.normal(0, 0.003, (n_noise, 3)),
-                              quats=rng.normal(size=(n_noise, 4)) / 2.0, log_scales=np.log(size),
-                              opacity_logits=_logit(rng.uniform(0.15, 0.4, n_noise)),
-                              sh=surface.sh[pick])
-        noise = GaussianScene(means=noise.means, quats=noise.quats / np.linalg.norm(noise.quats, axis=1, keepdims=True),
-                              log_scales=noise.log_scales, opacity_logits=noise.opacity_logits, sh=noise.sh)
+        offset = rng.normal(0, 0.003, (n_noise, 3))
+        quats = rng.normal(size=(n_noise, 4))
+        noise = GaussianScene(means=surface.means[pick] + offset,
+                              quats=quats / np.linalg.norm(quats, axis=1, keepdims=True), log_scales=np.log(size),
+                              opacity_logits=logit(rng.uniform(0.15, 0.4, n_noise)), sh=surface.sh[pick])
         surface = concatenate([surface, noise])
         entity = np.concatenate([entity, np.full(n_noise, NO_LABEL, np.int32)])
     return surface, entity, caster

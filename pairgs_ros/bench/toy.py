@@ -1,7 +1,7 @@
 """A small generated tabletop made of primitive shapes: for tests, benchmarks and the quick demo.
 
 A table top with a ball, a box, a mug-like cylinder touching the box and a flat book; Gaussians
-on their surfaces (see :mod:`pairgs_ros.surface`), a known object label per Gaussian, and
+on their visible surfaces (see :mod:`.surface`), a known object label per Gaussian, and
 cameras on hemisphere rings looking at the table.
 
 The mug has a part, its handle. Its language features stand in for SAM + CLIP in the simplest
@@ -23,7 +23,7 @@ from ..errors import PairGSError, PathLike
 from ..io.cameras import Camera, orbit_cameras, write_cameras_json
 from ..io.features import write_meta, write_view
 from ..io.scene import GaussianScene, write_ply
-from .surface import concatenate, sample_surface
+from .surface import concatenate, raycaster, visible_surface
 
 #: captions per object; the first is its name
 TOY_CAPTIONS = {
@@ -84,47 +84,25 @@ def _mesh(shape: str, size, center):
     return mesh
 
 
-def hidden_samples(samples, mesh, resting_on_it=()) -> np.ndarray:
-    """(N,) bool: samples no camera above the table can see, which a trained reconstruction
-    would not have either: faces pointing straight down, and (for the table) the top under the
-    objects resting on it."""
-    from scipy.spatial import Delaunay
-
-    normals = mesh.face_normals[samples.face_index]
-    hidden = normals[:, 2] < -0.9
-    points = samples.scene.means
-    top = normals[:, 2] > 0.9
-    for other in resting_on_it:
-        footprint = other.vertices[other.vertices[:, 2] < other.vertices[:, 2].min() + 1e-3, :2]
-        if len(footprint) >= 3:
-            hidden |= top & (Delaunay(footprint).find_simplex(points[:, :2]) >= 0)
-    return hidden
-
-
 def make_toy_scene(n_gaussians: int = 20000, n_views: int = 24, width: int = 160, height: int = 120,
                    seed: int = 0) -> ToyScene:
     """Generate the toy tabletop; Gaussians are shared among objects by surface area and placed
-    only on surfaces a camera above the table can see."""
+    only on surfaces some camera sees (the ray-cast recipe of :mod:`.surface`)."""
     if n_gaussians < 10 * len(TOY_OBJECTS):
         raise PairGSError(f"n_gaussians must be >= {10 * len(TOY_OBJECTS)}, got {n_gaussians}")
     rng = np.random.default_rng(seed)
     meshes = [_mesh(shape, size, center) for _, shape, size, center, _ in TOY_OBJECTS]
+    cameras = orbit_cameras(target=(0.0, 0.0, 0.05), radius=0.9, elevations_deg=(25, 45, 65),
+                            count=n_views, width=width, height=height, fov_x_deg=55)
+    caster = raycaster(meshes)
+    centres = np.array([camera.center for camera in cameras])
     areas = np.array([mesh.area for mesh in meshes])
     counts = np.maximum(10, np.floor(n_gaussians * areas / areas.sum()).astype(int))
     counts[0] += n_gaussians - counts.sum()
-    parts = []
-    for index, (mesh, count) in enumerate(zip(meshes, counts)):
-        # Oversample, drop what no camera sees, keep ``count`` of the rest: the budget goes to
-        # visible surfaces, as in a trained reconstruction.
-        samples = sample_surface(mesh, int(2.5 * count), TOY_OBJECTS[index][4], rng)
-        visible = np.nonzero(~hidden_samples(samples, mesh, meshes[1:] if index == 0 else []))[0]
-        keep = np.sort(rng.choice(visible, size=min(int(count), len(visible)), replace=False))
-        parts.append(samples.scene.subset(keep))
+    parts = [visible_surface(mesh, int(count), caster, centres, rng, color=TOY_OBJECTS[index][4])[0]
+             for index, (mesh, count) in enumerate(zip(meshes, counts))]
     labels = np.repeat(np.arange(len(TOY_OBJECTS), dtype=np.int32), [len(p) for p in parts])
-    cameras = orbit_cameras(target=(0.0, 0.0, 0.05), radius=0.9, elevations_deg=(25, 45, 65),
-                            count=n_views, width=width, height=height, fov_x_deg=55)
-    return ToyScene(scene=concatenate(parts), labels=labels, names=[o[0] for o in TOY_OBJECTS],
-                    cameras=cameras)
+    return ToyScene(scene=concatenate(parts), labels=labels, names=[o[0] for o in TOY_OBJECTS], cameras=cameras)
 
 
 def toy_masks(toy: ToyScene, merge_every: int = 4):

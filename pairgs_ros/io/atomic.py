@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from typing import Iterator
 
@@ -16,6 +17,8 @@ def atomic_path(path: PathLike) -> Iterator[str]:
 
     The temporary name keeps ``path``'s extension, so writers that dispatch on it (numpy's
     ``.npz``, PIL's ``.png``) behave as for the real name. On error the temporary is removed.
+    The file gets the mode a plain ``open(path, "w")`` would give it: the old file's mode when
+    it replaces one, else 0666 less the umask (the temporary itself is created 0600).
     """
     path = os.fspath(path)
     directory = os.path.dirname(path) or "."
@@ -25,10 +28,32 @@ def atomic_path(path: PathLike) -> Iterator[str]:
     os.close(fd)
     try:
         yield tmp
+        os.chmod(tmp, _mode_for(path))
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _mode_for(path: str) -> int:
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except FileNotFoundError:
+        return 0o666 & ~_umask()
+
+
+def _umask() -> int:
+    # The umask can only be read by setting it; /proc reads it without that race.
+    try:
+        with open("/proc/self/status", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_text(path: PathLike, text: str) -> None:

@@ -27,6 +27,13 @@ _REQUIRED = ("x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity",
 _NORMALS = ("nx", "ny", "nz")
 
 
+def logit(p) -> np.ndarray:
+    """log(p / (1 − p)): the stored form of an opacity p in [0, 1] (±inf at the ends)."""
+    p = np.asarray(p, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        return np.log(p) - np.log1p(-p)
+
+
 def sh_degree_from_coeffs(n_coeffs: int) -> int:
     """SH degree d for (d+1)² coefficients per channel; ValueError for other counts."""
     degree = int(round(math.sqrt(n_coeffs))) - 1
@@ -119,13 +126,11 @@ class GaussianScene:
             raise PairGSError("scales must be > 0")
         if np.any((opacities < 0) | (opacities > 1)):
             raise PairGSError("opacities must lie in [0, 1]")
-        with np.errstate(divide="ignore"):
-            logits = np.log(opacities) - np.log1p(-opacities)
         return cls(
             means=means,
             quats=quats / np.linalg.norm(quats, axis=-1, keepdims=True) if quats.ndim == 2 else quats,
             log_scales=np.log(scales),
-            opacity_logits=logits,
+            opacity_logits=logit(opacities),
             sh=((colors - 0.5) / SH_C0).reshape(-1, 1, 3) if colors.ndim == 2 else colors,
         )
 

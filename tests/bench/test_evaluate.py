@@ -45,8 +45,6 @@ def test_ci_suite_end_to_end(ci_scene, tmp_path, minilm):
     assert "## Methods" in text and "## Ablations" in text and "emulated SAM" in text
     for png in ("miou.png", "gallery.png"):
         assert (tmp_path / "out" / png).stat().st_size > 1000
-    threshold = written["methods"]["lang-per-gaussian"]["scenes"][0]["threshold"]
-    assert 0.2 <= threshold <= 0.9
 
 
 def test_bad_input(tmp_path, ci_scene, capsys):
@@ -56,3 +54,22 @@ def test_bad_input(tmp_path, ci_scene, capsys):
         evaluate([ci_scene], tmp_path / "x", methods=["magic"])
     assert main(["eval", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "no gt/ folder" in capsys.readouterr().err
+
+
+def test_lang_per_gaussian_picks_the_best_threshold_of_its_sweep():
+    from types import SimpleNamespace
+
+    from pairgs_ros.bench.evaluate import _lang_per_gaussian
+
+    # Gaussians 0..9 are the truth; their cosine with the query is 0.62, the rest's 0.41 (and
+    # two distractors at 0.58): only thresholds in (0.58, 0.62] select exactly the truth.
+    truth = np.zeros(40, bool)
+    truth[:10] = True
+    cosine = np.where(truth, 0.62, 0.41)
+    cosine[20:22] = 0.58
+    features = np.stack([cosine, np.sqrt(1 - cosine ** 2)], axis=1).astype(np.float32)
+    scene = SimpleNamespace(queries=[{"text": "thing"}], truth=lambda query: truth, noise=np.zeros(40, bool))
+    encoder = SimpleNamespace(encode=lambda texts: np.array([[1.0, 0.0]], np.float32))
+    selections, _, extra = _lang_per_gaussian(scene, encoder, features, 0.0)
+    assert 0.58 < extra["threshold"] <= 0.62
+    assert selections[0].tolist() == list(range(10))
