@@ -35,17 +35,6 @@ from .io.atomic import atomic_path
 TREE_FORMAT = "pairgs-cluster-tree/1"
 
 
-@dataclass(frozen=True)
-class TreeNode:
-    """One cluster: ``members`` are sorted point indices, ``parent`` is −1 for a root."""
-
-    id: int
-    members: np.ndarray
-    parent: int
-    level: int
-    threshold: float
-
-
 class ClusterTree:
     """A forest of nested clusters of ``n_points`` points.
 
@@ -79,14 +68,6 @@ class ClusterTree:
     def size(self, node: Optional[int] = None):
         sizes = np.diff(self.member_start)
         return sizes if node is None else int(sizes[node])
-
-    def node(self, node: int) -> TreeNode:
-        return TreeNode(id=int(node), members=self.members(node), parent=int(self.parent[node]),
-                        level=int(self.level[node]), threshold=float(self.threshold[node]))
-
-    @property
-    def nodes(self) -> List[TreeNode]:
-        return [self.node(i) for i in range(len(self))]
 
     def roots(self) -> np.ndarray:
         return np.nonzero(self.parent < 0)[0]
@@ -401,7 +382,7 @@ def hdbscan_tree(src, dst, weight, n_nodes: int, min_cluster_size: int = 20, min
     clusterer = hdbscan.HDBSCAN(metric="precomputed", min_cluster_size=min_cluster_size,
                                 min_samples=min_samples, max_dist=1.0)
     clusterer.fit(matrix.tocsr())
-    raw = clusterer.condensed_tree_._raw_tree
+    raw = clusterer.condensed_tree_.to_numpy()  # (parent, child, lambda_val, child_size) records
     root = n_nodes
     clusters = sorted(set(int(c) for c in raw["child"] if c >= n_nodes))
     order = {c: i for i, c in enumerate(clusters)}  # condensed ids grow with depth

@@ -245,3 +245,15 @@ def test_tree_dbscan_equals_the_per_parent_reference(seed):
     expected = reference_tree(src, dst, weight, n, 4, thresholds, rho_min)
     assert len(expected) >= 3, "the graph should make a tree with some depth"
     assert tree_as_triples(tree) == expected
+
+
+def test_the_tree_tests_catch_the_three_rule_mutations():
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    run = subprocess.run([sys.executable, str(ROOT / "scripts" / "check-tree-mutations")], capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert run.stdout.count("caught:") == 3
