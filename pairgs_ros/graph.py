@@ -5,7 +5,7 @@
   parts of z have the same neighbourhood scale.
 - Edges: each node's k nearest neighbours in z (self excluded): a directed graph of out-degree k,
   or, as ablations, its symmetrised or mutual version.
-- Affinity on those edges only (DESIGN.md section 2):
+- Affinity on those edges only (docs/method.md, PA):
   e_ij = Σ_{v∈J} [m_iv = m_jv ≠ NOISE] ω_iv ω_jv / Σ_{v∈J} ω_iv ω_jv, J the views where both are
   visible and not both NOISE (a view where exactly one is NOISE counts only in the denominator).
 """

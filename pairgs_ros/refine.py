@@ -1,6 +1,6 @@
 """Semantic refinement (PairGS stage SR): one full-dimension feature per tree node.
 
-For cluster C and view v (DESIGN.md section 2, paper supplement):
+For cluster C and view v (docs/method.md, SR; the paper's supplement):
 
 - m_major,v: the most frequent valid m_iv over i ∈ C;
 - the view is kept when IoU(pixels whose ID-map Gaussian is in C, pixels of m_major,v) ≥ τ;

@@ -1,7 +1,7 @@
 """TreeDBSCAN (PairGS stage HC, paper Alg. 1) and the cluster tree it builds.
 
 DBSCAN on a directed affinity graph, re-run inside every surviving cluster at rising thresholds,
-so that one tree holds objects and their parts. The rules are DESIGN.md section 2's:
+so that one tree holds objects and their parts. The rules are those of docs/method.md (HC):
 
 - a node is **core** at threshold θ when all of its out-edges (at least ``k``) stay inside its
   current cluster and have e ≥ θ;

@@ -7,7 +7,7 @@ from pairgs_ros.tree import ClusterTree
 
 
 def _reference(tree, m_iv, weight, id_maps, masks, tables, opacity, tau):
-    """DESIGN.md's formulas node by node, view by view, Gaussian by Gaussian."""
+    """docs/method.md's SR formulas node by node, view by view, Gaussian by Gaussian."""
     out = []
     for node in range(len(tree)):
         members = set(tree.members(node).tolist())

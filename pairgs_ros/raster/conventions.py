@@ -40,7 +40,7 @@ SIGMA_EXTENT = 3.0
 DEFAULT_NEAR = 0.01
 FRUSTUM_CLAMP = 1.3
 
-#: Per-Gaussian mask codes of DESIGN.md section 2 (valid mask ids are >= 0).
+#: Per-Gaussian mask codes of docs/method.md (IN) (valid mask ids are >= 0).
 NOISE = -1
 INVISIBLE = -2
 #: ω_iv below this is "invisible in v".

@@ -80,7 +80,7 @@ class ViewStats:
         Σ w·colour of the degree-0 colours (black background), when requested.
     m_center, m_max, m_iv : (N,) int32 or None
         With ``mask_ids``: the mask id at the centre pixel and at the max-weight pixel (−1 for
-        none), and the reconciled index of DESIGN.md — INVISIBLE (−2) when ω_iv < 1e-4 or the
+        none), and the reconciled index of docs/method.md (IN) — INVISIBLE (−2) when ω_iv < 1e-4 or the
         centre is not in the image, NOISE (−1) when m_center ≠ m_max or m_max is none, else m_max.
     evaluations : int
         Splat-pixel evaluations done (footprint pixels reached before their pixel stopped).
