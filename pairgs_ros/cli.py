@@ -26,9 +26,11 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 def _cmd_synth(args: argparse.Namespace) -> int:
     from .bench.synth import SynthOptions, generate
 
-    objects = tuple(name.strip() for name in args.objects.split(",")) if args.objects else ()
-    options = SynthOptions(n_gaussians=args.size, train_views=args.views, eval_views=args.eval_views,
-                           width=args.width, height=args.height, objects=objects)
+    given = {"n_gaussians": args.size, "train_views": args.views, "eval_views": args.eval_views,
+             "width": args.width, "height": args.height,
+             "objects": tuple(name.strip() for name in args.objects.split(",")) if args.objects else None}
+    overrides = {name: value for name, value in given.items() if value is not None}
+    options = SynthOptions.from_json(args.options, **overrides) if args.options else SynthOptions(**overrides)
     summary = generate(args.out, seed=args.seed, options=options, force=args.force)
     print(json.dumps(summary))
     return 0
@@ -44,11 +46,15 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if args.suite:
         scenes += suite_scenes(args.suite, args.scene_dir or default_suite_folder(), encoder)
     if not scenes:
-        raise PairGSError("give scene folders or --suite ci|dev")
+        raise PairGSError("give scene folders or --suite ci|regression|dev|fresh")
     report = evaluate(scenes, args.out, methods=methods, encoder=encoder)
-    print(f"{'method':<22} {'mIoU':>6} {'mAcc@.25':>9} {'mAcc@.5':>8} {'3D IoU':>7} {'seconds':>8}")
+    print(f"{'method':<22} {'mIoU':>6} {'95% CI':>13} {'mAcc@.5':>8} {'3D IoU':>7} {'absent':>7} {'false':>6} "
+          f"{'seconds':>8}")
     for name, m in report["methods"].items():
-        print(f"{name:<22} {m['miou']:6.3f} {m['macc25']:9.3f} {m['macc50']:8.3f} {m['iou3d']:7.3f} {m['seconds']:8.1f}")
+        low, high = m["miou_ci95"]
+        absent = "-" if m["absent_rejection"] is None else f"{m['absent_rejection']:.2f}"
+        print(f"{name:<22} {m['miou']:6.3f} {f'[{low:.3f},{high:.3f}]':>13} {m['macc50']:8.3f} {m['iou3d']:7.3f} "
+              f"{absent:>7} {m['present_false_rejection']:6.2f} {m['seconds']:8.1f}")
     print(f"wrote {args.out}/results.json, report.md, miou.png, gallery.png")
     return 0
 
@@ -224,11 +230,13 @@ def build_parser() -> argparse.ArgumentParser:
     synth = sub.add_parser("synth", help="generate a tabletop benchmark scene with ground truth (SAM/CLIP emulated)")
     synth.add_argument("out", help="output folder (must not exist unless --force)")
     synth.add_argument("--seed", type=int, default=0)
-    synth.add_argument("--size", type=int, default=200_000, help="Gaussians (10000..5000000)")
-    synth.add_argument("--views", type=int, default=100, help="training views")
-    synth.add_argument("--eval-views", type=int, default=8, help="held-out evaluation views")
-    synth.add_argument("--width", type=int, default=320)
-    synth.add_argument("--height", type=int, default=240)
+    synth.add_argument("--options", metavar="FILE",
+                       help="JSON object of SynthOptions fields (the emulation's rates); the flags below win over it")
+    synth.add_argument("--size", type=int, help="Gaussians (10000..5000000; default 200000)")
+    synth.add_argument("--views", type=int, help="training views (default 100)")
+    synth.add_argument("--eval-views", type=int, help="held-out evaluation views (default 8)")
+    synth.add_argument("--width", type=int, help="image width (default 320)")
+    synth.add_argument("--height", type=int, help="image height (default 240)")
     synth.add_argument("--objects", help="comma-separated subset of the objects (default: all)")
     synth.add_argument("--force", action="store_true", help="replace an existing output folder")
     synth.set_defaults(run=_cmd_synth)
@@ -237,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_argument("scenes", nargs="*", help="scene folders made by pairgs synth")
     evaluation.add_argument("--out", required=True, help="folder for results.json, report.md and the PNGs")
     evaluation.add_argument("--methods", help="comma-separated subset of the methods (default: all)")
-    evaluation.add_argument("--suite", choices=["ci", "dev"], help="also generate (or reuse) a suite's scenes")
+    evaluation.add_argument("--suite", choices=["ci", "regression", "dev", "fresh"], help="also generate (or reuse) a suite's scenes")
     evaluation.add_argument("--scene-dir", help="where suite scenes are generated (default: a temp folder)")
     evaluation.set_defaults(run=_cmd_eval)
 

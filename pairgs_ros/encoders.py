@@ -12,7 +12,7 @@ import json
 import os
 import warnings
 from abc import ABC, abstractmethod
-from typing import List, Optional, Sequence
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -41,6 +41,10 @@ class TextEncoder(ABC):
     name: str
     dim: int
     max_tokens: int
+    #: How a query naming nothing in the scene is told apart (see ``query.QueryEngine``):
+    #: ("cosine", τ) rejects when the chosen node's cosine with the query is below τ;
+    #: ("relevancy", r) when its LangSplat relevancy against the canonical negatives is below r.
+    absent_rule: Tuple[str, float] = ("relevancy", 0.5)
 
     @abstractmethod
     def token_count(self, text: str) -> int:
@@ -75,6 +79,9 @@ class MiniLMEncoder(TextEncoder):
 
     name = MINILM
     dim = 384
+    # Calibrated on the generated dev scenes (docs/eval/report.md, "Absent objects"): the largest
+    # cosine floor that rejects at most 5 % of the queries naming a present object.
+    absent_rule = ("cosine", 0.46)
 
     def __init__(self, device: str = "cpu"):
         _offline()
@@ -107,7 +114,14 @@ class MiniLMEncoder(TextEncoder):
 
 
 class OpenCLIPEncoder(TextEncoder):
-    """OpenCLIP text tower with weights from a local checkpoint or the local open_clip/HF cache."""
+    """OpenCLIP text tower with weights from a local checkpoint or the local open_clip/HF cache.
+
+    Absent objects are rejected with LangSplat's own decision boundary: the chosen node must
+    resemble the query more than every canonical negative (relevancy ≥ 0.5). No CLIP weights were
+    available to calibrate a cosine floor as for MiniLM.
+    """
+
+    absent_rule = ("relevancy", 0.5)
 
     def __init__(self, model: str = "ViT-B-16", pretrained: str = "laion2b_s34b_b88k",
                  checkpoint: Optional[str] = None, device: str = "cpu"):

@@ -22,7 +22,7 @@ from .tree import ClusterTree
 if TYPE_CHECKING:
     from .cache import SegmentationModel
 
-MODES = ("best", "plural")
+MODES = ("auto", "best", "plural")
 #: LangSplat's canonical negatives for the relevancy score.
 CANONICAL_NEGATIVES = ("object", "things", "stuff", "texture")
 MAX_QUERY_BYTES = 4096
@@ -37,7 +37,7 @@ class QueryRequest:
     """One query: whitespace-normalised ``text``, ``mode`` in MODES, ``min_score`` or None."""
 
     text: str
-    mode: str = "best"
+    mode: str = "auto"
     min_score: Optional[float] = None
 
 
@@ -72,7 +72,7 @@ def check_min_score(value, name: str = "min_score") -> Optional[float]:
     return float(value)
 
 
-def parse_request(raw, mode: str = "best", min_score: Optional[float] = None) -> QueryRequest:
+def parse_request(raw, mode: str = "auto", min_score: Optional[float] = None) -> QueryRequest:
     """Parse a query as sent: plain text, or a JSON object ``{"text", "mode", "min_score"}``.
 
     ``mode`` and ``min_score`` are the defaults a JSON request may override. Raises PairGSError
@@ -101,6 +101,51 @@ def parse_request(raw, mode: str = "best", min_score: Optional[float] = None) ->
 
 def _reject_constant(name: str):
     raise PairGSError(f"query JSON holds {name}, which is not a number")
+
+
+#: words after which a noun phrase's head has ended ("a device *for* taking photos")
+_HEAD_ENDS = frozenset("of for with on in at near under over from by to that which who behind beside between "
+                       "next inside outside above below".split())
+_PLURAL_DETERMINERS = frozenset("all both every these those several many some two three four five six seven eight "
+                                "nine ten".split())
+_SINGULAR_DETERMINERS = frozenset("a an one this that each".split())
+
+
+def is_plural_phrase(text: str) -> bool:
+    """Whether ``text`` names several things ("red balls", "all the mugs", "two jenga blocks").
+
+    The head noun is the last word before a preposition or relative pronoun; it is plural when
+    its noun lemma (lemminflect's English lexicon) differs from it. A leading singular
+    determiner ("a", "one") wins; a plural one ("all", "both", a number from two) decides.
+    """
+    words = [w.strip(".,;:!?\"'()").lower() for w in text.split()]
+    words = [w for w in words if w]
+    if not words:
+        return False
+    if words[0] in _SINGULAR_DETERMINERS:
+        return False
+    if words[0] in _PLURAL_DETERMINERS or (words[0].isdigit() and int(words[0]) >= 2):
+        return True
+    head = words
+    for index, word in enumerate(words):
+        if index > 0 and word in _HEAD_ENDS:
+            head = words[:index]
+            break
+    noun = head[-1]
+    if not noun.isalpha():
+        return False
+    from lemminflect import getLemma
+
+    lemmas = getLemma(noun, upos="NOUN")
+    return bool(lemmas) and noun not in lemmas
+
+
+def resolve_mode(mode: str, text: str) -> str:
+    """``best`` or ``plural``: ``auto`` reads the query text (see :func:`is_plural_phrase`)."""
+    check_mode(mode)
+    if mode != "auto":
+        return mode
+    return "plural" if is_plural_phrase(text) else "best"
 
 
 # --------------------------------------------------------------------------- selection
@@ -133,26 +178,39 @@ class QueryResult:
     scores: List[float]
     indices: np.ndarray
     alternatives: List[Candidate] = field(default_factory=list)
+    match: bool = True
+    reason: Optional[str] = None
 
     @property
     def score(self) -> float:
         return self.scores[0] if self.scores else float("nan")
 
+    def rejected(self, reason: str) -> "QueryResult":
+        """The same query answered with nothing: nothing in the scene matches it."""
+        return QueryResult(self.text, self.mode, [], [], [], np.zeros(0, np.int64), self.alternatives, False, reason)
+
     def to_dict(self) -> dict:
-        return {"text": self.text, "mode": self.mode, "nodes": self.nodes, "levels": self.levels,
-                "scores": self.scores, "points": int(len(self.indices)),
-                "alternatives": [c.__dict__ for c in self.alternatives]}
+        out = {"text": self.text, "mode": self.mode, "match": self.match, "nodes": self.nodes, "levels": self.levels,
+               "scores": self.scores, "points": int(len(self.indices)),
+               "alternatives": [c.__dict__ for c in self.alternatives]}
+        if self.reason:
+            out["reason"] = self.reason
+        return out
+
+
+def relevancy(features: np.ndarray, text: np.ndarray, negatives: np.ndarray) -> np.ndarray:
+    """LangSplat relevancy of (M, D) features: min over the negatives (n, D) of
+    softmax(10·[cos(f, text), cos(f, negative)])₀, (M,)."""
+    cos = features @ text
+    return np.min(1.0 / (1.0 + np.exp(10.0 * (features @ negatives.T - cos[:, None]))), axis=1)
 
 
 def score_nodes(features: np.ndarray, valid: np.ndarray, text: np.ndarray,
                 negatives: Optional[np.ndarray] = None) -> np.ndarray:
-    """(M,) scores: cosine with the text, or LangSplat relevancy against ``negatives`` (n, D):
-    min over negatives of softmax(10·[cos_pos, cos_neg])₀. Invalid nodes score −inf."""
-    cos = features @ text
-    if negatives is not None:
-        cos_neg = features @ negatives.T
-        cos = np.min(1.0 / (1.0 + np.exp(10.0 * (cos_neg - cos[:, None]))), axis=1)
-    return np.where(valid, cos, -np.inf).astype(np.float64)
+    """(M,) scores: cosine with the text, or :func:`relevancy` against ``negatives`` (n, D) when
+    given. Invalid nodes score −inf."""
+    scores = features @ text if negatives is None else relevancy(features, text, negatives)
+    return np.where(valid, scores, -np.inf).astype(np.float64)
 
 
 def _promote(tree: ClusterTree, scores: np.ndarray, node: int, tolerance: float) -> int:
@@ -176,13 +234,17 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
     ``best``: the highest-scoring node, promoted to its highest ancestor within
     ``ancestor_tolerance`` (0 disables that). ``plural``: also every further node within
     ``margin`` of the best that is not nested with one already chosen, promoted alike.
+    ``auto``: plural for a plural noun phrase (:func:`is_plural_phrase`), else best.
     """
-    check_mode(mode)
+    mode = resolve_mode(mode, text)
     order = np.argsort(-scores, kind="stable")
     order = order[np.isfinite(scores[order])]
     alternatives = [Candidate(int(n), int(tree.level[n]), float(scores[n]), tree.size(int(n))) for n in order[:top]]
-    if not len(order) or (min_score is not None and scores[order[0]] < min_score):
-        return QueryResult(text, mode, [], [], [], np.zeros(0, np.int64), alternatives)
+    if not len(order):
+        return QueryResult(text, mode, [], [], [], np.zeros(0, np.int64), alternatives, False, "no node has a feature")
+    if min_score is not None and scores[order[0]] < min_score:
+        return QueryResult(text, mode, [], [], [], np.zeros(0, np.int64), alternatives, False,
+                           f"best score {scores[order[0]]:.3f} < min_score {min_score:g}")
     chosen = [_promote(tree, scores, int(order[0]), ancestor_tolerance)]
     if mode == "plural":
         floor = scores[order[0]] - margin
@@ -197,6 +259,19 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
                        [float(scores[n]) for n in chosen], indices, alternatives)
 
 
+def absent_check(feature: np.ndarray, text: np.ndarray, negatives: np.ndarray, rule) -> Optional[str]:
+    """Why the node ``feature`` (D,) does not match ``text`` under ``rule`` (a TextEncoder's
+    ``absent_rule``), or None when it does."""
+    kind, threshold = rule
+    if kind == "cosine":
+        value = float(feature @ text)
+    elif kind == "relevancy":
+        value = float(relevancy(feature[None], text, negatives)[0])
+    else:
+        raise PairGSError(f"unknown absent rule {kind!r}; use cosine or relevancy")
+    return None if value >= threshold else f"no match: {kind} {value:.3f} of the best node < {threshold:g}"
+
+
 class QueryEngine:
     """Answers text queries on a model with one encoder (the canonical negatives are encoded once)."""
 
@@ -207,14 +282,25 @@ class QueryEngine:
         self.encoder = encoder
         self._negatives = None
 
-    def query(self, text: str, mode: str = "best", min_score: Optional[float] = None, relevancy: bool = False,
-              margin: float = 0.05) -> QueryResult:
+    def query(self, text: str, mode: str = "auto", min_score: Optional[float] = None, relevancy: bool = False,
+              margin: float = 0.05, reject_absent: bool = True) -> QueryResult:
+        """Select the node(s) ``text`` names; ``reject_absent`` answers nothing when the best of
+        them fails the encoder's ``absent_rule`` (the object is not in the scene)."""
         text = check_query(text)
         embedding = self.encoder.encode([text])[0]
-        negatives = None
-        if relevancy:
-            if self._negatives is None:
-                self._negatives = self.encoder.encode(list(CANONICAL_NEGATIVES))
-            negatives = self._negatives
-        scores = score_nodes(self.model.node_features, self.model.node_valid, embedding, negatives)
-        return select(self.model.tree, scores, text, mode=mode, margin=margin, min_score=min_score)
+        scores = score_nodes(self.model.node_features, self.model.node_valid, embedding,
+                             self.negatives if relevancy else None)
+        result = select(self.model.tree, scores, text, mode=mode, margin=margin, min_score=min_score)
+        if reject_absent and result.nodes:
+            reason = absent_check(self.model.node_features[result.nodes[0]], embedding, self.negatives,
+                                  self.encoder.absent_rule)
+            if reason is not None:
+                return result.rejected(reason)
+        return result
+
+    @property
+    def negatives(self) -> np.ndarray:
+        """(4, D) embeddings of the canonical negatives, encoded once."""
+        if self._negatives is None:
+            self._negatives = self.encoder.encode(list(CANONICAL_NEGATIVES))
+        return self._negatives

@@ -20,6 +20,7 @@ part's) captions plus view-dependent noise. Every rate is an option of :class:`S
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -52,7 +53,8 @@ class Entity:
 
 @dataclass(frozen=True)
 class SynthOptions:
-    """Generator knobs (defaults: the benchmark's)."""
+    """Generator knobs (defaults: the benchmark's). A change of a default of the emulation
+    (the rates and noise below) needs a written reason in docs/eval/emulation.md."""
 
     n_gaussians: int = 200_000
     train_views: int = 100
@@ -68,6 +70,34 @@ class SynthOptions:
     no_mask_rate: float = 0.02       # share of pixels left without a mask (in blobs)
     feature_noise: float = 0.08      # view-dependent noise on mask features
     objects: Tuple[str, ...] = ()    # objects to place (their parts come along); empty: all
+
+    @classmethod
+    def from_json(cls, path: PathLike, **overrides) -> "SynthOptions":
+        """Options from a JSON object of field values (``pairgs synth --options``); unknown fields
+        and values of the wrong type are errors naming them. ``overrides`` win over the file."""
+        try:
+            with open(path, encoding="utf-8") as handle:
+                values = json.load(handle)
+        except FileNotFoundError:
+            raise PairGSError("no such file", path) from None
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+            raise PairGSError(f"not valid JSON ({type(exc).__name__})", path) from None
+        if not isinstance(values, dict):
+            raise PairGSError("expected a JSON object of SynthOptions fields", path)
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - set(fields))
+        if unknown:
+            raise PairGSError(f"unknown option(s) {', '.join(unknown)}; known: {', '.join(fields)}", path)
+        for name, value in values.items():
+            default = getattr(cls, name) if name != "objects" else ()
+            if name == "objects":
+                if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+                    raise PairGSError("option objects must be a list of names", path)
+                values[name] = tuple(value)
+            elif isinstance(default, bool) or not isinstance(value, (int, float)) or isinstance(value, bool) \
+                    or (isinstance(default, int) and not isinstance(value, int)):
+                raise PairGSError(f"option {name}={value!r}: expected {type(default).__name__}", path)
+        return cls(**{**values, **overrides})
 
     def __post_init__(self):
         unknown = sorted(set(self.objects) - set(OBJECT_NAMES))
@@ -350,6 +380,12 @@ PARAPHRASES = {"mug": "a cup for coffee", "duck": "a bath toy bird", "teddy bear
                "lego brick": "a plastic building block", "camera": "a device for taking photos"}
 
 
+#: objects no generated scene holds (queries of kind "absent": the right answer selects nothing);
+#: common tabletop things, some far from every object here, some near one (a spoon, a wine glass)
+ABSENT = ("banana", "screwdriver", "a red apple", "a pair of scissors", "a water bottle", "a spoon", "a wine glass",
+          "a laptop", "a toothbrush", "a potted plant")
+
+
 def _queries(layout: Layout) -> List[Dict]:
     queries = []
     placed = {piece.entity for piece in layout.pieces} | {e.parent for e in layout.entities
@@ -363,6 +399,7 @@ def _queries(layout: Layout) -> List[Dict]:
             queries.append({"text": PARAPHRASES[e.name], "targets": [e.id], "kind": "paraphrase"})
     for text, targets in layout.plural.items():
         queries.append({"text": text, "targets": list(targets), "kind": "plural"})
+    queries += [{"text": text, "targets": [], "kind": "absent"} for text in ABSENT]
     return queries
 
 

@@ -45,7 +45,10 @@ def test_language_features_and_queries(synth_dir, minilm):
     default, parts = features.views[0].level(0), features.views[0].level(1)
     assert parts.n_masks >= default.n_masks  # level s splits the parts off
     queries = json.loads((folder / "queries.json").read_text())
-    assert {q["kind"] for q in queries} == {"object", "part", "paraphrase", "plural"}
+    assert {q["kind"] for q in queries} == {"object", "part", "paraphrase", "plural", "absent"}
+    names = {e["name"] for e in json.loads((folder / "gt" / "entities.json").read_text())}
+    absent = [q for q in queries if q["kind"] == "absent"]
+    assert len(absent) == 10 and all(q["targets"] == [] and q["text"] not in names for q in absent)
     captions = {c for e in json.loads((folder / "gt" / "entities.json").read_text()) for c in e["captions"]}
     assert all(q["text"] not in captions for q in queries if q["kind"] == "paraphrase")
 
@@ -83,3 +86,21 @@ def test_bad_input(synth_dir, capsys):
         generate(folder.parent / "other", seed=-1, options=SMALL)
     assert main(["synth", str(folder), "--size", "12000"]) == 2
     assert "--force" in capsys.readouterr().err
+
+
+def test_options_file_pins_the_emulation(tmp_path, minilm, capsys):
+    options = tmp_path / "options.json"
+    options.write_text(json.dumps({"part_split_rate": 0.6, "n_gaussians": 10000, "train_views": 2, "eval_views": 1,
+                                   "width": 64, "height": 48}))
+    assert main(["synth", str(tmp_path / "s"), "--options", str(options), "--views", "3"]) == 0
+    recorded = json.loads((tmp_path / "s" / "gt" / "options.json").read_text())
+    assert recorded["part_split_rate"] == 0.6 and recorded["train_views"] == 3  # the flag wins over the file
+    assert recorded["merge_rate"] == SynthOptions().merge_rate and recorded["seed"] == 0
+    for bad, message in [({"part_rate": 0.5}, "unknown option(s) part_rate"),
+                         ({"train_views": 2.5}, "option train_views=2.5: expected int"),
+                         ({"merge_rate": "high"}, "option merge_rate='high': expected float"),
+                         ([1, 2], "expected a JSON object")]:
+        options.write_text(json.dumps(bad))
+        assert main(["synth", str(tmp_path / "t"), "--options", str(options)]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1 and str(options) in err
