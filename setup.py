@@ -11,7 +11,8 @@ setup(
     version="0.1.0",
     description="PairGS open-vocabulary 3D Gaussian Splatting segmentation as a ROS 2 node",
     license="Apache-2.0",
-    packages=[PACKAGE] + [f"{PACKAGE}.{sub}" for sub in ("io", "raster", "ros", "bench")] + ["msg_adapters"],
+    packages=[PACKAGE] + [f"{PACKAGE}.{sub}" for sub in ("io", "io.formats", "raster", "ros", "bench")]
+    + ["msg_adapters"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -19,7 +20,7 @@ setup(
     ],
     python_requires=">=3.10",
     install_requires=["setuptools", "numpy", "scipy", "plyfile", "tqdm", "numba", "torch",
-                      "matplotlib", "pillow"],
+                      "matplotlib", "pillow", "zstandard"],
     extras_require={
         # A normal ROS 2 Jazzy install provides these; on a bare machine they come from PyPI.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],

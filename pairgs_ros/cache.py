@@ -21,7 +21,8 @@ import numpy as np
 
 from .errors import PairGSError, PathLike
 from .io.atomic import atomic_path
-from .io.discovery import SceneFiles
+from .io.discovery import SceneFiles, camera_files
+from .io.gaussians import gaussian_files
 from .params import PairGSParams
 from .tree import ClusterTree
 
@@ -90,10 +91,7 @@ class SegmentationModel:
 
 def input_files(files: SceneFiles) -> List[str]:
     """The files a model is built from, in a fixed order."""
-    out = [files.gaussians]
-    cams = files.cameras
-    out += sorted(os.path.join(cams, f) for f in os.listdir(cams) if f.startswith(("cameras.", "images."))) \
-        if os.path.isdir(cams) else [cams]
+    out = gaussian_files(files.gaussians) + camera_files(files.cameras)
     feats = files.features
     out += sorted(os.path.join(feats, f) for f in os.listdir(feats) if f.endswith((".npy", ".json")))
     return out

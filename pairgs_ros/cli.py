@@ -23,6 +23,19 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_convert(args: argparse.Namespace) -> int:
+    from .io.gaussians import FORMAT_NAMES, detect_format, read_gaussians
+    from .io.scene import write_ply
+
+    if not args.out.endswith(".ply"):
+        raise PairGSError("the output is an INRIA PLY: give a .ply file name", args.out)
+    kind = detect_format(args.input)
+    scene = read_gaussians(args.input, spz_axes=args.spz_axes)
+    write_ply(scene, args.out)
+    print(f"wrote {args.out}: {len(scene)} Gaussians, SH degree {scene.sh_degree}, from {FORMAT_NAMES[kind]}")
+    return 0
+
+
 def _cmd_synth(args: argparse.Namespace) -> int:
     from .bench.synth import SynthOptions, generate
 
@@ -187,13 +200,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pairgs", description="PairGS: open-vocabulary segmentation of 3D Gaussian Splatting scenes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    inspect = sub.add_parser("inspect", help="summarise a PLY, cameras.json, COLMAP model or scene folder",
+    inspect = sub.add_parser("inspect", help="summarise a splat file, cameras.json, COLMAP model or scene folder",
                              description="Print counts, SH degree, bounding box, opacity/scale statistics, "
                                          "cameras, feature levels and masks per view.")
-    inspect.add_argument("path", help="a .ply, a cameras.json, a COLMAP cameras.bin/.txt or model folder, "
-                                      "or a scene folder")
+    inspect.add_argument("path", help="a splat file (.ply, .compressed.ply, .sog, .spz, .splat) or SOG "
+                                      "folder, a cameras.json or transforms.json, a COLMAP cameras.bin/.txt "
+                                      "or model folder, or a scene folder")
     inspect.add_argument("--json", action="store_true", help="print one JSON object")
     inspect.set_defaults(run=_cmd_inspect)
+    convert = sub.add_parser("convert", help="write any readable splat file as an INRIA 3DGS PLY",
+                             description="Read a .ply, .compressed.ply, .sog (or SOG folder / meta.json), "
+                                         ".spz or .splat and write it as an INRIA PLY (SH degree kept).")
+    convert.add_argument("input", help="the splat file or SOG folder")
+    convert.add_argument("out", help="the PLY to write (atomically)")
+    convert.add_argument("--spz-axes", metavar="AXES",
+                         help="axes a .spz was written in: RUB (the format's default) or RDF (the "
+                              "PLY's, as splat-transform 3 and ply_to_spz write)")
+    convert.set_defaults(run=_cmd_convert)
     build = sub.add_parser("build", help="build (or load from cache) the PairGS cluster tree of a scene")
     _add_model_options(build)
     build.add_argument("--device", default="auto", help="auto (CUDA when available), cpu or cuda")

@@ -58,7 +58,8 @@ class SceneInputs:
 
 def check_files(files: SceneFiles) -> None:
     """PairGSError naming the first input a build needs and the scene lacks."""
-    what = {"gaussians": "point_cloud/iteration_*/point_cloud.ply", "cameras": "cameras.json or sparse/0",
+    what = {"gaussians": "point_cloud/iteration_*/point_cloud.ply or other splat file",
+            "cameras": "cameras.json, sparse/0 or transforms.json",
             "features": "language_features/ folder"}
     for name, description in what.items():
         if getattr(files, name) is None:

@@ -22,8 +22,9 @@ from .atomic import atomic_path
 #: Zeroth-order real spherical harmonic; colour = SH_C0 · f_dc + 0.5 (INRIA 3DGS convention).
 SH_C0 = 0.28209479177387814
 
-_REQUIRED = ("x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity",
-             "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3")
+_REQUIRED = ("x", "y", "z", "opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3")
+_DC = ("f_dc_0", "f_dc_1", "f_dc_2")
+_RGB = ("red", "green", "blue")  # nerfstudio's export in its "rgb" colour mode
 _NORMALS = ("nx", "ny", "nz")
 
 
@@ -181,29 +182,87 @@ def _float_columns(data: np.ndarray, names: Sequence[str]) -> np.ndarray:
     return np.stack([np.asarray(data[name], dtype=np.float32) for name in names], axis=1)
 
 
-def read_ply(path: PathLike) -> GaussianScene:
-    """Read an INRIA 3DGS PLY (binary or ASCII; with or without normals; SH degree 0–3).
+def scene_from_parameters(path: PathLike, means, quats, log_scales, opacity_logits, sh,
+                          normals=None) -> GaussianScene:
+    """A scene from stored parameters decoded from ``path``, dropping unusable Gaussians.
 
-    Gaussians with NaN/inf in their means, scales, quaternions or opacity, or a zero-norm
-    quaternion, are dropped with a warning that counts them; a file where none remain is refused.
+    Gaussians with NaN/inf in their means, scales or quaternions, a NaN opacity logit or a
+    zero-norm quaternion are dropped with one warning that counts them; a file where none
+    remain is refused. Quaternions are normalised (rows already unit are kept bit-exact).
+
+    Parameters
+    ----------
+    means : (N, 3)
+    quats : (N, 4)
+        (w, x, y, z), any norm.
+    log_scales : (N, 3)
+    opacity_logits : (N,)
+    sh : (N, (d+1)², 3)
+    normals : (N, 3) or None
     """
+    means, quats, log_scales = (np.asarray(a, dtype=np.float32) for a in (means, quats, log_scales))
+    logits, sh = np.asarray(opacity_logits, dtype=np.float32), np.asarray(sh, dtype=np.float32)
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = ~(np.isfinite(means).all(1) & np.isfinite(quats).all(1) & np.isfinite(log_scales).all(1)
+                & ~np.isnan(logits) & (np.abs(quats).sum(1) > 0))
+    n_bad = int(bad.sum())
+    if n_bad:
+        if n_bad == len(means):
+            raise PairGSError(f"all {n_bad} Gaussians have NaN/inf means, scales or quaternions "
+                              "or zero-norm quaternions", path)
+        warnings.warn(f"{os.fspath(path)}: dropped {n_bad} of {len(means)} Gaussians with NaN/inf means, "
+                      "scales or quaternions or zero-norm quaternions", stacklevel=3)
+        keep = ~bad
+        means, quats, log_scales, logits, sh = means[keep], quats[keep], log_scales[keep], logits[keep], sh[keep]
+        normals = normals[keep] if normals is not None else None
+    return GaussianScene(means=means, quats=_normalise_quats(quats), log_scales=log_scales,
+                         opacity_logits=logits, sh=sh, normals=normals)
+
+
+def _not_inria(ply, default: str) -> str:
+    """The error for a PLY without the INRIA properties: what it is instead, when known."""
+    from .formats.detect import FORMAT_NAMES, ply_format
+
+    layout = ply_format({element.name: [p.name for p in element.properties] for element in ply.elements})
+    if layout in (None, "ply", "nerfstudio-ply"):
+        return default
+    return f"is a {FORMAT_NAMES[layout]}, not an INRIA 3DGS PLY: read it with read_gaussians"
+
+
+def read_ply_data(path: PathLike):
+    """A ``plyfile.PlyData`` of ``path``; one-line PairGSError for a missing or unreadable PLY."""
     from plyfile import PlyData, PlyElementParseError, PlyHeaderParseError
 
-    path = os.fspath(path)
     try:
-        ply = PlyData.read(path)
+        return PlyData.read(os.fspath(path))
     except FileNotFoundError:
         raise PairGSError("no such file", path) from None
     except (PlyHeaderParseError, PlyElementParseError, ValueError, OSError, EOFError) as exc:
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise PairGSError(f"not a readable PLY file ({reason})", path) from None
-    if "vertex" not in [element.name for element in ply.elements]:
-        raise PairGSError("no 'vertex' element", path)
+
+
+def read_ply(path: PathLike) -> GaussianScene:
+    """Read an INRIA 3DGS PLY (binary or ASCII; with or without normals; SH degree 0–3).
+
+    nerfstudio's export with ``red, green, blue`` (uchar 0–255 or float 0–1) instead of
+    ``f_dc_*`` is read too: the colour becomes the SH DC term, ``(rgb - 0.5) / SH_C0``.
+    Gaussians with NaN/inf values are dropped with a counted warning
+    (:func:`scene_from_parameters`). Other splat layouts are read by
+    :func:`pairgs_ros.io.gaussians.read_gaussians`; given one, this names it.
+    """
+    path = os.fspath(path)
+    ply = read_ply_data(path)
+    element_names = [element.name for element in ply.elements]
+    if "vertex" not in element_names:
+        raise PairGSError(_not_inria(ply, "no 'vertex' element"), path)
     vertex = ply["vertex"]
     names = [prop.name for prop in vertex.properties]
-    missing = [name for name in _REQUIRED if name not in names]
+    rgb = "f_dc_0" not in names and all(c in names for c in _RGB)
+    colour = _RGB if rgb else _DC
+    missing = [name for name in _REQUIRED + colour if name not in names]
     if missing:
-        raise PairGSError(f"missing required vertex properties: {', '.join(missing)}", path)
+        raise PairGSError(_not_inria(ply, f"missing required vertex properties: {', '.join(missing)}"), path)
     if vertex.count == 0:
         raise PairGSError("zero vertices", path)
     rest = sorted((name for name in names if name.startswith("f_rest_")), key=lambda s: int(s[7:]))
@@ -214,13 +273,16 @@ def read_ply(path: PathLike) -> GaussianScene:
     except ValueError:
         raise PairGSError(f"{len(rest)} f_rest_* properties do not match SH degree 0..3", path) from None
     has_normals = all(name in names for name in _NORMALS)
-    columns = list(_REQUIRED) + (list(_NORMALS) if has_normals else []) + rest
+    columns = list(colour + _REQUIRED) + (list(_NORMALS) if has_normals else []) + rest
     try:
         values = _float_columns(vertex.data, columns)
     except (ValueError, OSError) as exc:
         raise PairGSError(f"not a readable PLY file ({exc})", path) from None
 
-    means, f_dc, logits = values[:, 0:3], values[:, 3:6], values[:, 6]
+    f_dc, means, logits = values[:, 0:3], values[:, 3:6], values[:, 6]
+    if rgb:  # nerfstudio writes uchar 0..255 (its float variant is already 0..1)
+        integral = vertex.data.dtype["red"].kind in "ui"
+        f_dc = ((f_dc / 255.0 if integral else f_dc) - 0.5) / SH_C0
     log_scales, quats = values[:, 7:10], values[:, 10:14]
     normals = values[:, 14:17] if has_normals else None
     k_rest = (degree + 1) ** 2 - 1
@@ -228,22 +290,7 @@ def read_ply(path: PathLike) -> GaussianScene:
     sh[:, 0, :] = f_dc
     if k_rest:  # f_rest is channel-major: all coefficients of R, then G, then B.
         sh[:, 1:, :] = values[:, len(columns) - 3 * k_rest:].reshape(-1, 3, k_rest).transpose(0, 2, 1)
-
-    with np.errstate(over="ignore", invalid="ignore"):
-        bad = ~(np.isfinite(means).all(1) & np.isfinite(quats).all(1) & np.isfinite(log_scales).all(1)
-                & ~np.isnan(logits) & (np.abs(quats).sum(1) > 0))
-    n_bad = int(bad.sum())
-    if n_bad:
-        if n_bad == len(values):
-            raise PairGSError(f"all {n_bad} Gaussians have NaN/inf means, scales or quaternions "
-                              "or zero-norm quaternions", path)
-        warnings.warn(f"{path}: dropped {n_bad} of {len(values)} Gaussians with NaN/inf means, scales "
-                      "or quaternions or zero-norm quaternions", stacklevel=2)
-        keep = ~bad
-        means, quats, log_scales, logits, sh = means[keep], quats[keep], log_scales[keep], logits[keep], sh[keep]
-        normals = normals[keep] if normals is not None else None
-    return GaussianScene(means=means, quats=_normalise_quats(quats), log_scales=log_scales,
-                         opacity_logits=logits, sh=sh, normals=normals)
+    return scene_from_parameters(path, means, quats, log_scales, logits, sh, normals)
 
 
 def write_ply(scene: GaussianScene, path: PathLike, normals: bool = True) -> None:

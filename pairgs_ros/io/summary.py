@@ -1,4 +1,5 @@
-"""What ``pairgs inspect`` reports about a PLY, a camera file, a COLMAP model or a scene folder."""
+"""What ``pairgs inspect`` reports about a splat file (any format), a camera file, a COLMAP model or
+a scene folder."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ from ..errors import PairGSError, PathLike
 from .cameras import Camera, read_colmap_intrinsics
 from .discovery import discover, is_colmap_model, read_cameras
 from .features import LEVEL_NAMES, read_language_features
-from .gaussians import read_gaussians
+from .formats.detect import FORMAT_NAMES, is_sog_meta
+from .formats.nerfstudio import is_transforms_json
+from .gaussians import detect_format, read_gaussians
 from .scene import GaussianScene
 
 
@@ -28,6 +31,13 @@ def summarize_scene(scene: GaussianScene) -> Dict:
             "has_normals": scene.normals is not None,
             "bbox_min": low.tolist(), "bbox_max": high.tolist(),
             "opacity": _stats(scene.opacities), "max_scale": _stats(scene.scales.max(axis=1))}
+
+
+def summarize_gaussians(path: str) -> Dict:
+    """Summary of a splat file or SOG folder: its format, then :func:`summarize_scene`."""
+    kind = detect_format(path)
+    return {"kind": "gaussians", "path": path, "format": kind, "format_name": FORMAT_NAMES[kind],
+            **summarize_scene(read_gaussians(path))}
 
 
 def summarize_cameras(cameras: Sequence[Camera]) -> Dict:
@@ -72,20 +82,23 @@ def summarize_path(path: PathLike) -> Dict:
         raise PairGSError("no such file or folder", path)
     if os.path.isfile(path):
         name = os.path.basename(path)
-        if name.endswith(".ply"):
-            return {"kind": "ply", "path": path, **summarize_scene(read_gaussians(path))}
-        if name.endswith(".json"):
-            return {"kind": "cameras.json", "path": path, **summarize_cameras(read_cameras(path))}
+        if name.endswith(".json") and not is_sog_meta(path):
+            kind = "transforms.json" if is_transforms_json(path) else "cameras.json"
+            return {"kind": kind, "path": path, **summarize_cameras(read_cameras(path))}
         if name in ("cameras.bin", "cameras.txt") or name.endswith(("cameras.bin", "cameras.txt")):
             return {"kind": "colmap cameras", "path": path, **summarize_intrinsics(path)}
-        raise PairGSError("unknown file type (expected .ply, cameras.json, COLMAP cameras.bin/.txt)", path)
+        return summarize_gaussians(path)
+    if is_sog_meta(os.path.join(path, "meta.json")):
+        return summarize_gaussians(path)
     if is_colmap_model(path) and not os.path.isdir(os.path.join(path, "point_cloud")):
         return {"kind": "colmap model", "path": path, **summarize_cameras(read_cameras(path))}
     files = discover(path)
     if files.gaussians is None and files.cameras is None and files.features is None:
-        raise PairGSError("no point_cloud/, cameras.json, sparse/ or language_features/ found", path)
+        raise PairGSError("no splat file, cameras.json, sparse/, transforms.json or language_features/ "
+                          "found", path)
     summary: Dict = {"kind": "scene", "path": path, "files": files.__dict__}
     if files.gaussians:
+        summary["format"] = detect_format(files.gaussians)
         summary.update(summarize_scene(read_gaussians(files.gaussians)))
     cameras: List[Camera] = []
     if files.cameras:
