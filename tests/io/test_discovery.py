@@ -1,3 +1,4 @@
+import json
 import shutil
 
 import pytest
@@ -38,3 +39,63 @@ def test_colmap_sparse_folder(tmp_path, real_data):
 def test_missing_scene_folder(tmp_path):
     with pytest.raises(PairGSError, match="scene folder does not exist"):
         discover(tmp_path / "nope")
+
+
+def _touch(path, data=b"x"):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(data)
+    return path
+
+
+def _sog_meta(folder):
+    return _touch(folder / "meta.json", json.dumps({"version": 2, "means": {"files": ["m.webp"]},
+                                                    "quats": {"files": ["q.webp"]}}).encode())
+
+
+def test_discover_iteration_splat_of_any_format(tmp_path):
+    _touch(tmp_path / "point_cloud" / "iteration_7000" / "point_cloud.ply")
+    _touch(tmp_path / "point_cloud" / "iteration_30000" / "point_cloud.splat")
+    _touch(tmp_path / "point_cloud" / "iteration_30000" / "point_cloud.spz")
+    assert discover(tmp_path).gaussians.endswith("iteration_30000/point_cloud.spz")
+    _touch(tmp_path / "point_cloud" / "iteration_30000" / "point_cloud.compressed.ply")
+    assert discover(tmp_path).gaussians.endswith("iteration_30000/point_cloud.compressed.ply")
+    _touch(tmp_path / "point_cloud.ply")  # the iteration folder wins over the root
+    assert discover(tmp_path).gaussians.endswith("iteration_30000/point_cloud.compressed.ply")
+
+
+def test_discover_root_splat_order(tmp_path):
+    _touch(tmp_path / "sparse_pc.ply")
+    assert discover(tmp_path).gaussians is None
+    _touch(tmp_path / "other.ply")
+    assert discover(tmp_path).gaussians.endswith("other.ply")
+    _touch(tmp_path / "b.splat")
+    assert discover(tmp_path).gaussians.endswith("b.splat")
+    _touch(tmp_path / "z.spz")
+    assert discover(tmp_path).gaussians.endswith("z.spz")
+    _sog_meta(tmp_path / "sog_folder")
+    assert discover(tmp_path).gaussians.endswith("sog_folder")
+    _touch(tmp_path / "y.sog")
+    _touch(tmp_path / "x.sog")
+    with pytest.warns(UserWarning, match="2 splat files of one kind; using x.sog, passing over 1"):
+        assert discover(tmp_path).gaussians.endswith("x.sog")
+    _touch(tmp_path / "scene.compressed.ply")
+    assert discover(tmp_path).gaussians.endswith("scene.compressed.ply")
+    _touch(tmp_path / "splat.ply")
+    assert discover(tmp_path).gaussians.endswith("splat.ply")
+    _touch(tmp_path / "point_cloud.ply")
+    assert discover(tmp_path).gaussians.endswith("point_cloud.ply")
+
+
+def test_cache_key_covers_sog_planes(tmp_path):
+    from pairgs_ros.cache import input_files
+
+    sog = tmp_path / "sog"
+    _sog_meta(sog)
+    _touch(sog / "m.webp")
+    _touch(sog / "q.webp")
+    _touch(tmp_path / "cameras.json", b"[]")
+    (tmp_path / "language_features").mkdir()
+    files = discover(tmp_path)
+    assert files.gaussians == str(sog)
+    assert input_files(files)[:4] == [str(sog / "meta.json"), str(sog / "m.webp"), str(sog / "q.webp"),
+                                      str(tmp_path / "cameras.json")]
