@@ -20,7 +20,7 @@ __version__ = "0.2.0"
 _EXPORTS = {
     "PairGSError": "errors",
     "GaussianScene": "io.scene", "read_ply": "io.scene", "write_ply": "io.scene",
-    "read_gaussians": "io.gaussians",
+    "read_gaussians": "io.gaussians", "detect_format": "io.gaussians",
     "Camera": "io.cameras", "read_cameras": "io.discovery", "discover": "io.discovery",
     "view_stats": "raster", "render": "raster", "gather_views": "raster",
     "tree_dbscan": "tree", "ClusterTree": "tree",

@@ -40,6 +40,8 @@ _BOUNDS = ("min_x", "min_y", "min_z", "max_x", "max_y", "max_z",
            "min_scale_x", "min_scale_y", "min_scale_z", "max_scale_x", "max_scale_y", "max_scale_z")
 _COLOUR_BOUNDS = ("min_r", "min_g", "min_b", "max_r", "max_g", "max_b")
 _PACKED = ("packed_position", "packed_rotation", "packed_scale", "packed_color")
+#: SH value of each stored byte: its bucket's centre in [-4, 4], the end bytes at the ends
+_SH_VALUES = ((np.r_[0.0, (np.arange(1, 255) + 0.5) / 256.0, 1.0] - 0.5) * 8.0).astype(np.float32)
 
 
 def _unorm(packed: np.ndarray, shift: int, bits: int) -> np.ndarray:
@@ -124,8 +126,7 @@ def read_compressed_ply(path: PathLike) -> GaussianScene:
         if count % 3 or degree == 0 or sh_element.count != n:
             raise PairGSError(f"'sh' element has {count} properties for {sh_element.count} splats, expected "
                               f"9, 24 or 45 for {n}", path)
-        raw = _columns(sh_element, [f"f_rest_{i}" for i in range(count)], "u", 1, path).astype(np.float64)
-        unit = np.where(raw == 0, 0.0, np.where(raw == 255, 1.0, (raw + 0.5) / 256.0))
-        rest = ((unit - 0.5) * 8.0).reshape(n, 3, count // 3).transpose(0, 2, 1)
+        raw = _columns(sh_element, [f"f_rest_{i}" for i in range(count)], "u", 1, path)
+        rest = _SH_VALUES[raw].reshape(n, 3, count // 3).transpose(0, 2, 1)
     sh = np.concatenate([((colour - 0.5) / SH_C0)[:, None, :], rest], axis=1)
     return scene_from_parameters(path, means, quats, log_scales, logits, sh)

@@ -33,6 +33,7 @@ gives, and the member count and sizes are bounded.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
@@ -62,10 +63,11 @@ def _plain_name(name, where: str, path: str) -> str:
     return name
 
 
-def _bundle_reader(path: str) -> Callable[[str, int], bytes]:
-    """A function reading a member of the ``.sog`` zip at ``path``, in memory, bounded."""
+def _bundle_reader(path: str, stack: contextlib.ExitStack) -> Callable[[str, int], bytes]:
+    """A function reading a member of the ``.sog`` zip at ``path``, in memory, bounded; the
+    bundle closes with ``stack``."""
     try:
-        bundle = zipfile.ZipFile(path)
+        bundle = stack.enter_context(zipfile.ZipFile(path))
     except FileNotFoundError:
         raise PairGSError("no such file", path) from None
     except (zipfile.BadZipFile, OSError, ValueError) as exc:
@@ -183,13 +185,18 @@ def _quats(texels: np.ndarray) -> np.ndarray:
 def read_sog(path: PathLike) -> GaussianScene:
     """Read a SOG v2 scene: a folder holding ``meta.json``, that ``meta.json``, or a ``.sog`` bundle."""
     path = os.fspath(path)
-    if os.path.isdir(path):
-        read, meta_name = _folder_reader(path), "meta.json"
-    elif path.endswith(".json"):
-        read, meta_name = _folder_reader(os.path.dirname(path) or "."), os.path.basename(path)
-    else:
-        read, meta_name = _bundle_reader(path), "meta.json"
-    raw = read(meta_name, MAX_META_BYTES)
+    with contextlib.ExitStack() as stack:
+        if os.path.isdir(path):
+            read, meta_name = _folder_reader(path), "meta.json"
+        elif path.endswith(".json"):
+            read, meta_name = _folder_reader(os.path.dirname(path) or "."), os.path.basename(path)
+        else:
+            read, meta_name = _bundle_reader(path, stack), "meta.json"
+        return _decode(read, read(meta_name, MAX_META_BYTES), path)
+
+
+def _decode(read: Callable[[str, int], bytes], raw: bytes, path: str) -> GaussianScene:
+    """The scene of a SOG whose meta.json is ``raw`` and whose planes ``read`` returns."""
     try:
         meta = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, ValueError) as exc:
