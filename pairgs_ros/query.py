@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, List, Optional
+from typing import TYPE_CHECKING, Callable, List, Optional
 
 import numpy as np
 
@@ -228,13 +228,17 @@ def _promote(tree: ClusterTree, scores: np.ndarray, node: int, tolerance: float)
 
 
 def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best", margin: float = 0.05,
-           min_score: Optional[float] = None, top: int = 5, ancestor_tolerance: float = 0.01) -> QueryResult:
+           min_score: Optional[float] = None, top: int = 5, ancestor_tolerance: float = 0.01,
+           max_plural: int = 8, accept: Optional[Callable[[int], bool]] = None) -> QueryResult:
     """Pick node(s) from ``scores`` (M,); an empty selection when nothing reaches ``min_score``.
 
     ``best``: the highest-scoring node, promoted to its highest ancestor within
-    ``ancestor_tolerance`` (0 disables that). ``plural``: also every further node within
-    ``margin`` of the best that is not nested with one already chosen, promoted alike.
-    ``auto``: plural for a plural noun phrase (:func:`is_plural_phrase`), else best.
+    ``ancestor_tolerance`` (0 disables that). ``plural``: the best ``max_plural`` nodes that
+    are not nested in one another (each promoted alike) are cut at the largest drop between
+    consecutive scores — the things a plural names stand apart from the rest of the scene, not
+    within a fixed distance of the best one — and every one within ``margin`` of the best is kept;
+    ``accept(node)`` False leaves a further node out. ``auto``: plural for a plural noun phrase
+    (:func:`is_plural_phrase`), else best.
     """
     mode = resolve_mode(mode, text)
     order = np.argsort(-scores, kind="stable")
@@ -247,13 +251,20 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
                            f"best score {scores[order[0]]:.3f} < min_score {min_score:g}")
     chosen = [_promote(tree, scores, int(order[0]), ancestor_tolerance)]
     if mode == "plural":
-        floor = scores[order[0]] - margin
+        # The drop is looked for among the best non-nested nodes, accepted or not: the last
+        # thing a plural names must stand above whatever comes after it.
+        candidates = [float(scores[order[0]])]
         for node in order[1:]:
-            if scores[node] < floor:
+            if len(chosen) > max_plural:
                 break
-            node = _promote(tree, scores, int(node), ancestor_tolerance)
-            if not any(tree.nested(node, c) for c in chosen):
-                chosen.append(node)
+            promoted = _promote(tree, scores, int(node), ancestor_tolerance)
+            if not any(tree.nested(promoted, c) for c in chosen):
+                chosen.append(promoted)
+                candidates.append(float(scores[node]))
+        drops = -np.diff(candidates)[:max_plural]
+        keep = int(np.argmax(drops)) + 1 if len(drops) else 1
+        keep = max(keep, int(np.sum(np.asarray(candidates[:max_plural]) >= candidates[0] - margin)))
+        chosen = chosen[:1] + [node for node in chosen[1:keep] if accept is None or accept(node)]
     indices = np.unique(np.concatenate([tree.members(n) for n in chosen]))
     return QueryResult(text, mode, chosen, [int(tree.level[n]) for n in chosen],
                        [float(scores[n]) for n in chosen], indices, alternatives)
@@ -290,10 +301,13 @@ class QueryEngine:
         embedding = self.encoder.encode([text])[0]
         scores = score_nodes(self.model.node_features, self.model.node_valid, embedding,
                              self.negatives if relevancy else None)
-        result = select(self.model.tree, scores, text, mode=mode, margin=margin, min_score=min_score)
+        def why_not(node: int) -> Optional[str]:
+            return absent_check(self.model.node_features[node], embedding, self.negatives, self.encoder.absent_rule)
+
+        result = select(self.model.tree, scores, text, mode=mode, margin=margin, min_score=min_score,
+                        accept=(lambda node: why_not(node) is None) if reject_absent else None)
         if reject_absent and result.nodes:
-            reason = absent_check(self.model.node_features[result.nodes[0]], embedding, self.negatives,
-                                  self.encoder.absent_rule)
+            reason = why_not(result.nodes[0])
             if reason is not None:
                 return result.rejected(reason)
         return result

@@ -339,11 +339,27 @@ def _jitter(labels, max_px, rng):
     return out
 
 
-def emulate_sam(objects, entities, layout: Layout, options: SynthOptions, rng):
-    """The four SAM levels (default, s, m, l) of one view as entity-tuple maps: each mask is the
-    tuple of entities it covers, so that merged masks can get mixed features."""
+def _imperfect(labels, options: SynthOptions, rng):
+    """SAM's flaws on one level's map: boundaries moved, small masks missed, blobs without a mask."""
     from scipy import ndimage
 
+    labels = _jitter(labels, options.jitter_px, rng)
+    for value in np.unique(labels):
+        if value >= 0 and (labels == value).sum() < options.small_px and rng.uniform() < options.miss_rate:
+            labels[labels == value] = NO_LABEL
+    if options.no_mask_rate > 0:
+        seeds = rng.uniform(size=labels.shape) < options.no_mask_rate / 25.0
+        labels[ndimage.binary_dilation(seeds, iterations=2)] = NO_LABEL
+    return labels
+
+
+def emulate_sam(objects, entities, layout: Layout, options: SynthOptions, rng, level_rng):
+    """The four SAM levels (default, s, m, l) of one view as entity-tuple maps: each mask is the
+    tuple of entities it covers, so that merged masks can get mixed features.
+
+    Every level gets the same flaws (:func:`_imperfect`); those of levels s, m and l are drawn from
+    ``level_rng``, so that what they draw never changes the default level (the one PairGS uses).
+    """
     has_parts = {e.parent for e in layout.entities if e.parent >= 0}
     part_of = {e.id: e.parent for e in layout.entities if e.parent >= 0}
     # level s: parts on their own; m: objects; l: touching objects merged
@@ -362,14 +378,8 @@ def emulate_sam(objects, entities, layout: Layout, options: SynthOptions, rng):
         a, b = part_of.get(a, a), part_of.get(b, b)
         if a != b and rng.uniform() < options.merge_rate:
             default[default == b] = a
-    default = _jitter(default, options.jitter_px, rng)
-    for value in np.unique(default):
-        if value >= 0 and (default == value).sum() < options.small_px and rng.uniform() < options.miss_rate:
-            default[default == value] = NO_LABEL
-    if options.no_mask_rate > 0:
-        seeds = rng.uniform(size=default.shape) < options.no_mask_rate / 25.0
-        default[ndimage.binary_dilation(seeds, iterations=2)] = NO_LABEL
-    return [default, level_s, level_m, level_l]
+    default = _imperfect(default, options, rng)
+    return [default] + [_imperfect(level, options, level_rng) for level in (level_s, level_m, level_l)]
 
 
 # --------------------------------------------------------------------------- writing a scene
@@ -403,8 +413,9 @@ def _queries(layout: Layout) -> List[Dict]:
     return queries
 
 
-def _mask_tables(levels, entities, entity_features, rng, noise):
-    """Global-index segments (4, H, W) and feature rows for the four levels of one view.
+def _mask_tables(levels, entities, entity_features, rngs, noise):
+    """Global-index segments (4, H, W) and feature rows for the four levels of one view, the
+    features of level l drawn from ``rngs[l]``.
 
     A mask's feature mixes the caption embeddings of the true entities under it (by pixel
     share, those covering at least 10 %), as CLIP on a crop of merged objects would: one
@@ -412,7 +423,7 @@ def _mask_tables(levels, entities, entity_features, rng, noise):
     """
     segments = np.full((4,) + levels[0].shape, -1, np.int32)
     rows = []
-    for level, labels in enumerate(levels):
+    for level, (labels, rng) in enumerate(zip(levels, rngs)):
         for value in np.unique(labels):
             if value < 0:
                 continue
@@ -444,6 +455,7 @@ def generate(out: PathLike, seed: int = 0, options: Optional[SynthOptions] = Non
             raise PairGSError("output folder exists (use --force to replace it)", out)
         shutil.rmtree(out)
     rng = np.random.default_rng(seed)
+    level_rng = np.random.default_rng([seed, 1])
     layout = select_objects(build_layout(rng), options.objects)
     cameras = orbit_cameras((0.0, 0.0, 0.05), 1.0, (25, 45, 65), options.train_views, options.width, options.height,
                             fov_x_deg=55, prefix="train")
@@ -457,8 +469,9 @@ def generate(out: PathLike, seed: int = 0, options: Optional[SynthOptions] = Non
     features_dir = os.path.join(out, "language_features")
     for camera in cameras:
         objects, entities = label_maps(caster, layout, camera)
-        levels = emulate_sam(objects, entities, layout, options, rng)
-        segments, rows = _mask_tables(levels, entities, entity_features, rng, options.feature_noise)
+        levels = emulate_sam(objects, entities, layout, options, rng, level_rng)
+        segments, rows = _mask_tables(levels, entities, entity_features, [rng] + 3 * [level_rng],
+                                      options.feature_noise)
         write_view(features_dir, camera.name, segments, rows)
     write_meta(features_dir, encoder.name, encoder.dim)
     gt = os.path.join(out, "gt")
