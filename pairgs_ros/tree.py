@@ -198,9 +198,9 @@ def _cluster_kernel(src, dst, weight, core, theta, labels):
 
 
 @numba.njit(cache=True)
-def _shrink_edges(src, dst, weight, group, lost, weakest, theta):
-    """Mark sources of edges that left their cluster (and nodes weaker than θ) as lost, and keep
-    only edges inside a cluster whose source may still be core."""
+def _shrink_edges(src, dst, group, lost, weakest, theta):
+    """Mark sources of edges that left their cluster (and nodes weaker than θ) as lost; (E,) bool
+    of the edges to keep: inside a cluster, from a source that may still be core."""
     for e in range(src.shape[0]):
         if group[src[e]] < 0 or group[src[e]] != group[dst[e]]:
             lost[src[e]] = True
@@ -210,7 +210,7 @@ def _shrink_edges(src, dst, weight, group, lost, weakest, theta):
     keep = np.zeros(src.shape[0], np.bool_)
     for e in range(src.shape[0]):
         keep[e] = not lost[src[e]] and group[src[e]] >= 0 and group[src[e]] == group[dst[e]]
-    return src[keep], dst[keep], weight[keep]
+    return keep
 
 
 def _cluster_cores(src, dst, weight, core, group, theta) -> LevelResult:
@@ -250,7 +250,7 @@ def _csr_members(labels: np.ndarray, n_labels: int):
 
 
 def tree_dbscan(src, dst, weight, n_nodes: int, k: int = 10, thresholds: Sequence[float] = None,
-                rho_min: float = 0.5) -> ClusterTree:
+                rho_min: float = 0.5, part_weight=None, part_levels: int = 0) -> ClusterTree:
     """Build the PairGS cluster tree of a directed affinity graph.
 
     Parameters
@@ -266,6 +266,12 @@ def tree_dbscan(src, dst, weight, n_nodes: int, k: int = 10, thresholds: Sequenc
         θ_1 < … < θ_L; default ``linspace(0.6, 0.99, 10)``.
     rho_min : float
         Minimum erosion Σ|child| / |parent| for a split to be kept.
+    part_weight : (E,) float, optional
+        A second affinity on the same edges (PairGS with part evidence: from the part-level
+        masks). The last ``part_levels`` levels split on min(weight, part_weight): a relation
+        must hold at both granularities there, so parts separate only once objects have.
+    part_levels : int
+        How many of the deepest levels use ``part_weight`` (0: none, the paper's TreeDBSCAN).
     """
     src, dst, weight = _check_edges(src, dst, weight, n_nodes)
     thresholds = np.linspace(0.6, 0.99, 10) if thresholds is None else np.asarray(thresholds, np.float64)
@@ -275,6 +281,12 @@ def tree_dbscan(src, dst, weight, n_nodes: int, k: int = 10, thresholds: Sequenc
         raise PairGSError(f"k must be >= 1, got {k}")
     if not 0 <= rho_min <= 1:
         raise PairGSError(f"rho_min must lie in [0, 1], got {rho_min}")
+    if not 0 <= part_levels <= len(thresholds):
+        raise PairGSError(f"part_levels must lie in 0..{len(thresholds)}, got {part_levels}")
+    if part_levels:
+        if part_weight is None:
+            raise PairGSError("part_levels needs a part_weight")
+        _, _, part_weight = _check_edges(src, dst, part_weight, n_nodes)
     out_degree = np.bincount(src, minlength=n_nodes)
     # A node is core at θ iff all its out-edges are inside its cluster and its weakest one is
     # ≥ θ. θ only rises and clusters only split, so a node that fails once never becomes core
@@ -293,7 +305,14 @@ def tree_dbscan(src, dst, weight, n_nodes: int, k: int = 10, thresholds: Sequenc
     n_total = 0
 
     group = np.zeros(n_nodes, np.int64)  # level 1: one group, the whole graph (not a tree node)
+    first_part_level = len(thresholds) - part_levels + 1 if part_levels else len(thresholds) + 1
     for level, theta in enumerate(thresholds, start=1):
+        if level == first_part_level:
+            # The affinity only falls (min), so nodes already lost stay lost; only the weakest
+            # out-edge of the others needs recomputing (all their out-edges are still here).
+            weight = np.minimum(weight, part_weight)
+            weakest = np.full(n_nodes, np.inf)
+            np.minimum.at(weakest, src, weight)
         core = (group >= 0) & ~lost & (weakest >= theta)
         result = _cluster_cores(src, dst, weight, core, group.astype(np.int32), theta)
         labels, component_group = result.labels, result.component_group
@@ -335,7 +354,10 @@ def tree_dbscan(src, dst, weight, n_nodes: int, k: int = 10, thresholds: Sequenc
             break
         # Edges from nodes that can no longer be core are never used again (borders and
         # connectivity both start at a core node).
-        src, dst, weight = _shrink_edges(src, dst, weight, group.astype(np.int32), lost, weakest, theta)
+        keep = _shrink_edges(src, dst, group.astype(np.int32), lost, weakest, theta)
+        src, dst, weight = src[keep], dst[keep], weight[keep]
+        if part_levels:
+            part_weight = part_weight[keep]
 
     member_start = np.concatenate([[0]] + starts) if starts else np.zeros(1, np.int64)
     return ClusterTree(n_points=n_nodes,

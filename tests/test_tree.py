@@ -247,6 +247,30 @@ def test_tree_dbscan_equals_the_per_parent_reference(seed):
     assert tree_as_triples(tree) == expected
 
 
+@pytest.mark.parametrize("seed", range(12))
+def test_part_levels_equal_the_reference(seed):
+    # Part evidence: an edge across sub-communities keeps its affinity at the object level but
+    # loses it at the part level; the last levels split on the smaller of the two.
+    src, dst, weight, n = _planted_digraph(seed)
+    rng = np.random.default_rng(1000 + seed)
+    part = np.round(np.where(rng.uniform(size=len(weight)) < 0.3, weight * rng.uniform(0.2, 0.9, len(weight)),
+                             weight), 3)
+    thresholds = np.linspace(0.6, 0.99, 10)
+    for part_levels in (1, 4, 10):
+        tree = tree_dbscan(src, dst, weight, n, k=4, thresholds=thresholds, part_weight=part, part_levels=part_levels)
+        assert tree_as_triples(tree) == reference_tree(src, dst, weight, n, 4, thresholds, 0.5, part, part_levels)
+    plain = tree_dbscan(src, dst, weight, n, k=4, thresholds=thresholds)
+    assert tree_as_triples(tree_dbscan(src, dst, weight, n, k=4, thresholds=thresholds, part_weight=part,
+                                       part_levels=0)) == tree_as_triples(plain)
+
+
+def test_part_levels_need_a_part_weight_in_range():
+    with pytest.raises(PairGSError, match="part_levels needs a part_weight"):
+        tree_dbscan([0], [1], [0.5], 2, part_levels=2)
+    with pytest.raises(PairGSError, match="part_levels must lie in 0..10"):
+        tree_dbscan([0], [1], [0.5], 2, part_weight=[0.5], part_levels=11)
+
+
 def test_the_tree_tests_catch_the_three_rule_mutations():
     import subprocess
     import sys

@@ -48,14 +48,19 @@ def reference_dbscan(members, out_edges, k, theta):
     return list(clusters.values())
 
 
-def reference_tree(src, dst, weight, n, k, thresholds, rho_min):
-    """The tree as a set of (members, parent members or None, level) triples of frozensets."""
+def reference_tree(src, dst, weight, n, k, thresholds, rho_min, part_weight=None, part_levels=0):
+    """The tree as a set of (members, parent members or None, level) triples of frozensets; the
+    last ``part_levels`` levels use min(weight, part_weight)."""
     out_edges = defaultdict(list)
     for i, j, w in zip(src, dst, weight):
         out_edges[int(i)].append((int(j), float(w)))
     nodes = set()
     groups = []  # (members, the tree node they descend from)
     for level, theta in enumerate(thresholds, start=1):
+        if part_levels and level == len(thresholds) - part_levels + 1:
+            out_edges = defaultdict(list)
+            for i, j, w, p in zip(src, dst, weight, part_weight):
+                out_edges[int(i)].append((int(j), min(float(w), float(p))))
         if level == 1:
             for cluster in reference_dbscan(range(n), out_edges, k, theta):
                 node = frozenset(cluster)
