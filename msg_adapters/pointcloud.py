@@ -1,13 +1,14 @@
-"""PointCloud2 in the layout grasp generators read as raw float32 (N, 3).
+"""PointCloud2 in the layouts grasp generators read as raw float32 arrays.
 
 ``xyz`` layout: fields x, y, z float32 at offsets 0/4/8, point_step 12, height 1, little-endian,
-dense. ``xyzrgb`` layout adds ``rgb`` at offset 12 (point_step 16): 0x00RRGGBB packed into the
-bits of a float32, as PCL and RViz expect.
+dense. ``xyzrgb`` adds ``rgb`` at offset 12 (point_step 16): 0x00RRGGBB packed into the bits of a
+float32, as PCL and RViz expect. ``xyz + normals`` adds ``normal_x, normal_y, normal_z`` at
+offsets 12/16/20 (point_step 24), PCL's PointNormal names.
 """
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import List, Optional, Sequence
 
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
@@ -16,6 +17,7 @@ from std_msgs.msg import Header
 _FLOAT32 = PointField.FLOAT32
 _NUMPY_OF = {PointField.INT8: "i1", PointField.UINT8: "u1", PointField.INT16: "i2", PointField.UINT16: "u2",
              PointField.INT32: "i4", PointField.UINT32: "u4", PointField.FLOAT32: "f4", PointField.FLOAT64: "f8"}
+NORMAL_FIELDS = ("normal_x", "normal_y", "normal_z")
 
 
 def pack_rgb(colors: np.ndarray) -> np.ndarray:
@@ -24,39 +26,53 @@ def pack_rgb(colors: np.ndarray) -> np.ndarray:
     return ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).view(np.float32)
 
 
-def xyz_to_pointcloud2(points: np.ndarray, header: Optional[Header] = None,
-                       colors: Optional[np.ndarray] = None) -> PointCloud2:
-    """(N, 3) points (and optional (N, 3) RGB in [0, 1]) -> an unorganised PointCloud2."""
+def _float_fields(names: Sequence[str]) -> List[PointField]:
+    return [PointField(name=name, offset=4 * i, datatype=_FLOAT32, count=1) for i, name in enumerate(names)]
+
+
+def xyz_to_pointcloud2(points: np.ndarray, header: Optional[Header] = None, colors: Optional[np.ndarray] = None,
+                       normals: Optional[np.ndarray] = None) -> PointCloud2:
+    """(N, 3) points, with optional (N, 3) RGB in [0, 1] or (N, 3) normals, -> an unorganised
+    PointCloud2 (``xyz``, ``xyzrgb`` or ``xyz + normals`` layout)."""
+    if colors is not None and normals is not None:
+        raise ValueError("a cloud has colours or normals, not both")
     points = np.asarray(points, dtype="<f4").reshape(-1, 3)
-    fields = [PointField(name=name, offset=4 * i, datatype=_FLOAT32, count=1) for i, name in enumerate("xyz")]
-    if colors is None:
-        data = np.ascontiguousarray(points)
-    else:
-        fields.append(PointField(name="rgb", offset=12, datatype=_FLOAT32, count=1))
-        data = np.empty((len(points), 4), dtype="<f4")
-        data[:, :3] = points
-        data[:, 3] = pack_rgb(np.asarray(colors).reshape(-1, 3))
+    names = ["x", "y", "z"]
+    columns = [points]
+    if colors is not None:
+        names.append("rgb")
+        columns.append(pack_rgb(np.asarray(colors).reshape(-1, 3))[:, None])
+    if normals is not None:
+        names += NORMAL_FIELDS
+        columns.append(np.asarray(normals, dtype="<f4").reshape(-1, 3))
+    data = np.ascontiguousarray(np.concatenate(columns, axis=1) if len(columns) > 1 else points, dtype="<f4")
     step = 4 * data.shape[1]
-    message = PointCloud2(header=header or Header(), height=1, width=len(points), fields=fields,
+    message = PointCloud2(header=header or Header(), height=1, width=len(points), fields=_float_fields(names),
                           is_bigendian=False, point_step=step, row_step=step * len(points), is_dense=True)
     message.data = data.tobytes()
     return message
 
 
-def pointcloud2_to_xyz(message: PointCloud2) -> np.ndarray:
-    """(N, 3) float32 x, y, z of any PointCloud2 whose x, y and z are FLOAT32 fields."""
-    offsets = {}
-    for field in message.fields:
-        offsets[field.name] = field
-    for name in "xyz":
-        if name not in offsets or offsets[name].datatype != _FLOAT32:
+def _field_records(message: PointCloud2, names: Sequence[str]) -> np.ndarray:
+    by_name = {field.name: field for field in message.fields}
+    for name in names:
+        if name not in by_name or by_name[name].datatype != _FLOAT32:
             raise ValueError(f"PointCloud2 has no FLOAT32 field {name!r}")
     order = ">" if message.is_bigendian else "<"
-    dtype = np.dtype({"names": list("xyz"), "formats": [order + "f4"] * 3,
-                      "offsets": [offsets[n].offset for n in "xyz"], "itemsize": message.point_step})
-    count = message.width * message.height
-    records = np.frombuffer(bytes(message.data), dtype=dtype, count=count)
-    return np.stack([records[n] for n in "xyz"], axis=1).astype(np.float32)
+    dtype = np.dtype({"names": list(names), "formats": [order + "f4"] * len(names),
+                      "offsets": [by_name[n].offset for n in names], "itemsize": message.point_step})
+    records = np.frombuffer(bytes(message.data), dtype=dtype, count=message.width * message.height)
+    return np.stack([records[n] for n in names], axis=1).astype(np.float32).reshape(-1, len(names))
+
+
+def pointcloud2_to_xyz(message: PointCloud2) -> np.ndarray:
+    """(N, 3) float32 x, y, z of any PointCloud2 whose x, y and z are FLOAT32 fields."""
+    return _field_records(message, "xyz")
+
+
+def pointcloud2_to_normals(message: PointCloud2) -> np.ndarray:
+    """(N, 3) float32 normal_x, normal_y, normal_z of a cloud that has them."""
+    return _field_records(message, NORMAL_FIELDS)
 
 
 def unpack_rgb(message: PointCloud2) -> np.ndarray:

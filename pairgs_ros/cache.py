@@ -25,7 +25,7 @@ from .io.discovery import SceneFiles
 from .params import PairGSParams
 from .tree import ClusterTree
 
-MODEL_FORMAT = "pairgs-model/2"
+MODEL_FORMAT = "pairgs-model/3"  # 3: per-Gaussian view weight and view centre
 #: Bumped whenever a change to the method changes the model built from the same inputs.
 ALGORITHM_VERSION = "2"
 
@@ -43,6 +43,11 @@ class SegmentationModel:
     params : the PairGSParams it was built with
     timings : seconds per stage (IN, SP, PA, HC, SR)
     info : what else was measured (Gaussians, views, edges, λ, …)
+    gaussian_weight : (N,) float32
+        Σ_v ω_iv, each Gaussian's total contribution to the training views (0 = no view saw it).
+    view_centres : (N, 3) float32
+        The ω-weighted mean centre of the cameras that saw each Gaussian (zeros where none did):
+        the side a Gaussian was seen from, which orients its normal.
     key : the cache key of the inputs and parameters
     """
 
@@ -51,6 +56,8 @@ class SegmentationModel:
     node_valid: np.ndarray
     encoder: Optional[str]
     params: PairGSParams
+    gaussian_weight: np.ndarray
+    view_centres: np.ndarray
     timings: Dict[str, float] = field(default_factory=dict)
     info: Dict = field(default_factory=dict)
     key: str = ""
@@ -60,7 +67,8 @@ class SegmentationModel:
                 "timings": self.timings, "info": self.info, "key": self.key}
         with atomic_path(path) as tmp:
             np.savez(tmp, model_meta=np.array(json.dumps(meta)), node_features=self.node_features,
-                     node_valid=self.node_valid, **self.tree.to_arrays("tree_"))
+                     node_valid=self.node_valid, gaussian_weight=self.gaussian_weight,
+                     view_centres=self.view_centres, **self.tree.to_arrays("tree_"))
 
     @classmethod
     def load(cls, path: PathLike) -> "SegmentationModel":
@@ -73,8 +81,9 @@ class SegmentationModel:
                 tree = ClusterTree.from_arrays(arrays, "tree_")
                 features, valid = arrays["node_features"], arrays["node_valid"]
                 model = cls(tree=tree, node_features=features, node_valid=valid, encoder=meta["encoder"],
-                            params=PairGSParams.from_dict(meta["params"]), timings=meta["timings"],
-                            info=meta["info"], key=meta["key"])
+                            params=PairGSParams.from_dict(meta["params"]), gaussian_weight=arrays["gaussian_weight"],
+                            view_centres=arrays["view_centres"], timings=meta["timings"], info=meta["info"],
+                            key=meta["key"])
         except PairGSError as exc:
             raise exc.with_path(path) from None
         except FileNotFoundError:
@@ -83,7 +92,8 @@ class SegmentationModel:
                 zlib.error) as exc:
             # An interrupted copy, a flipped bit or a file of something else entirely.
             raise PairGSError(f"not a readable model file ({type(exc).__name__})", path) from None
-        if len(model.node_features) != len(tree) or len(model.node_valid) != len(tree):
+        if len(model.node_features) != len(tree) or len(model.node_valid) != len(tree) or \
+                model.gaussian_weight.shape != (tree.n_points,) or model.view_centres.shape != (tree.n_points, 3):
             raise PairGSError("model arrays disagree with the tree", path)
         return model
 

@@ -7,6 +7,7 @@ and exits with status 2; warnings are one line each, ``warning: ...``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import warnings
@@ -57,6 +58,20 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .bench.demo import run_demo
 
     return run_demo(args.out)
+
+
+def _cmd_lifecycle(args: argparse.Namespace) -> int:
+    from .ros.lifecycle import lifecycle_command
+
+    return lifecycle_command(args.action, node=args.node, timeout=args.timeout)
+
+
+def _target_options(args: argparse.Namespace):
+    from .target import TargetOptions
+
+    return TargetOptions(target_min_opacity=args.target_min_opacity, target_drop_unseen=not args.keep_unseen,
+                         target_outlier_k=args.outlier_k, target_outlier_std=args.outlier_std,
+                         target_voxel=args.voxel, target_max_points=args.max_points)
 
 
 def _params(args: argparse.Namespace):
@@ -114,24 +129,35 @@ def _cmd_query(args: argparse.Namespace) -> int:
     from .pipeline import load_cached
     from .query import QueryEngine, parse_request
     from .raster import write_overlay_png
+    from .target import make_target, oriented_normals
 
     request = parse_request(args.text, mode=args.mode, min_score=args.min_score)
     margin = Interval("float", 0, 2).check("--margin", args.margin)
+    options = _target_options(args)
     text = request.text
     model = load_cached(args.scene, _params(args), cache_dir=args.cache_dir)
     encoder = make_encoder(args.encoder or model.encoder or "openclip", checkpoint=args.clip_checkpoint)
     result = QueryEngine(model, encoder).query(text, mode=request.mode, min_score=request.min_score,
                                               relevancy=args.relevancy, margin=margin)
+    report = result.to_dict()
     if args.out or args.png:
         scene = read_gaussians(discover(args.scene).gaussians)
-        if args.out:
-            write_ply(scene.subset(result.indices), args.out)
+        target = make_target(result.indices, scene.means, scene.opacities, options, model.gaussian_weight)
+        report["target"] = {"points": int(len(target.target)), "dropped": target.dropped}
+        if args.out:  # with normals: each Gaussian's shortest axis, facing the views that saw it
+            normals = oriented_normals(scene.quats, scene.log_scales, scene.means, model.view_centres,
+                                       model.gaussian_weight)
+            chosen = scene.subset(target.target)
+            write_ply(dataclasses.replace(chosen, normals=normals[target.target]), args.out)
         if args.png:
             camera = _picture_camera(_find_camera(args.scene, args.view))
-            write_overlay_png(args.png, scene, camera, result.indices)
+            write_overlay_png(args.png, scene, camera, target.target)
     if args.json:
-        print(json.dumps(result.to_dict()))
+        print(json.dumps(report))
         return 0
+    if "target" in report:
+        print(f"target: {report['target']['points']} Gaussians after the target options "
+              f"(dropped: {report['target']['dropped'] or 'none'})")
     if not result.nodes:
         print(f"no node reaches min_score {request.min_score} for {text!r}")
     for node, level, score in zip(result.nodes, result.levels, result.scores):
@@ -213,6 +239,14 @@ def build_parser() -> argparse.ArgumentParser:
     query.add_argument("--out", help="write the selected Gaussians to this PLY")
     query.add_argument("--png", help="write an overlay PNG: the selection tinted over a render")
     query.add_argument("--view", help="camera (image) name for --png (default: the first)")
+    grasp = query.add_argument_group("target options (for --out and --png; scene units)")
+    grasp.add_argument("--target-min-opacity", type=float, default=0.0, help="drop target Gaussians less opaque")
+    grasp.add_argument("--keep-unseen", action="store_true", help="keep target Gaussians that no training view saw")
+    grasp.add_argument("--outlier-k", type=int, default=0, help="statistical outlier removal: neighbours (0: off)")
+    grasp.add_argument("--outlier-std", type=float, default=2.0,
+                       help="statistical outlier removal: standard deviations above the mean distance")
+    grasp.add_argument("--voxel", type=float, default=0.0, help="keep one Gaussian per voxel of this edge (0: off)")
+    grasp.add_argument("--max-points", type=int, default=0, help="uniform deterministic subsample (0: no limit)")
     query.set_defaults(run=_cmd_query)
 
     tree = sub.add_parser("tree", help="levels, cluster counts and sizes of a built model")
@@ -240,6 +274,14 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_argument("--suite", choices=["ci", "dev"], help="also generate (or reuse) a suite's scenes")
     evaluation.add_argument("--scene-dir", help="where suite scenes are generated (default: a temp folder)")
     evaluation.set_defaults(run=_cmd_eval)
+
+    lifecycle = sub.add_parser("lifecycle", help="drive a running pairgs node's lifecycle (as ros2 lifecycle does)",
+                               description="Run a lifecycle transition on a running pairgs_node, or print its state.")
+    lifecycle.add_argument("action", choices=["configure", "activate", "deactivate", "cleanup", "shutdown", "get"])
+    lifecycle.add_argument("--node", default="/pairgs", help="the node's full name (default: /pairgs)")
+    lifecycle.add_argument("--timeout", type=float, default=600.0,
+                           help="seconds to wait for the transition (configure waits for the build)")
+    lifecycle.set_defaults(run=_cmd_lifecycle)
 
     demo = sub.add_parser("demo", help="run the node on the toy tabletop and ask it for objects, parts, plurals")
     demo.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")

@@ -188,21 +188,26 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
             "lambda": descriptors.scale, "nodes": len(tree), "device": str(device),
             "evaluations": int(stats.evaluations), "pca_explained": float(pca.explained.sum()),
             "mean_affinity": float(weights.mean()) if len(weights) else 0.0}
+    seen = stats.weight.sum(axis=1, dtype=np.float64)
+    centres = np.stack([camera.center for camera in inputs.cameras]).astype(np.float32)
+    view_centres = (stats.weight @ centres) / np.maximum(seen, 1e-30)[:, None]
     return SegmentationModel(tree=tree, node_features=refined.features, node_valid=refined.valid,
-                             encoder=inputs.encoder, params=params, timings=timer.timings, info=info)
+                             encoder=inputs.encoder, params=params, gaussian_weight=seen.astype(np.float32),
+                             view_centres=view_centres.astype(np.float32), timings=timer.timings, info=info)
 
 
 def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, device="auto",
           cache_dir: Optional[str] = None, use_cache: bool = True, progress: bool = True,
           files: Optional[SceneFiles] = None, on_stage: Optional[Callable[[str], None]] = None,
-          gaussians: Optional[GaussianScene] = None, cancel: Optional[threading.Event] = None
-          ) -> SegmentationModel:
+          gaussians: Optional[GaussianScene] = None, cancel: Optional[threading.Event] = None,
+          refresh: bool = False) -> SegmentationModel:
     """Build (or load from cache) the model of the scene folder ``scene``.
 
     ``files`` overrides discovery (explicit PLY / cameras / features paths); ``gaussians`` is the
     scene's PLY when the caller has read it already (it is then not read again); ``on_stage(name)``
     is called as each stage starts (``cache`` while the inputs are hashed, ``load`` while they
-    are read); setting ``cancel`` stops the build (BuildCancelled) and writes nothing.
+    are read); setting ``cancel`` stops the build (BuildCancelled) and writes nothing;
+    ``refresh`` builds anew even when a current model is cached, and replaces it.
     """
     params = params or PairGSParams()
     files = files or discover(scene)
@@ -214,7 +219,7 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
         on_stage("cache")
     key = cache_key(files, params)
     path = cache_path(cache_dir, files, params)
-    if use_cache and os.path.exists(path):
+    if use_cache and not refresh and os.path.exists(path):
         try:
             cached = SegmentationModel.load(path)
             if cached.key == key:

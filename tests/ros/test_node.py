@@ -1,37 +1,31 @@
-"""The node across processes: real rclpy, its own ROS_DOMAIN_ID, discovery on localhost only."""
+"""The node across processes (autostart, from a cached model): outputs, services, diagnostics,
+run-time parameters, superseded queries. Real rclpy, its own ROS_DOMAIN_ID, localhost only."""
 
-import os
-import random
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 import yaml
 from conftest import ROOT
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from node_process import new_domain, start_node, stop_node
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import PointCloud2, PointField
+from visualization_msgs.msg import Marker, MarkerArray
 
-from msg_adapters import pointcloud2_to_xyz
-from pairgs_ros.io.scene import read_ply
+from msg_adapters import pointcloud2_to_normals, pointcloud2_to_xyz
+from pairgs_ros.bench.toy import TOY_OBJECTS
 from pairgs_ros.params import PairGSParams
-from pairgs_ros.pipeline import load_cached
 from pairgs_ros.ros.client import QueryClient
-from pairgs_ros.ros.node import NODE_PARAMETERS, PAIRGS_NODE_PARAMETERS
+from pairgs_ros.ros.parameters import NODE_PARAMETERS, PAIRGS_NODE_PARAMETERS
 from pairgs_ros.ros.qos import latched_qos
+from pairgs_ros.target import quat_matrices
 from pairgs_ros.transform import Sim3
 
 SIM3 = {"scale": 2.0, "rotation": [0.0, 0.0, float(np.sin(np.pi / 4)), float(np.cos(np.pi / 4))],
         "translation": [1.0, -2.0, 0.5]}
-
-
-def _env(domain):
-    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-
-
-def _start(domain, *ros_args):
-    return subprocess.Popen([sys.executable, "-m", "pairgs_ros.ros.node", "--ros-args", *ros_args], env=_env(domain),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
 def _rss_mb(pid):
@@ -39,42 +33,68 @@ def _rss_mb(pid):
         return next(int(line.split()[1]) for line in handle if line.startswith("VmRSS")) / 1024
 
 
+class Outputs:
+    """The latest message of each extra output topic, received by the client's node."""
+
+    def __init__(self, client):
+        self.messages = {}
+        for topic, kind in (("target_normals", PointCloud2), ("target_pose", PoseStamped),
+                            ("markers", MarkerArray), ("target_colored", PointCloud2),
+                            ("background", PointCloud2)):
+            client.node.create_subscription(kind, f"/pairgs/{topic}",
+                                            lambda m, t=topic: self.messages.__setitem__(t, m), latched_qos())
+        self.diagnostics = []
+        client.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
+
+    def stamped(self, topic, stamp):
+        message = self.messages.get(topic)
+        if message is None:
+            return None
+        header = message.header if hasattr(message, "header") else message.markers[0].header
+        return message if (header.stamp.sec, header.stamp.nanosec) == tuple(stamp) else None
+
+
 @pytest.fixture(scope="module")
-def running(toy_scene_dir, tmp_path_factory):
-    folder, toy = toy_scene_dir
-    cache = tmp_path_factory.mktemp("node_cache")
-    domain = random.randint(100, 200)
+def running(toy_model):
+    folder, toy, cache, model = toy_model
+    domain = new_domain()
     client = QueryClient(domain_id=domain)  # before the node: it sees every status
-    node = _start(domain, "--params-file", str(ROOT / "params" / "pairgs.yaml"),
-                  "-p", f"scene_dir:={folder}", "-p", f"cache_dir:={cache}", "-p", "publish_colored:=true",
-                  "-p", "frame_id:=robot_base", "-p", f"scene_scale:={SIM3['scale']}",
-                  "-p", f"scene_rotation:={SIM3['rotation']}", "-p", f"scene_translation:={SIM3['translation']}")
+    outputs = Outputs(client)
+    node = start_node(domain, "--params-file", str(ROOT / "params" / "pairgs.yaml"),
+                      "-p", f"scene_dir:={folder}", "-p", f"cache_dir:={cache}", "-p", "publish_colored:=true",
+                      "-p", "publish_normals:=true", "-p", "frame_id:=robot_base",
+                      "-p", f"scene_scale:={SIM3['scale']}", "-p", f"scene_rotation:={SIM3['rotation']}",
+                      "-p", f"scene_translation:={SIM3['translation']}")
     try:
         ready = client.spin_until(lambda: node.poll() is not None or (
-            client.status is not None and client.status.get("state") in ("ready", "error")), 240)
-        assert ready and node.poll() is None, f"node did not start: {node.stdout.read() if node.poll() is not None else ''}"
+            client.status is not None and client.status.get("state") in ("ready", "error")), 120)
+        assert ready and node.poll() is None, f"node did not start: {stop_node(node)}"
         client.wait_ready(10)
-        yield client, node, folder, cache, toy, domain
+        yield client, outputs, node, folder, toy, model, domain
     finally:
         client.close()
-        node.terminate()
-        node.wait(timeout=20)
-
-
-def test_states_reported_while_building(running):
-    client, _, _, _, _, _ = running
-    states = [state for state, _ in client.states]
-    assert states[-1] == "ready" and "building" in states
-    stages = {stage for state, stage in client.states if state == "building"}
-    assert {"IN", "SP", "PA", "HC", "SR"} <= stages
+        stop_node(node)
 
 
 def _field_layout(message):
     return [(f.name, f.offset, f.datatype, f.count) for f in message.fields]
 
 
+def _gaussians_of(points, toy):
+    """Indices of the scene Gaussians at ``points`` (frame coordinates)."""
+    _, index = cKDTree(Sim3(**SIM3).apply(toy.scene.means)).query(points, k=1)
+    return index
+
+
+def test_ready_from_cache(running):
+    client, *_ = running
+    status = client.status
+    assert status["state"] == "ready" and status["lifecycle"] == "active" and status["cache_hit"] is True
+    assert status["gaussians"] == 15000 and status["nodes"] > 0 and status["build_s"] > 0
+
+
 def test_target_layout_and_points(running):
-    client, _, folder, cache, toy, _ = running
+    client, _, _, _, toy, model, _ = running
     last, points, latency = client.ask("red ball")
     message = client.target
     assert _field_layout(message) == [("x", 0, PointField.FLOAT32, 1), ("y", 4, PointField.FLOAT32, 1),
@@ -84,34 +104,78 @@ def test_target_layout_and_points(running):
     assert message.header.frame_id == "robot_base"
     raw = np.frombuffer(bytes(message.data), dtype="<f4").reshape(-1, 3)  # what GraspGen-style consumers do
     np.testing.assert_array_equal(raw, points)
-    model = load_cached(folder, PairGSParams(), cache_dir=str(cache))
     indices = np.unique(np.concatenate([model.tree.members(n) for n in last["nodes"]]))
-    expected = Sim3(**SIM3).apply(read_ply(folder / "point_cloud" / "iteration_0" / "point_cloud.ply").means[indices])
+    indices = indices[model.gaussian_weight[indices] > 0]  # target_drop_unseen (on by default)
+    expected = Sim3(**SIM3).apply(toy.scene.means[indices])
     np.testing.assert_allclose(np.sort(raw, axis=0), np.sort(expected, axis=0), atol=1e-5)
     assert latency < 5.0 and last["latency_ms"] > 0 and len(last["alternatives"]) == 5
 
 
 def test_colored_and_background(running):
-    client, _, _, _, toy, domain = running
-    colored = QueryClient(domain_id=domain, background=True)
-    try:
-        received = {}
-        colored.node.create_subscription(PointCloud2, "/pairgs/target_colored", lambda m: received.update(c=m),
-                                         latched_qos())
-        colored.wait_ready(30)
-        last, points, _ = colored.ask("book")
-        # Transient-local delivery first hands over the previous answer's clouds: wait for this one's.
-        assert colored.spin_until(lambda: "c" in received and colored.background is not None
-                                  and received["c"].width == last["points"]
-                                  and colored.background.width + last["points"] == len(toy.scene), 10)
-        message = received["c"]
-        assert _field_layout(message)[3] == ("rgb", 12, PointField.FLOAT32, 1) and message.point_step == 16
-    finally:
-        colored.close()
+    client, outputs, _, _, toy, _, _ = running
+    last, points, _ = client.ask("book")
+    assert client.spin_until(lambda: outputs.stamped("target_colored", last["stamp"]) is not None
+                             and outputs.stamped("background", last["stamp"]) is not None, 10)
+    colored, background = outputs.stamped("target_colored", last["stamp"]), outputs.stamped("background", last["stamp"])
+    assert _field_layout(colored)[3] == ("rgb", 12, PointField.FLOAT32, 1) and colored.point_step == 16
+    assert background.width + last["selected"] == len(toy.scene)
+
+
+def test_normals_layout_and_orientation(running):
+    client, outputs, _, _, toy, model, _ = running
+    last, points, _ = client.ask("red ball")
+    assert client.spin_until(lambda: outputs.stamped("target_normals", last["stamp"]) is not None, 10)
+    message = outputs.stamped("target_normals", last["stamp"])
+    names = ["x", "y", "z", "normal_x", "normal_y", "normal_z"]
+    assert _field_layout(message) == [(name, 4 * i, PointField.FLOAT32, 1) for i, name in enumerate(names)]
+    assert (message.point_step, message.row_step, message.width) == (24, 24 * len(points), len(points))
+    np.testing.assert_array_equal(pointcloud2_to_xyz(message), points)
+    normals = pointcloud2_to_normals(message)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+    # Each is its Gaussian's shortest axis (rotated into the frame) ...
+    index = _gaussians_of(points, toy)
+    rotation = Sim3(**SIM3).matrix / SIM3["scale"]
+    axes = np.take_along_axis(quat_matrices(toy.scene.quats[index]),
+                              np.argmin(toy.scene.log_scales[index], axis=1)[:, None, None], axis=2)[:, :, 0]
+    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", normals, axes @ rotation.T)), 1.0, atol=1e-4)
+    # ... facing the cameras that saw it, which on the balls' upper halves (cameras look down on
+    # the table) is outwards.
+    views = Sim3(**SIM3).apply(model.view_centres[index])
+    assert (np.einsum("ij,ij->i", normals, views - points) > 0).all()
+    centres = Sim3(**SIM3).apply(np.array([c for name, _, _, c, _ in TOY_OBJECTS if name == "red ball"]))
+    nearest = centres[np.argmin(np.linalg.norm(points[:, None] - centres[None], axis=2), axis=1)]
+    outwards = (points - nearest) / np.linalg.norm(points - nearest, axis=1, keepdims=True)
+    up = Sim3(**SIM3).matrix[:, 2] / SIM3["scale"]  # the scene's z in the frame
+    upper = np.array([toy.names[label] == "red ball" for label in toy.labels[index]]) & (outwards @ up > 0.2)
+    assert upper.sum() > 50 and (np.einsum("ij,ij->i", normals, outwards)[upper] > 0.9).all()
+
+
+def test_pose_and_oriented_box(running):
+    client, outputs, *_ = running
+    last, points, _ = client.ask("book")
+    assert client.spin_until(lambda: outputs.stamped("target_pose", last["stamp"]) is not None
+                             and outputs.stamped("markers", last["stamp"]) is not None, 10)
+    pose = outputs.stamped("target_pose", last["stamp"]).pose
+    assert outputs.messages["target_pose"].header.frame_id == "robot_base"
+    centroid = np.array([pose.position.x, pose.position.y, pose.position.z])
+    np.testing.assert_allclose(centroid, points.astype(np.float64).mean(axis=0), atol=1e-5)
+    quaternion = [pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w]
+    axes = Rotation.from_quat(quaternion).as_matrix()
+    centred = points - centroid
+    spread = axes.T @ (centred.T @ centred) @ axes  # diagonal, largest variance first, in the pose's axes
+    assert np.abs(spread - np.diag(np.diag(spread))).max() < 1e-6 * spread.max()
+    assert spread[0, 0] >= spread[1, 1] >= spread[2, 2] and np.linalg.det(axes) > 0.999
+    box = next(m for m in outputs.stamped("markers", last["stamp"]).markers if m.type == Marker.CUBE)
+    np.testing.assert_allclose([box.pose.orientation.x, box.pose.orientation.y, box.pose.orientation.z,
+                                box.pose.orientation.w], quaternion)
+    local = centred @ axes  # the book is a flat box: its thinnest extent is along the pose's z
+    np.testing.assert_allclose([box.scale.x, box.scale.y, box.scale.z],
+                               np.maximum(local.max(axis=0) - local.min(axis=0), 1e-3), rtol=1e-5)
+    assert box.scale.z < box.scale.y < box.scale.x
 
 
 def test_late_subscriber_gets_the_last_answer(running):
-    client, _, _, _, _, domain = running
+    client, _, _, _, _, _, domain = running
     last, points, _ = client.ask("green mug")
     late = QueryClient(domain_id=domain)
     try:
@@ -128,22 +192,86 @@ def test_late_subscriber_gets_the_last_answer(running):
     ({"mode": "best"}, '"text" string'), ({"text": "book", "min_score": "high"}, "min_score must be a finite number"),
 ])
 def test_bad_queries_report_errors(running, query, message):
-    client, node, _, _, _, _ = running
+    client, _, node, *_ = running
     last, points, latency = client.ask(query)
     assert message in last["error"] and len(points) == 0
     assert node.poll() is None and client.status["state"] == "ready"
 
 
 def test_json_query_and_min_score(running):
-    client, _, _, _, _, _ = running
+    client, *_ = running
     last, points, _ = client.ask({"text": "red balls", "mode": "plural"})
     assert last["mode"] == "plural" and len(last["nodes"]) >= 2
     last, points, _ = client.ask({"text": "a purple elephant", "min_score": 0.99})
     assert last["nodes"] == [] and len(points) == 0
 
 
+def test_parameters_set_at_run_time(running):
+    client, *_ = running
+    full = client.ask("green mug")[0]["points"]
+    assert client.set_parameters({"target_max_points": 40, "frame_id": "gripper"}) == {}
+    last, points, _ = client.ask("green mug")
+    assert last["points"] == len(points) == 40 < full and last["dropped"]["max_points"] == full - 40
+    assert client.target.header.frame_id == "gripper"
+    rejected = client.set_parameters({"target_voxel": -0.5})
+    assert "target_voxel=-0.5: expected a number >= 0" in rejected["target_voxel"]
+    assert "read-only while the node is configured" in client.set_parameters({"k": 5})["k"]
+    assert "scene_rotation" in client.set_parameters({"scene_rotation": [0.0, 0.0, 0.0, 0.0]})["scene_rotation"]
+    assert "Wrong parameter type" in client.set_parameters({"min_score": "high"})["min_score"]
+    assert client.set_parameters({"target_max_points": 0, "frame_id": "robot_base"}) == {}
+    assert client.ask("green mug")[0]["points"] == full
+
+
+def test_clear_publishes_empty_clouds(running):
+    client, outputs, *_ = running
+    client.ask("red ball")
+    assert client.trigger("clear") == (True, "published empty target and background clouds")
+    assert client.spin_until(lambda: client.target.width == 0 and client.status["last_query"].get("cleared")
+                             and outputs.messages["background"].width == 0
+                             and outputs.messages["target_pose"].pose.orientation.w == 0.0, 10)
+
+
+def test_rebuild_in_the_background(running):
+    client, *_ = running
+    seen = len(client.states)
+    assert client.trigger("rebuild") == (True, "rebuild started; queries are answered from the current model")
+    assert client.trigger("rebuild") == (False, "a build is already running")
+    last, points, _ = client.ask("red ball", timeout=60)  # answered from the model being replaced
+    assert len(points) > 0
+    assert client.spin_until(lambda: client.status.get("rebuilding") is False, 120)
+    stages = {stage for _, stage in client.states[seen:]}
+    assert {"IN", "SP", "PA", "HC", "SR"} <= stages and client.status["state"] == "ready"
+    assert client.status["cache_hit"] is False and client.ask("red ball")[0]["points"] == last["points"]
+
+
+def test_diagnostics(running):
+    client, outputs, *_ = running
+    client.ask("book")
+    before = len(outputs.diagnostics)
+    assert client.spin_until(lambda: len(outputs.diagnostics) >= before + 2, 5)  # 1 Hz
+    status = outputs.diagnostics[-1].status[0]
+    values = {pair.key: pair.value for pair in status.values}
+    assert status.level == DiagnosticStatus.OK and status.message == "ready" and status.name == "pairgs: /pairgs"
+    assert values["gaussians"] == "15000" and int(values["tree nodes"]) > 0 and float(values["build seconds"]) > 0
+    assert values["cache hit"] in ("True", "False") and float(values["last query latency ms"]) > 0
+    assert int(values["queries answered"]) > 0 and int(values["queries dropped"]) >= 0
+
+
+def test_superseded_queries_are_answered_as_such(running):
+    client, *_ = running
+    since = len(client.answers)
+    for query in ("a book", "green mug", "red ball"):  # faster than the node answers
+        client.send(query)
+    assert client.spin_until(lambda: all(client.answer_to(q, since) for q in ("a book", "green mug", "red ball")), 30)
+    answers = {q: client.answer_to(q, since) for q in ("a book", "green mug", "red ball")}
+    assert answers["green mug"]["superseded"] and "superseded" in answers["green mug"]["error"]
+    assert answers["red ball"]["points"] > 0 and "error" not in answers["red ball"]
+    last, points, latency = client.ask("green mug")
+    assert last["points"] > 0
+
+
 def test_flood_keeps_the_node_alive_and_answering(running):
-    client, node, _, _, _, _ = running
+    client, _, node, *_ = running
     before = _rss_mb(node.pid)
     end = time.monotonic() + 10.0
     sent = 0
@@ -155,6 +283,7 @@ def test_flood_keeps_the_node_alive_and_answering(running):
     assert sent > 3000
     last, points, _ = client.ask("a book", timeout=60)
     assert last["text"] == "a book" and len(points) > 0 and node.poll() is None
+    assert client.status["queries_dropped"] > 0
     assert _rss_mb(node.pid) - before < 100
 
 
@@ -162,35 +291,8 @@ def test_parameter_file_lists_every_parameter():
     with open(ROOT / "params" / "pairgs.yaml") as handle:
         params = yaml.safe_load(handle)["pairgs"]["ros__parameters"]
     assert set(params) == set(NODE_PARAMETERS) | set(PAIRGS_NODE_PARAMETERS)
+    for name, spec in NODE_PARAMETERS.items():
+        assert params[name] == spec.default, name
     defaults = PairGSParams()
     for name in PAIRGS_NODE_PARAMETERS:
         assert params[name] == getattr(defaults, name)
-
-
-@pytest.mark.parametrize("args, message", [
-    (["-p", "scene_dir:=/nonexistent/scene"], "scene folder does not exist"),
-    ([], "scene_dir is not set"),
-    (["-p", "scene_dir:={folder}", "-p", "query_mode:=all"], "query_mode='all'"),
-    (["-p", "scene_dir:={folder}", "-p", "scene_scale:=-1.0"], "scene_scale=-1.0: expected a number > 0"),
-])
-def test_bad_configuration_fails_fast(toy_scene_dir, args, message):
-    folder, _ = toy_scene_dir
-    node = _start(random.randint(100, 200), *[a.format(folder=folder) for a in args])
-    output, _ = node.communicate(timeout=60)
-    assert node.returncode == 2
-    errors = [line for line in output.splitlines() if "error" in line.lower()]
-    assert len(errors) == 1 and message in errors[0] and "Traceback" not in output
-
-
-def test_unloadable_scene_exits_2(tmp_path, toy_scene_dir):
-    import shutil
-
-    folder, _ = toy_scene_dir
-    broken = tmp_path / "broken"
-    shutil.copytree(folder, broken, ignore=shutil.ignore_patterns(".pairgs_cache"))
-    ply = broken / "point_cloud" / "iteration_0" / "point_cloud.ply"
-    ply.write_bytes(ply.read_bytes()[:5000])
-    node = _start(random.randint(100, 200), "-p", f"scene_dir:={broken}")
-    output, _ = node.communicate(timeout=120)
-    assert node.returncode == 2
-    assert "early end-of-file" in output and "Traceback" not in output
