@@ -3,7 +3,12 @@ import pytest
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
-from msg_adapters.pointcloud import pointcloud2_to_xyz, unpack_rgb, xyz_to_pointcloud2
+from diagnostic_msgs.msg import DiagnosticStatus
+from scipy.spatial.transform import Rotation
+from visualization_msgs.msg import Marker
+
+from msg_adapters import diagnostic_array, pose_stamped, selection_markers
+from msg_adapters.pointcloud import pointcloud2_to_normals, pointcloud2_to_xyz, unpack_rgb, xyz_to_pointcloud2
 
 
 def test_xyz_layout_is_raw_float32():
@@ -45,3 +50,43 @@ def test_reads_foreign_layouts():
 def test_empty_cloud():
     message = xyz_to_pointcloud2(np.zeros((0, 3)))
     assert message.width == 0 and pointcloud2_to_xyz(message).shape == (0, 3)
+
+
+def test_normals_layout():
+    points = np.arange(6, dtype=np.float32).reshape(2, 3)
+    normals = np.array([[0, 0, 1], [1, 0, 0]], np.float32)
+    message = xyz_to_pointcloud2(points, normals=normals)
+    names = ["x", "y", "z", "normal_x", "normal_y", "normal_z"]
+    assert [(f.name, f.offset, f.datatype) for f in message.fields] == [(n, 4 * i, PointField.FLOAT32)
+                                                                       for i, n in enumerate(names)]
+    assert (message.point_step, message.row_step) == (24, 48)
+    raw = np.frombuffer(bytes(message.data), "<f4").reshape(-1, 6)
+    np.testing.assert_array_equal(raw[:, :3], points)
+    np.testing.assert_array_equal(pointcloud2_to_normals(message), normals)
+    with pytest.raises(ValueError, match="colours or normals"):
+        xyz_to_pointcloud2(points, colors=np.zeros((2, 3)), normals=normals)
+
+
+def test_pose_and_no_target_pose():
+    pose = pose_stamped(Header(frame_id="map"), [1, 2, 3], [0, 0, 0.6, 0.8]).pose
+    assert (pose.position.x, pose.position.z, pose.orientation.z, pose.orientation.w) == (1, 3, 0.6, 0.8)
+    empty = pose_stamped(Header(frame_id="map")).pose.orientation
+    assert (empty.x, empty.y, empty.z, empty.w) == (0, 0, 0, 0)
+
+
+def test_oriented_box_marker():
+    quaternion = Rotation.from_euler("x", 90, degrees=True).as_quat()  # the box's y axis becomes z
+    markers = selection_markers("map", "mug (0.91)", box=([0, 0, 1], [0.3, 0.2, 0.1], quaternion)).markers
+    assert [m.action for m in markers] == [Marker.DELETEALL, Marker.ADD, Marker.ADD]
+    box, label = markers[1], markers[2]
+    assert box.type == Marker.CUBE and (box.scale.x, box.scale.y, box.scale.z) == (0.3, 0.2, 0.1)
+    np.testing.assert_allclose([box.pose.orientation.x, box.pose.orientation.w], quaternion[[0, 3]])
+    assert label.text == "mug (0.91)" and label.pose.position.z > 1 + 0.1  # above the box's height of 0.2
+    assert [m.action for m in selection_markers("map", "").markers] == [Marker.DELETEALL]
+
+
+def test_diagnostic_array():
+    array = diagnostic_array("pairgs: /pairgs", "warn", "building", {"gaussians": 10, "cache hit": None})
+    status = array.status[0]
+    assert status.level == DiagnosticStatus.WARN and status.message == "building"
+    assert [(v.key, v.value) for v in status.values] == [("gaussians", "10"), ("cache hit", "")]

@@ -74,6 +74,19 @@ def test_plural_query_returns_non_nested_nodes(built, minilm):
             assert not model.tree.nested(a, b)
 
 
+def test_model_keeps_each_gaussians_views(built):
+    model, toy, folder, cache = built
+    seen = model.gaussian_weight
+    assert seen.shape == (len(toy.scene),) and seen.dtype == np.float32 and (seen > 0).mean() > 0.95
+    centres = np.stack([camera.center for camera in toy.cameras])
+    # A weighted mean of camera centres lies within their bounding box, and is zero where unseen.
+    inside = (model.view_centres >= centres.min(axis=0) - 1e-4) & (model.view_centres <= centres.max(axis=0) + 1e-4)
+    assert inside[seen > 0].all() and (model.view_centres[seen == 0] == 0).all()
+    loaded = SegmentationModel.load(cache_path(str(cache), discover(folder), model.params))
+    np.testing.assert_array_equal(loaded.gaussian_weight, seen)
+    np.testing.assert_array_equal(loaded.view_centres, model.view_centres)
+
+
 def test_cache_hit_miss_stale_and_corrupt(built):
     model, _, folder, cache = built
     path = cache_path(str(cache), discover(folder), model.params)
