@@ -26,6 +26,7 @@ query with that error until a configure succeeds.
 
 from __future__ import annotations
 
+import gc
 import os
 import sys
 import threading
@@ -57,7 +58,6 @@ from ..io.discovery import discover
 from ..io.features import read_meta
 from ..io.gaussians import read_gaussians
 from ..params import STAGES
-from ..pipeline import check_files
 from ..query import parse_request
 from ..target import make_target, oriented_normals, principal_pose
 from .parameters import QuerySettings, build_params, check_value, declare_typed, parameter_specs
@@ -310,6 +310,8 @@ class PairGSNode(LifecycleNodeMixin, Node):
     # ------------------------------------------------------------------ building
 
     def _scene_files(self, values: Dict[str, Any]):
+        from ..pipeline import check_files  # pipeline imports torch: not before the node is up
+
         if not values["scene_dir"]:
             raise PairGSError("parameter scene_dir is not set")
         files = discover(values["scene_dir"])
@@ -336,6 +338,15 @@ class PairGSNode(LifecycleNodeMixin, Node):
 
     def _load(self, values: Dict[str, Any], refresh: bool, cancel: threading.Event) -> Served:
         """Read the scene, build or load the model, load the text encoder (in parallel)."""
+        try:
+            return self._load_model(values, refresh, cancel)
+        finally:
+            # What is loaded now lives as long as the model: keep it out of the cyclic collector's
+            # sight (see main), so that a full collection never pauses a query for its ~500k objects.
+            gc.freeze()
+            gc.enable()
+
+    def _load_model(self, values: Dict[str, Any], refresh: bool, cancel: threading.Event) -> Served:
         from ..pipeline import build
         from ..query import QueryEngine
 
@@ -370,6 +381,7 @@ class PairGSNode(LifecycleNodeMixin, Node):
                                    model.gaussian_weight)
         served = Served(scene=scene, model=model, engine=engine, normals=normals,
                         cache_hit=not any(stage in STAGES for stage in stages), seconds=time.perf_counter() - started)
+        self._frame_points(served, self.settings.sim3)  # now, not in the first query
         self.get_logger().info(f"model ready in {served.seconds:.1f} s: {len(scene)} Gaussians, {len(model.tree)} "
                                f"tree nodes ({'from the cache' if served.cache_hit else 'built'})")
         return served
@@ -441,6 +453,8 @@ class PairGSNode(LifecycleNodeMixin, Node):
         except PairGSError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self.values, self.settings = values, settings
+        if self._served is not None:  # a new sim(3) is applied here, not in the next query
+            self._frame_points(self._served, settings.sim3)
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ queries
@@ -596,6 +610,9 @@ class PairGSNode(LifecycleNodeMixin, Node):
 
 
 def main(args=None) -> int:
+    # No cyclic collection while torch, transformers and the model load: each full collection
+    # over their objects takes 0.1-0.5 s; _load freezes them once loaded and collection resumes.
+    gc.disable()
     rclpy.init(args=args)
     try:
         node = PairGSNode()

@@ -296,3 +296,12 @@ def test_parameter_file_lists_every_parameter():
     defaults = PairGSParams()
     for name in PAIRGS_NODE_PARAMETERS:
         assert params[name] == getattr(defaults, name)
+
+
+def test_user_docs_list_every_parameter_topic_and_service():
+    text = (ROOT / "docs" / "ros.md").read_text()
+    for name in list(NODE_PARAMETERS) + list(PAIRGS_NODE_PARAMETERS):
+        assert f"`{name}`" in text, name
+    for name in ("~/query", "~/target", "~/target_normals", "~/target_colored", "~/background", "~/target_pose",
+                 "~/markers", "~/status", "/diagnostics", "~/rebuild", "~/clear"):
+        assert f"`{name}`" in text, name
