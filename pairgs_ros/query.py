@@ -192,7 +192,10 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
             node = _promote(tree, scores, int(node), ancestor_tolerance)
             if not any(tree.nested(node, c) for c in chosen):
                 chosen.append(node)
-    indices = np.unique(np.concatenate([tree.members(n) for n in chosen]))
+    selected = np.zeros(tree.n_points, bool)  # a mask, not np.unique: O(N) instead of sorting K
+    for node in chosen:
+        selected[tree.members(node)] = True
+    indices = np.flatnonzero(selected)
     return QueryResult(text, mode, chosen, [int(tree.level[n]) for n in chosen],
                        [float(scores[n]) for n in chosen], indices, alternatives)
 

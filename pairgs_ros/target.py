@@ -232,11 +232,13 @@ def principal_pose(points: np.ndarray, min_size: float = 1e-3) -> Optional[Targe
         return None
     centroid = points.mean(axis=0)
     centred = points - centroid
-    _, vectors = np.linalg.eigh(centred.T @ centred)  # ascending eigenvalues
+    # einsum, not @: BLAS would spread these thin products over threads, which on a busy machine
+    # costs 6x (measured 190 ms against 30 ms for 240k points on 2 shared cores).
+    _, vectors = np.linalg.eigh(np.einsum("ni,nj->ij", centred, centred))  # ascending eigenvalues
     x, y = vectors[:, 2], vectors[:, 1]
     x, y = x * np.sign(x[np.argmax(np.abs(x))]), y * np.sign(y[np.argmax(np.abs(y))])
     axes = np.stack([x, y, np.cross(x, y)], axis=1)
-    local = centred @ axes
+    local = np.einsum("ni,ij->nj", centred, axes)
     low, high = local.min(axis=0), local.max(axis=0)
     return TargetPose(centroid=centroid, axes=axes, quaternion=Rotation.from_matrix(axes).as_quat(),
                       box_centre=centroid + axes @ ((low + high) / 2), box_size=np.maximum(high - low, min_size))

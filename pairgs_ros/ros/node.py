@@ -481,21 +481,22 @@ class PairGSNode(LifecycleNodeMixin, Node):
         with self._query_lock:
             previous, self._latest = self._latest, (message.data, received)
         if previous is not None:
-            self.counters["dropped"] += 1
             self._post({"raw": previous[0][:200], "superseded": True,
-                        "error": "superseded by a newer query before it was answered"},
-                       queries_dropped=self.counters["dropped"])
+                        "error": "superseded by a newer query before it was answered"}, count="dropped")
         self._wake.set()
 
     def _refuse(self, raw: str, reason: str) -> None:
-        self.counters["refused"] += 1
-        self._post(last_query={"raw": raw[:200], "error": reason, "refused": True},
-                   queries_refused=self.counters["refused"])
+        self._post({"raw": raw[:200], "error": reason, "refused": True}, count="refused")
 
-    def _post(self, last_query: Dict[str, Any], **fields) -> None:
-        """Publish ``last_query`` (with the next sequence number) and ``fields`` on ~/status."""
+    def _post(self, last_query: Dict[str, Any], count: Optional[str] = None) -> None:
+        """Publish ``last_query`` with the next sequence number on ~/status, counting it as
+        ``count`` (answered, dropped or refused) when given."""
         with self._seq_lock:
             self._seq += 1
+            fields = {}
+            if count is not None:
+                self.counters[count] += 1
+                fields[f"queries_{count}"] = self.counters[count]
             self.status.update(last_query={**last_query, "seq": self._seq}, **fields)
 
     def _answer_loop(self) -> None:
@@ -557,9 +558,8 @@ class PairGSNode(LifecycleNodeMixin, Node):
         label = f"{request.text} ({result.score:.2f})" if result.nodes else f"{request.text}: no match"
         box = (pose.box_centre, pose.box_size, pose.quaternion) if pose else None
         self.outputs["markers"].publish(selection_markers(settings.frame_id, label, header.stamp, box=box))
-        self.counters["answered"] += 1
         self.last_latency_ms = round(1000 * latency, 2)
-        self._post(queries_answered=self.counters["answered"], last_query={
+        self._post(count="answered", last_query={
             **result.to_dict(), "raw": raw[:200], "selected": int(len(result.indices)),
             "points": int(len(split.target)), "dropped": split.dropped, "latency_ms": self.last_latency_ms,
             "score": result.score if result.nodes else None,
