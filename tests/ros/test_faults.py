@@ -21,8 +21,8 @@ def _wait_building(client, node, timeout=120):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
-def test_signal_during_build_exits_fast_and_writes_nothing(toy_scene_dir, tmp_path, signum):
-    folder, _ = toy_scene_dir
+def test_signal_during_build_exits_fast_and_writes_nothing(slow_scene, tmp_path, signum):
+    folder = slow_scene
     cache = tmp_path / "cache"
     domain = new_domain()
     client = QueryClient(domain_id=domain)
