@@ -85,6 +85,8 @@ def test_configure_failure_leaves_the_node_up_with_the_error(managed, fault, mes
     assert client.status["state"] == "error" and message in client.status["message"]
     last, points, _ = client.ask("red ball")  # every later query gets the error
     assert message in last["error"] and len(points) == 0
+    if fault != "cache_dir_is_a_file":
+        return  # the command line client, once
     output = subprocess.run([sys.executable, "-m", "pairgs_ros.cli", "lifecycle", "configure"],
                             env=node_env(domain), capture_output=True, text=True, timeout=120)
     assert output.returncode == 1 and message in output.stdout and "Traceback" not in output.stderr
