@@ -265,7 +265,10 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
         keep = int(np.argmax(drops)) + 1 if len(drops) else 1
         keep = max(keep, int(np.sum(np.asarray(candidates[:max_plural]) >= candidates[0] - margin)))
         chosen = chosen[:1] + [node for node in chosen[1:keep] if accept is None or accept(node)]
-    indices = np.unique(np.concatenate([tree.members(n) for n in chosen]))
+    selected = np.zeros(tree.n_points, bool)  # a mask, not np.unique: O(N) instead of sorting K
+    for node in chosen:
+        selected[tree.members(node)] = True
+    indices = np.flatnonzero(selected)
     return QueryResult(text, mode, chosen, [int(tree.level[n]) for n in chosen],
                        [float(scores[n]) for n in chosen], indices, alternatives)
 
