@@ -157,7 +157,8 @@ def _cmd_query(args: argparse.Namespace) -> int:
     model = load_cached(args.scene, _params(args), cache_dir=args.cache_dir)
     encoder = make_encoder(args.encoder or model.encoder or "openclip", checkpoint=args.clip_checkpoint)
     result = QueryEngine(model, encoder).query(text, mode=request.mode, min_score=request.min_score,
-                                              relevancy=args.relevancy, margin=margin)
+                                              relevancy=args.relevancy, margin=margin,
+                                              reject_absent=not args.keep_absent)
     report = result.to_dict()
     if args.out or args.png:
         scene = read_gaussians(discover(args.scene).gaussians)
@@ -177,8 +178,8 @@ def _cmd_query(args: argparse.Namespace) -> int:
     if "target" in report:
         print(f"target: {report['target']['points']} Gaussians after the target options "
               f"(dropped: {report['target']['dropped'] or 'none'})")
-    if not result.nodes:
-        print(f"no node reaches min_score {request.min_score} for {text!r}")
+    if not result.match:
+        print(f"{text!r}: nothing selected ({result.reason})")
     for node, level, score in zip(result.nodes, result.levels, result.scores):
         print(f"{text!r}: node {node} (level {level}, score {score:.3f}, {model.tree.size(node)} Gaussians)")
     print("top alternatives: " + ", ".join(f"node {c.node} L{c.level} {c.score:.3f} ({c.size})"
@@ -258,10 +259,13 @@ def build_parser() -> argparse.ArgumentParser:
     query = sub.add_parser("query", help="select the Gaussians a text names (needs a built model)")
     _add_model_options(query)
     query.add_argument("text", help="the query, e.g. 'red mug'")
-    query.add_argument("--mode", choices=["best", "plural"], default="best")
+    query.add_argument("--mode", choices=["auto", "best", "plural"], default="auto",
+                       help="auto (default): plural for a plural noun phrase such as 'red balls'")
     query.add_argument("--min-score", type=float, help="select nothing below this score")
     query.add_argument("--margin", type=float, default=0.05, help="plural mode: score margin below the best")
     query.add_argument("--relevancy", action="store_true", help="score by LangSplat relevancy, not cosine")
+    query.add_argument("--keep-absent", action="store_true",
+                       help="select the best node even when the absent-object rule says nothing in the scene matches")
     query.add_argument("--encoder", help="text encoder (default: the one the scene's meta.json names)")
     query.add_argument("--clip-checkpoint", help="local OpenCLIP checkpoint file")
     query.add_argument("--json", action="store_true", help="print one JSON object")

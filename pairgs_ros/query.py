@@ -8,10 +8,11 @@ in another selected node.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable, List, Optional
+from typing import TYPE_CHECKING, Callable, List, Optional, Tuple
 
 import numpy as np
 
@@ -180,18 +181,23 @@ class QueryResult:
     alternatives: List[Candidate] = field(default_factory=list)
     match: bool = True
     reason: Optional[str] = None
+    match_score: Optional[float] = None
 
     @property
     def score(self) -> float:
         return self.scores[0] if self.scores else float("nan")
 
-    def rejected(self, reason: str) -> "QueryResult":
-        """The same query answered with nothing: nothing in the scene matches it."""
-        return QueryResult(self.text, self.mode, [], [], [], np.zeros(0, np.int64), self.alternatives, False, reason)
+    def checked(self, match_score: float, reason: Optional[str]) -> "QueryResult":
+        """This result after the absent-object rule: ``match_score`` is the value the rule tested;
+        with a ``reason`` the query is answered with nothing (nothing in the scene matches it)."""
+        if reason is None:
+            return dataclasses.replace(self, match_score=match_score)
+        return QueryResult(self.text, self.mode, [], [], [], np.zeros(0, np.int64), self.alternatives, False, reason,
+                           match_score)
 
     def to_dict(self) -> dict:
         out = {"text": self.text, "mode": self.mode, "match": self.match, "nodes": self.nodes, "levels": self.levels,
-               "scores": self.scores, "points": int(len(self.indices)),
+               "scores": self.scores, "points": int(len(self.indices)), "match_score": self.match_score,
                "alternatives": [c.__dict__ for c in self.alternatives]}
         if self.reason:
             out["reason"] = self.reason
@@ -273,9 +279,9 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
                        [float(scores[n]) for n in chosen], indices, alternatives)
 
 
-def absent_check(feature: np.ndarray, text: np.ndarray, negatives: np.ndarray, rule) -> Optional[str]:
-    """Why the node ``feature`` (D,) does not match ``text`` under ``rule`` (a TextEncoder's
-    ``absent_rule``), or None when it does."""
+def absent_check(feature: np.ndarray, text: np.ndarray, negatives: np.ndarray, rule) -> Tuple[float, Optional[str]]:
+    """(the value ``rule`` tests, why the node ``feature`` (D,) does not match ``text`` or None when
+    it does); ``rule`` is a TextEncoder's ``absent_rule``."""
     kind, threshold = rule
     if kind == "cosine":
         value = float(feature @ text)
@@ -283,7 +289,7 @@ def absent_check(feature: np.ndarray, text: np.ndarray, negatives: np.ndarray, r
         value = float(relevancy(feature[None], text, negatives)[0])
     else:
         raise PairGSError(f"unknown absent rule {kind!r}; use cosine or relevancy")
-    return None if value >= threshold else f"no match: {kind} {value:.3f} of the best node < {threshold:g}"
+    return value, None if value >= threshold else f"no match: {kind} {value:.3f} of the best node < {threshold:g}"
 
 
 class QueryEngine:
@@ -304,15 +310,14 @@ class QueryEngine:
         embedding = self.encoder.encode([text])[0]
         scores = score_nodes(self.model.node_features, self.model.node_valid, embedding,
                              self.negatives if relevancy else None)
-        def why_not(node: int) -> Optional[str]:
+        def check(node: int) -> Tuple[float, Optional[str]]:
             return absent_check(self.model.node_features[node], embedding, self.negatives, self.encoder.absent_rule)
 
         result = select(self.model.tree, scores, text, mode=mode, margin=margin, min_score=min_score,
-                        accept=(lambda node: why_not(node) is None) if reject_absent else None)
-        if reject_absent and result.nodes:
-            reason = why_not(result.nodes[0])
-            if reason is not None:
-                return result.rejected(reason)
+                        accept=(lambda node: check(node)[1] is None) if reject_absent else None)
+        if result.nodes:
+            value, reason = check(result.nodes[0])
+            result = result.checked(value, reason if reject_absent else None)
         return result
 
     @property

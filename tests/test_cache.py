@@ -18,7 +18,9 @@ def _model():
     tree = ClusterTree(4, parent=[-1, 0], level=[1, 2], threshold=[0.6, 0.7], member_start=[0, 4, 6],
                        member_index=[0, 1, 2, 3, 0, 1], thresholds=[0.6, 0.7])
     return SegmentationModel(tree=tree, node_features=np.eye(2, 3, dtype=np.float32), node_valid=np.ones(2, bool),
-                             encoder="minilm:all-MiniLM-L6-v2", params=PairGSParams(), key="abc")
+                             encoder="minilm:all-MiniLM-L6-v2", params=PairGSParams(),
+                             gaussian_weight=np.arange(4, dtype=np.float32),
+                             view_centres=np.ones((4, 3), np.float32), key="abc")
 
 
 def test_save_load_round_trip(tmp_path):
@@ -26,6 +28,7 @@ def test_save_load_round_trip(tmp_path):
     again = SegmentationModel.load(tmp_path / "m.npz")
     assert again.key == "abc" and again.params == PairGSParams() and again.tree.parent.tolist() == [-1, 0]
     np.testing.assert_array_equal(again.node_features, np.eye(2, 3))
+    np.testing.assert_array_equal(again.gaussian_weight, np.arange(4))
 
 
 @pytest.mark.parametrize("damage", ["truncate", "flip", "garbage", "empty", "other npz"])

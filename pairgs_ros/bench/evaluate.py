@@ -176,7 +176,8 @@ def _answer_all(scene, model, encoder, scores_for_oracle: bool) -> Tuple[List[np
     selections, records = [], []
     for query in scene.queries:
         result = engine.query(query["text"])
-        record = {"rejected": not result.match, "nodes": result.nodes, "levels": result.levels}
+        record = {"rejected": not result.match, "match_score": result.match_score, "nodes": result.nodes,
+                  "levels": result.levels}
         if scores_for_oracle and query["targets"]:
             ious = _tree_oracle(model.tree, scene.truth(query), valid)
             scores = score_nodes(model.node_features, model.node_valid, encoder.encode([query["text"]])[0])
@@ -253,9 +254,11 @@ def _point_cluster(scene, encoder, features, seconds, clusters: int = 128, seed:
     flat = ClusterTree(len(labels), parent=np.full(clusters, -1), level=np.ones(clusters, np.int64),
                        threshold=np.zeros(clusters), member_start=np.concatenate([[0], np.cumsum(counts)]),
                        member_index=np.argsort(labels, kind="stable"))
-    model = SegmentationModel(tree=flat, node_features=np.where(norms > 0, sums / np.maximum(norms, 1e-12), 0.0
-                                                                ).astype(np.float32),
-                              node_valid=norms[:, 0] > 0, encoder=encoder.name, params=PairGSParams())
+    features_c = np.where(norms > 0, sums / np.maximum(norms, 1e-12), 0.0).astype(np.float32)
+    # Queries read only the tree and its features; the per-Gaussian target data stays empty.
+    model = SegmentationModel(tree=flat, node_features=features_c, node_valid=norms[:, 0] > 0, encoder=encoder.name,
+                              params=PairGSParams(), gaussian_weight=np.zeros(len(labels), np.float32),
+                              view_centres=np.zeros((len(labels), 3), np.float32))
     indices, records = _answer_all(scene, model, encoder, scores_for_oracle=False)
     return Selections(indices, seconds + time.perf_counter() - started, features.shape[1], records,
                       {"clusters": clusters})
