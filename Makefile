@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): setup.py constraints.txt scripts/install-debian-deps.sh
 	sh scripts/install-debian-deps.sh
 	$(PYTHON) -m venv $(VENV)
-	$(VENV)/bin/pip install -q -c constraints.txt -e '.[ros,demo,dev]'
+	$(VENV)/bin/pip install -q -c constraints.txt -e '.[ros,demo,preprocess,dev]'
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -59,6 +59,21 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(args.out)
 
 
+def _cmd_preprocess(args: argparse.Namespace) -> int:
+    from .preprocess.masks import SamSettings
+    from .preprocess.run import PreprocessOptions, format_report, preprocess
+
+    settings = SamSettings(points_per_side=args.points_per_side, crop_layers=args.crop_layers,
+                           pred_iou_thresh=args.pred_iou_thresh, stability_thresh=args.stability_thresh)
+    options = PreprocessOptions(images=args.images, render_views=args.render_views,
+                                sam_checkpoint=args.sam_checkpoint, sam_model=args.sam_model,
+                                clip_checkpoint=args.clip_checkpoint, clip_model=args.clip_model,
+                                clip_pretrained=args.clip_pretrained, sam=settings, max_side=args.max_side,
+                                device=args.device, overwrite=args.overwrite)
+    print(format_report(preprocess(args.scene, options)))
+    return 0
+
+
 def _params(args: argparse.Namespace):
     from .params import PairGSParams
 
@@ -194,6 +209,32 @@ def build_parser() -> argparse.ArgumentParser:
                                       "or a scene folder")
     inspect.add_argument("--json", action="store_true", help="print one JSON object")
     inspect.set_defaults(run=_cmd_inspect)
+    pre = sub.add_parser("preprocess", help="SAM masks and CLIP features of a scene's images (language_features/)",
+                         description="LangSplat's preprocessing: SAM masks at four levels (default/s/m/l) and "
+                                     "one OpenCLIP feature per mask, written to SCENE/language_features/. "
+                                     "Weights are local files; nothing is downloaded. See docs/preprocess.md.")
+    pre.add_argument("scene", help="scene folder (its images/, cfg_args' source, or --images DIR)")
+    pre.add_argument("--images", help="folder of the images (default: SCENE/images or cfg_args' source)")
+    pre.add_argument("--render-views", type=int, metavar="N",
+                     help="render N views from the Gaussians (the scene's cameras, else a hemisphere) "
+                          "into SCENE/renders/ and use those: for a splat file alone")
+    pre.add_argument("--sam-checkpoint", help="SAM weights, e.g. sam_vit_h_4b8939.pth")
+    pre.add_argument("--sam-model", default="vit_h", help="vit_h (default), vit_l or vit_b, matching the checkpoint")
+    pre.add_argument("--clip-checkpoint", help="OpenCLIP weights, e.g. open_clip_pytorch_model.bin of "
+                                               "laion/CLIP-ViT-B-16-laion2B-s34B-b88K")
+    pre.add_argument("--clip-model", default="ViT-B-16", help="OpenCLIP architecture (default ViT-B-16)")
+    pre.add_argument("--clip-pretrained", default="laion2b_s34b_b88k",
+                     help="tag of the weights in --clip-checkpoint, recorded for queries (default laion2b_s34b_b88k)")
+    pre.add_argument("--points-per-side", type=int, default=32, help="SAM prompt grid per side (default 32)")
+    pre.add_argument("--crop-layers", type=int, default=1, help="0: whole image only; 1: also 2x2 crops (default)")
+    pre.add_argument("--pred-iou-thresh", type=float, default=0.7, help="keep masks with predicted IoU above this")
+    pre.add_argument("--stability-thresh", type=float, default=0.85, help="keep masks at least this stable")
+    pre.add_argument("--max-side", type=int, default=1080,
+                     help="images taller than this are scaled to this height (LangSplat: 1080)")
+    pre.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    pre.add_argument("--overwrite", action="store_true", help="redo every image (default: skip views already done)")
+    pre.set_defaults(run=_cmd_preprocess)
+
     build = sub.add_parser("build", help="build (or load from cache) the PairGS cluster tree of a scene")
     _add_model_options(build)
     build.add_argument("--device", default="auto", help="auto (CUDA when available), cpu or cuda")

@@ -58,8 +58,13 @@ class SceneInputs:
 
 def check_files(files: SceneFiles) -> None:
     """PairGSError naming the first input a build needs and the scene lacks."""
-    what = {"gaussians": "point_cloud/iteration_*/point_cloud.ply", "cameras": "cameras.json or sparse/0",
-            "features": "language_features/ folder"}
+    preprocess = ("'pairgs preprocess SCENE --sam-checkpoint sam_vit_h_4b8939.pth --clip-checkpoint "
+                  "open_clip_pytorch_model.bin'")
+    what = {"gaussians": "point_cloud/iteration_*/point_cloud.ply",
+            "cameras": f"cameras.json or sparse/0 (for a splat file alone, {preprocess} with --render-views N "
+                       "makes cameras and features; see docs/preprocess.md)",
+            "features": f"language_features/ folder: make it with {preprocess} (add --render-views N for a splat "
+                        "file alone; see docs/preprocess.md)"}
     for name, description in what.items():
         if getattr(files, name) is None:
             raise PairGSError(f"scene has no {description}", files.root or "the given paths")

@@ -237,10 +237,11 @@ def read_language_features(folder: PathLike) -> LanguageFeatures:
     return LanguageFeatures(folder=folder, views=views, dim=dim, meta=meta)
 
 
-def write_meta(folder: PathLike, encoder: str, dim: int) -> None:
-    """Write ``meta.json`` declaring the encoder and dimension of a folder's features."""
+def write_meta(folder: PathLike, encoder: str, dim: int, **extra) -> None:
+    """Write ``meta.json`` declaring the encoder and dimension of a folder's features, and any
+    ``extra`` JSON-ready fields (e.g. how they were made)."""
     atomic_write_text(os.path.join(os.fspath(folder), META_FILE),
-                      json.dumps({"encoder": encoder, "dim": int(dim)}, indent=2) + "\n")
+                      json.dumps({"encoder": encoder, "dim": int(dim), **extra}, indent=2) + "\n")
 
 
 def write_view(folder: PathLike, stem: str, segments: np.ndarray, features: np.ndarray) -> None:

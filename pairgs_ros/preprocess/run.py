@@ -1,0 +1,264 @@
+"""``pairgs preprocess``: a scene's images to LangSplat ``language_features/``.
+
+Per image (one at a time, each view written atomically): SAM masks at four levels
+(:mod:`.masks`), LangSplat's second NMS, painting and global ids (:mod:`.levels`), one OpenCLIP
+feature per mask (:mod:`.clip`). A rerun skips the views already written (so an interrupted
+run resumes) unless ``overwrite``; ``meta.json`` records the encoder and the settings, and a
+rerun with other settings is refused rather than mixing two kinds of features.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from ..errors import PairGSError, PathLike
+from ..io.discovery import discover, read_cameras
+from ..io.features import LEVEL_NAMES, META_FILE, image_stem, read_meta, write_meta, write_view
+from ..params import Interval
+from .clip import (
+    DEFAULT_MODEL,
+    DEFAULT_PRETRAINED,
+    CropEncoder,
+    check_clip_checkpoint,
+    clip_description,
+    encode_masks,
+)
+from .levels import MaskSet, second_nms, segment_maps
+from .masks import MaskGenerator, SamSettings, check_sam_checkpoint, sam_description
+from .views import (
+    ImageFile,
+    check_images,
+    list_images,
+    load_image,
+    match_images,
+    render_views,
+    scene_image_folder,
+)
+
+FEATURES_FOLDER = "language_features"
+STAGES = ("load", "masks", "clip", "write")
+
+
+@dataclass(frozen=True)
+class PreprocessOptions:
+    """What ``pairgs preprocess`` takes (its flags); see ``docs/preprocess.md``."""
+
+    images: Optional[str] = None
+    render_views: Optional[int] = None
+    sam_checkpoint: Optional[str] = None
+    sam_model: str = "vit_h"
+    clip_checkpoint: Optional[str] = None
+    clip_model: str = DEFAULT_MODEL
+    clip_pretrained: str = DEFAULT_PRETRAINED
+    sam: SamSettings = field(default_factory=SamSettings)
+    max_side: int = 1080
+    device: str = "auto"
+    overwrite: bool = False
+
+    def __post_init__(self):
+        Interval("int", 16, 16384).check("--max-side", self.max_side)
+        if self.render_views is not None:
+            Interval("int", 1, 10000).check("--render-views", self.render_views)
+            if self.images is not None:
+                raise PairGSError("give --images DIR or --render-views N, not both")
+
+
+@dataclass
+class PreprocessReport:
+    """What a run did.
+
+    Attributes
+    ----------
+    folder : str
+        The ``language_features`` folder.
+    images : int
+        Images with a camera (the views to have).
+    processed : list of str
+        Stems processed by this run.
+    skipped : int
+        Views already there, not redone.
+    rendered : int
+        Views rendered from the Gaussians.
+    seconds : dict of stage -> list of float
+        Per processed image, the seconds of each of :data:`STAGES`.
+    masks : list of (4,) int
+        Per processed image, the masks kept at each level.
+    """
+
+    folder: str
+    images: int
+    processed: List[str] = field(default_factory=list)
+    skipped: int = 0
+    rendered: int = 0
+    seconds: Dict[str, List[float]] = field(default_factory=lambda: {stage: [] for stage in STAGES})
+    masks: List[Tuple[int, ...]] = field(default_factory=list)
+
+    def per_image(self) -> np.ndarray:
+        """(processed,) total seconds of each processed image."""
+        return np.sum([self.seconds[stage] for stage in STAGES], axis=0) if self.processed else np.zeros(0)
+
+
+def format_report(report: PreprocessReport) -> str:
+    """The summary printed at the end of ``pairgs preprocess``."""
+    lines = []
+    if report.rendered:
+        lines.append(f"rendered {report.rendered} views from the Gaussians")
+    lines.append(f"{report.images} images: {len(report.processed)} processed, {report.skipped} already done "
+                 f"-> {report.folder}")
+    if report.processed:
+        total = report.per_image()
+        stages = ", ".join(f"{stage} {np.mean(report.seconds[stage]):.2f}" for stage in STAGES)
+        lines.append(f"seconds per image: mean {total.mean():.2f}, min {total.min():.2f}, max {total.max():.2f} "
+                     f"({stages})")
+        counts = np.mean(report.masks, axis=0)
+        lines.append(f"masks per image ({'/'.join(LEVEL_NAMES)}): " + "/".join(f"{c:.1f}" for c in counts))
+    return "\n".join(lines)
+
+
+def _done_stems(folder: str) -> set:
+    if not os.path.isdir(folder):
+        return set()
+    names = set(os.listdir(folder))
+    return {name[:-6] for name in names if name.endswith("_s.npy") and f"{name[:-6]}_f.npy" in names}
+
+
+def _find_images(files, options: PreprocessOptions, progress: bool) -> Tuple[List[ImageFile], int]:
+    """The images to process and how many of them were rendered."""
+    if options.render_views is not None:
+        if files.gaussians is None:
+            raise PairGSError("scene has no splat file to render views from (point_cloud.ply)", files.root)
+        from ..io.gaussians import read_gaussians
+
+        folder, cameras = render_views(files, read_gaussians(files.gaussians), options.render_views,
+                                       options.max_side, options.device, progress)
+        images = [ImageFile(os.path.join(folder, f"{stem}.png"), stem)
+                  for stem in (image_stem(camera.name) for camera in cameras)]
+        return images, len(images)
+    folder = options.images if options.images is not None else scene_image_folder(files)
+    images = list_images(folder)
+    if files.cameras is not None:
+        images = match_images(images, read_cameras(files.cameras), folder)
+    else:
+        warnings.warn(f"{files.root}: scene has no cameras (cameras.json or sparse/0); all "
+                      f"{len(images)} images are processed but a build needs their cameras", stacklevel=2)
+    check_images(images)
+    return images, 0
+
+
+def _check_existing(folder: str, done: set, expected: Dict, overwrite: bool, stems: set) -> None:
+    """Refuse to add views made with other settings; with ``overwrite`` remove views of images
+    that are no longer there."""
+    if not done:
+        return
+    if overwrite:
+        stale = sorted(done - stems)
+        for stem in stale:
+            for suffix in ("_s.npy", "_f.npy"):
+                os.unlink(os.path.join(folder, stem + suffix))
+        if stale:
+            warnings.warn(f"{folder}: removed {len(stale)} view(s) with no image in this run "
+                          f"(e.g. {stale[0]!r})", stacklevel=3)
+        return
+    meta = read_meta(folder)
+    differs = [key for key in ("encoder", "preprocess") if meta.get(key) != expected[key]]
+    if differs:
+        made = f"made with other {' and '.join(differs)} settings" if "preprocess" in meta else \
+            "not made by pairgs preprocess"
+        raise PairGSError(f"{len(done)} views here were {made}; pass --overwrite to replace them",
+                          os.path.join(folder, META_FILE))
+
+
+def preprocess(scene: PathLike, options: PreprocessOptions = PreprocessOptions(),
+               masks: Optional[MaskGenerator] = None, encoder: Optional[CropEncoder] = None,
+               progress: bool = True) -> PreprocessReport:
+    """Write ``SCENE/language_features/`` from the scene's images (or views rendered from it).
+
+    ``masks`` and ``encoder`` replace SAM and OpenCLIP (loaded from the options' checkpoints)
+    when given.
+    """
+    from tqdm import tqdm
+
+    from ..raster.stats import resolve_device
+
+    files = discover(scene)
+    device = resolve_device(options.device)
+    if masks is None:
+        check_sam_checkpoint(options.sam_model, options.sam_checkpoint)
+    if encoder is None:
+        check_clip_checkpoint(options.clip_model, options.clip_pretrained, options.clip_checkpoint)
+    images, rendered = _find_images(files, options, progress)
+    folder = os.path.join(files.root, FEATURES_FOLDER)
+    expected = {"encoder": encoder.name if encoder is not None else f"openclip:{options.clip_model}/"
+                                                                    f"{options.clip_pretrained}",
+                "preprocess": {
+                    "masks": masks.description if masks is not None else sam_description(
+                        options.sam_model, options.sam_checkpoint, options.sam),
+                    "clip": encoder.description if encoder is not None else clip_description(
+                        options.clip_model, options.clip_pretrained, options.clip_checkpoint),
+                    "max_side": options.max_side}}
+    done = _done_stems(folder)
+    _check_existing(folder, done, expected, options.overwrite, {image.stem for image in images})
+    todo = images if options.overwrite else [image for image in images if image.stem not in done]
+    report = PreprocessReport(folder=folder, images=len(images), skipped=len(images) - len(todo), rendered=rendered)
+    if not todo:
+        return report
+
+    with flush_denormal():
+        if masks is None:
+            from .masks import SamMaskGenerator, load_sam
+
+            masks = SamMaskGenerator(load_sam(options.sam_model, options.sam_checkpoint, device), options.sam,
+                                     description=expected["preprocess"]["masks"], progress=progress)
+        if encoder is None:
+            from .clip import OpenCLIPImageEncoder
+
+            encoder = OpenCLIPImageEncoder(options.clip_model, options.clip_pretrained, options.clip_checkpoint,
+                                           device)
+        write_meta(folder, expected["encoder"], encoder.dim, preprocess=expected["preprocess"])
+        for image_file in tqdm(todo, desc="preprocess", unit="image", disable=not progress):
+            _process(image_file, options.max_side, masks, encoder, folder, report)
+    return report
+
+
+@contextlib.contextmanager
+def flush_denormal():
+    """Flush denormals to zero inside (random and tiny weights make many: CPU inference is then
+    15–25× slower), and only inside: the mode is process-wide, and scipy's cKDTree crashes under
+    it on many duplicate points (as a build's kNN can meet)."""
+    import torch
+
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+
+
+def _process(image_file: ImageFile, max_side: int, masks: MaskGenerator, encoder: CropEncoder, folder: str,
+             report: PreprocessReport) -> None:
+    """One image to one written view, timed by stage into ``report``."""
+    clock = time.perf_counter()
+    image = load_image(image_file.path, max_side)
+    report.seconds["load"].append(time.perf_counter() - clock)
+
+    clock = time.perf_counter()
+    levels = tuple(second_nms(level) for level in masks.generate(image, image_file.stem))
+    segments, _ = segment_maps(levels)
+    report.seconds["masks"].append(time.perf_counter() - clock)
+
+    clock = time.perf_counter()
+    features = encode_masks(image, MaskSet.concat(levels, image.shape[:2]), encoder)
+    report.seconds["clip"].append(time.perf_counter() - clock)
+
+    clock = time.perf_counter()
+    write_view(folder, image_file.stem, segments, features.reshape(-1, encoder.dim))
+    report.seconds["write"].append(time.perf_counter() - clock)
+    report.processed.append(image_file.stem)
+    report.masks.append(tuple(len(level) for level in levels))
