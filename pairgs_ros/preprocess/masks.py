@@ -78,13 +78,18 @@ def load_sam(model: str, checkpoint: str, device: torch.device) -> torch.nn.Modu
         from segment_anything import sam_model_registry
 
         sam = sam_model_registry[model]()
+    official = sam_checkpoint_name(model)
     try:
         state = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a file that is not a checkpoint
+        raise PairGSError(f"--sam-checkpoint: not a SAM {model} checkpoint like {official} (torch cannot load "
+                          f"it as plain tensors: {type(exc).__name__})", checkpoint) from None
+    try:
         sam.load_state_dict(state)
-    except Exception as exc:  # torch raises many types for a bad or mismatched file
-        reason = " ".join(str(exc).split())[:200]
-        raise PairGSError(f"--sam-checkpoint: not a SAM {model} checkpoint like {sam_checkpoint_name(model)} "
-                          f"({type(exc).__name__}: {reason})", checkpoint) from None
+    except Exception as exc:  # a dict of other tensors, or not a dict at all
+        reason = " ".join(str(exc).split())[:160]
+        raise PairGSError(f"--sam-checkpoint: not a SAM {model} checkpoint like {official} ({reason})",
+                          checkpoint) from None
     return sam.to(device).eval()
 
 

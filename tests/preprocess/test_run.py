@@ -1,0 +1,217 @@
+"""``pairgs preprocess`` end to end: tiny random SAM and OpenCLIP checkpoints on small images,
+resuming, errors, the PLY-only path to a query, and scripted true masks to a correct query."""
+
+import json
+import os
+import shutil
+import time
+
+import numpy as np
+import pytest
+import torch
+from preprocess_models import ScriptedMasks, tiny_clip, tiny_sam  # noqa: F401 (fixtures)
+from PIL import Image
+
+from pairgs_ros.cli import main
+from pairgs_ros.io.cameras import Camera, look_at, write_cameras_json
+from pairgs_ros.io.features import read_language_features, read_meta
+from pairgs_ros.preprocess.clip import OPENAI_MEAN, OPENAI_STD
+from pairgs_ros.preprocess.run import PreprocessOptions, preprocess
+
+SMALL = ["--points-per-side", "4", "--crop-layers", "0"]
+
+
+def _models(tiny_sam, tiny_clip):  # noqa: F811
+    return ["--sam-model", tiny_sam[0], "--sam-checkpoint", tiny_sam[1], "--clip-model", tiny_clip[0],
+            "--clip-checkpoint", tiny_clip[1]]
+
+
+@pytest.fixture
+def photo_scene(tmp_path):
+    """A scene folder with three 48 x 36 photos in images/ (and one without a camera) and cameras."""
+    rng = np.random.default_rng(0)
+    folder = tmp_path / "scene"
+    (folder / "images").mkdir(parents=True)
+    cameras = []
+    for k, name in enumerate(["frame_a.jpg", "frame_b.jpg", "frame_c.jpg", "extra.jpg"]):
+        image = np.full((36, 48, 3), 30, np.uint8)
+        image[5 + k:20 + k, 8:30] = rng.integers(0, 255, 3)
+        image[22:34, 30:46] = rng.integers(0, 255, 3)
+        Image.fromarray(image).save(folder / "images" / name.replace(".jpg", ".png"))
+        if name != "extra.jpg":
+            cameras.append(Camera(world_to_camera=look_at((0, -3.0, 1.0 + k), (0, 0, 0)), fx=40, fy=40, cx=24,
+                                  cy=18, width=48, height=36, name=name))
+    write_cameras_json(cameras, folder / "cameras.json")
+    return folder
+
+
+def _preprocess(scene, models, *extra):
+    return main(["preprocess", str(scene), *models, *SMALL, *extra])
+
+
+def test_preprocess_writes_langsplat_features(photo_scene, tiny_sam, tiny_clip, capsys):  # noqa: F811
+    assert _preprocess(photo_scene, _models(tiny_sam, tiny_clip), "--pred-iou-thresh", "0.5") == 0
+    out, err = capsys.readouterr()
+    assert "warning: " in err and "1 image(s) have no camera and are skipped (e.g. 'extra')" in err
+    assert "3 images: 3 processed, 0 already done" in out and "seconds per image: mean" in out
+    assert "masks per image (default/s/m/l)" in out
+    folder = photo_scene / "language_features"
+    assert sorted(os.listdir(folder)) == ["frame_a_f.npy", "frame_a_s.npy", "frame_b_f.npy", "frame_b_s.npy",
+                                          "frame_c_f.npy", "frame_c_s.npy", "meta.json"]
+    features = read_language_features(folder)  # validates shapes, dtypes and index ranges
+    assert features.dim == 512
+    for view in features.views:
+        segments, rows = np.load(view.segments_path), np.load(view.features_path)
+        assert segments.shape == (4, 36, 48) and segments.dtype == np.int32 and rows.dtype == np.float32
+        np.testing.assert_allclose(np.linalg.norm(rows, axis=1), 1.0, atol=1e-5)
+        starts = [np.unique(level[level >= 0]) for level in segments]
+        flat = np.concatenate(starts)
+        assert np.all(np.diff(flat) > 0)  # ids grow from level to level: default, s, m, l
+    meta = read_meta(folder)
+    assert meta["encoder"] == f"openclip:{tiny_clip[0]}/laion2b_s34b_b88k" and meta["dim"] == 512
+    masks = meta["preprocess"]["masks"]
+    assert masks["model"] == "sam:tiny" and masks["checkpoint"] == "tiny_sam.pth"
+    assert masks["points_per_side"] == 4 and masks["pred_iou_thresh"] == 0.5 and masks["crop_layers"] == 0
+    assert meta["preprocess"]["clip"]["checkpoint"] == "open_clip_pytorch_model.bin"
+
+
+def test_rerun_skips_done_views_and_overwrite_redoes_them(photo_scene, tiny_sam, tiny_clip, capsys):  # noqa: F811
+    models = _models(tiny_sam, tiny_clip)
+    assert _preprocess(photo_scene, models, "--images", str(photo_scene / "images")) == 0
+    folder = photo_scene / "language_features"
+    first = np.load(folder / "frame_b_s.npy")
+    capsys.readouterr()
+    assert _preprocess(photo_scene, models) == 0
+    assert "0 processed, 3 already done" in capsys.readouterr().out
+    os.unlink(folder / "frame_b_f.npy")  # as an interrupted run leaves it
+    assert _preprocess(photo_scene, models) == 0
+    assert "1 processed, 2 already done" in capsys.readouterr().out
+    np.testing.assert_array_equal(np.load(folder / "frame_b_s.npy"), first)  # deterministic
+    assert _preprocess(photo_scene, models, "--points-per-side", "3") == 2  # other settings: refused
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "--overwrite" in err and "\n" not in err
+    np.save(folder / "stale_s.npy", first)
+    np.save(folder / "stale_f.npy", np.zeros((100, 512), np.float32))
+    assert _preprocess(photo_scene, models, "--points-per-side", "3", "--overwrite") == 0
+    out, err = capsys.readouterr()
+    assert "3 processed, 0 already done" in out and "removed 1 view(s) with no image" in err
+    assert not (folder / "stale_s.npy").exists()
+    assert read_meta(folder)["preprocess"]["masks"]["points_per_side"] == 3
+
+
+def _error(capsys, argv):
+    """The one error line of a failing command (warnings may come before it, nothing else)."""
+    assert main(argv) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert [line for line in lines if not line.startswith("warning: ")] == lines[-1:], lines
+    assert lines[-1].startswith("error: ")
+    return lines[-1]
+
+
+def test_one_line_errors(photo_scene, tiny_sam, tiny_clip, capsys, tmp_path):  # noqa: F811
+    models = _models(tiny_sam, tiny_clip)
+    scene = str(photo_scene)
+    err = _error(capsys, ["preprocess", scene, "--clip-checkpoint", tiny_clip[1], "--clip-model", tiny_clip[0]])
+    assert "--sam-checkpoint is required" in err and "sam_vit_h_4b8939.pth" in err
+    err = _error(capsys, ["preprocess", scene, "--sam-model", "vit_b", "--sam-checkpoint", str(tmp_path / "no.pth"),
+                          "--clip-checkpoint", tiny_clip[1]])
+    assert "--sam-checkpoint: no such file" in err and "sam_vit_b_01ec64.pth" in err
+    err = _error(capsys, ["preprocess", scene, "--sam-model", "tiny", "--sam-checkpoint", tiny_sam[1],
+                          "--clip-checkpoint", str(tmp_path / "no.bin")])
+    assert "--clip-checkpoint: no such file" in err and "open_clip_pytorch_model.bin" in err
+    assert "laion/CLIP-ViT-B-16-laion2B-s34B-b88K" in err
+    garbage = tmp_path / "garbage.pth"
+    garbage.write_bytes(b"\x00not a checkpoint" * 10)
+    err = _error(capsys, ["preprocess", scene, "--sam-model", "tiny", "--sam-checkpoint", str(garbage),
+                          "--clip-checkpoint", tiny_clip[1], "--clip-model", tiny_clip[0], *SMALL])
+    assert "not a SAM tiny checkpoint" in err
+    err = _error(capsys, ["preprocess", scene, "--sam-model", "vit_x", "--sam-checkpoint", tiny_sam[1],
+                          "--clip-checkpoint", tiny_clip[1]])
+    assert "--sam-model 'vit_x' is not one of" in err
+    (photo_scene / "images" / "frame_b.png").write_bytes(b"broken")
+    err = _error(capsys, ["preprocess", scene, *models, *SMALL])
+    assert "frame_b.png: not a readable image" in err
+    assert "no images" in _error(capsys, ["preprocess", scene, *models, "--images", str(tmp_path)])
+    assert "does not exist" in _error(capsys, ["preprocess", scene, *models, "--images", str(tmp_path / "x")])
+    assert "not both" in _error(capsys, ["preprocess", scene, *models, "--images", str(tmp_path),
+                                         "--render-views", "2"])
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert "no splat file" in _error(capsys, ["preprocess", str(empty), *models, "--render-views", "2"])
+
+
+def test_build_without_features_says_to_run_preprocess(photo_scene, capsys):
+    from pairgs_ros.io.scene import write_ply
+    from conftest import random_scene
+
+    write_ply(random_scene(n=50), photo_scene / "point_cloud.ply")
+    err = _error(capsys, ["build", str(photo_scene)])
+    assert "no language_features/ folder: make it with 'pairgs preprocess SCENE --sam-checkpoint" in err
+
+
+def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip, capsys):  # noqa: F811
+    """PLY-only: render views, segment them, build, query (random masks: refinement relaxed)."""
+    scene = tmp_path / "donut"
+    scene.mkdir()
+    shutil.copy(real_data / "donut_fused.ply", scene / "point_cloud.ply")
+    started = time.perf_counter()
+    assert main(["preprocess", str(scene), "--render-views", "4", "--max-side", "48", *_models(tiny_sam, tiny_clip),
+                 *SMALL]) == 0
+    assert "rendered 4 views" in capsys.readouterr().out
+    assert sorted(os.listdir(scene / "renders")) == [f"view_000{k}.png" for k in range(4)]
+    assert (scene / "cameras.json").is_file()
+    # the tiny model's masks are random blobs that barely overlap the donut's projection
+    relaxed = ["--param", "tau_iou=0.05"]
+    assert main(["build", str(scene), *relaxed]) == 0
+    assert "45624 Gaussians, 4 views" in capsys.readouterr().out
+    assert main(["query", str(scene), "a donut", *relaxed, "--clip-checkpoint", tiny_clip[1], "--json"]) == 0
+    answer = json.loads(capsys.readouterr().out)
+    assert answer["nodes"] and answer["points"] > 0
+    assert time.perf_counter() - started < 60
+
+
+class CaptionByColour:
+    """A stand-in CLIP for the toy: a mask crop's mean colour names the nearest toy object, whose
+    caption embedding is the feature (so a crop that is not its mask's pixels gets a wrong one)."""
+
+    input_size, device = 32, torch.device("cpu")
+
+    def __init__(self, encoder):
+        from pairgs_ros.bench.toy import TOY_CAPTIONS, TOY_OBJECTS
+
+        names = list(dict.fromkeys(name for name, *_ in TOY_OBJECTS))
+        self.colours = np.array([next(o[4] for o in TOY_OBJECTS if o[0] == name) for name in names])
+        self.embeddings = encoder.encode([TOY_CAPTIONS[name][0] for name in names])
+        self.name, self.dim, self.description = encoder.name, encoder.dim, {"model": "caption-by-colour"}
+
+    def encode(self, crops):
+        rgb = (crops * torch.tensor(OPENAI_STD).view(1, 3, 1, 1) + torch.tensor(OPENAI_MEAN).view(1, 3, 1, 1)).numpy()
+        lit = rgb.sum(1) > 0.15
+        mean = np.stack([rgb[b][:, lit[b]].mean(1) for b in range(len(rgb))])
+        nearest = np.argmin(((mean[:, None] / mean.max(1)[:, None, None] - self.colours[None]
+                              / self.colours.max(1)[None, :, None]) ** 2).sum(-1), axis=1)
+        return self.embeddings[nearest]
+
+
+def test_scripted_true_masks_build_and_answer_a_query(tmp_path, minilm):
+    from pairgs_ros.bench.toy import make_toy_scene, toy_masks, write_toy_scene
+    from pairgs_ros.pipeline import build
+    from pairgs_ros.query import QueryEngine
+
+    toy = make_toy_scene(n_gaussians=8000, n_views=12, width=160, height=120, seed=1)
+    folder = tmp_path / "toy"
+    write_toy_scene(toy, folder)  # Gaussians and cameras, no features
+    cameras = (folder / "cameras.json").read_text()
+    labels = {camera.name: label_map for camera, (label_map, _) in zip(toy.cameras, toy_masks(toy))}
+    report = preprocess(folder, PreprocessOptions(render_views=12, max_side=120), masks=ScriptedMasks(labels),
+                        encoder=CaptionByColour(minilm), progress=False)
+    assert report.rendered == 12 and len(report.processed) == 12
+    assert (folder / "cameras.json").read_text() == cameras  # the scene's own cameras, kept
+    assert read_meta(folder / "language_features")["encoder"] == minilm.name
+    model = build(folder, cache_dir=str(tmp_path / "cache"), progress=False)
+    engine = QueryEngine(model, minilm)
+    for text, name in (("red ball", "red ball"), ("blue box", "blue box"), ("book", "book")):
+        selected = engine.query(text).indices
+        truth = np.isin(toy.labels, [k for k, n in enumerate(toy.names) if n == name])
+        precision = truth[selected].mean()
+        assert len(selected) > 50 and precision > 0.8, f"{text}: {len(selected)} selected, precision {precision:.2f}"
