@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 import torch
-from preprocess_models import ScriptedMasks, tiny_clip, tiny_sam  # noqa: F401 (fixtures)
+from preprocess_models import ScriptedMasks
 from PIL import Image
 
 from pairgs_ros.cli import main
@@ -21,7 +21,7 @@ from pairgs_ros.preprocess.run import PreprocessOptions, preprocess
 SMALL = ["--points-per-side", "4", "--crop-layers", "0"]
 
 
-def _models(tiny_sam, tiny_clip):  # noqa: F811
+def _models(tiny_sam, tiny_clip):
     return ["--sam-model", tiny_sam[0], "--sam-checkpoint", tiny_sam[1], "--clip-model", tiny_clip[0],
             "--clip-checkpoint", tiny_clip[1]]
 
@@ -49,7 +49,7 @@ def _preprocess(scene, models, *extra):
     return main(["preprocess", str(scene), *models, *SMALL, *extra])
 
 
-def test_preprocess_writes_langsplat_features(photo_scene, tiny_sam, tiny_clip, capsys):  # noqa: F811
+def test_preprocess_writes_langsplat_features(photo_scene, tiny_sam, tiny_clip, capsys):
     assert _preprocess(photo_scene, _models(tiny_sam, tiny_clip), "--pred-iou-thresh", "0.5") == 0
     out, err = capsys.readouterr()
     assert "warning: " in err and "1 image(s) have no camera and are skipped (e.g. 'extra')" in err
@@ -75,7 +75,15 @@ def test_preprocess_writes_langsplat_features(photo_scene, tiny_sam, tiny_clip, 
     assert meta["preprocess"]["clip"]["checkpoint"] == "open_clip_pytorch_model.bin"
 
 
-def test_rerun_skips_done_views_and_overwrite_redoes_them(photo_scene, tiny_sam, tiny_clip, capsys):  # noqa: F811
+def test_images_without_masks_get_empty_levels(photo_scene, tiny_sam, tiny_clip, capsys):
+    # the tiny model predicts IoU 0.9 for every mask: none passes 0.95
+    assert _preprocess(photo_scene, _models(tiny_sam, tiny_clip), "--pred-iou-thresh", "0.95") == 0
+    assert "masks per image (default/s/m/l): 0.0/0.0/0.0/0.0" in capsys.readouterr().out
+    view = read_language_features(photo_scene / "language_features").views[0]
+    assert np.all(np.load(view.segments_path) == -1) and np.load(view.features_path).shape == (0, 512)
+
+
+def test_rerun_skips_done_views_and_overwrite_redoes_them(photo_scene, tiny_sam, tiny_clip, capsys):
     models = _models(tiny_sam, tiny_clip)
     assert _preprocess(photo_scene, models, "--images", str(photo_scene / "images")) == 0
     folder = photo_scene / "language_features"
@@ -108,7 +116,7 @@ def _error(capsys, argv):
     return lines[-1]
 
 
-def test_one_line_errors(photo_scene, tiny_sam, tiny_clip, capsys, tmp_path):  # noqa: F811
+def test_one_line_errors(photo_scene, tiny_sam, tiny_clip, capsys, tmp_path):
     models = _models(tiny_sam, tiny_clip)
     scene = str(photo_scene)
     err = _error(capsys, ["preprocess", scene, "--clip-checkpoint", tiny_clip[1], "--clip-model", tiny_clip[0]])
@@ -149,7 +157,7 @@ def test_build_without_features_says_to_run_preprocess(photo_scene, capsys):
     assert "no language_features/ folder: make it with 'pairgs preprocess SCENE --sam-checkpoint" in err
 
 
-def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip, capsys):  # noqa: F811
+def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip, capsys):
     """PLY-only: render views, segment them, build, query (random masks: refinement relaxed)."""
     scene = tmp_path / "donut"
     scene.mkdir()
