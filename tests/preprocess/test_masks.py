@@ -16,10 +16,10 @@ def sam(tiny_sam):
 
 def _image(seed=0):
     rng = np.random.default_rng(seed)
-    image = np.full((60, 80, 3), 40, np.uint8)
+    image = np.full((48, 64, 3), 40, np.uint8)
     for _ in range(5):
-        x, y = rng.integers(0, 60), rng.integers(0, 45)
-        image[y:y + 15, x:x + 20] = rng.integers(0, 255, 3)
+        x, y = rng.integers(0, 48), rng.integers(0, 36)
+        image[y:y + 12, x:x + 16] = rng.integers(0, 255, 3)
     return image
 
 
@@ -28,10 +28,10 @@ def test_level_default_is_segment_anythings_generator(sam, crop_layers):
     from segment_anything import SamAutomaticMaskGenerator
 
     image = _image()
-    ours = SamMaskGenerator(sam, SamSettings(points_per_side=8, crop_layers=crop_layers, pred_iou_thresh=0.85,
+    ours = SamMaskGenerator(sam, SamSettings(points_per_side=6, crop_layers=crop_layers, pred_iou_thresh=0.85,
                                              stability_thresh=0.9, min_region_area=0))
     default = ours.generate(image, "x")[0]
-    reference = SamAutomaticMaskGenerator(sam, points_per_side=8, crop_n_layers=crop_layers, pred_iou_thresh=0.85,
+    reference = SamAutomaticMaskGenerator(sam, points_per_side=6, crop_n_layers=crop_layers, pred_iou_thresh=0.85,
                                           stability_score_thresh=0.9, min_mask_region_area=0).generate(image)
     assert len(default) == len(reference) > 0
     for k, record in enumerate(reference):
@@ -43,20 +43,20 @@ def test_level_default_is_segment_anythings_generator(sam, crop_layers):
 
 
 def test_levels_keep_one_multimask_output_each(sam):
-    levels = SamMaskGenerator(sam, SamSettings(points_per_side=6, crop_layers=1, pred_iou_thresh=0.5,
+    levels = SamMaskGenerator(sam, SamSettings(points_per_side=4, crop_layers=1, pred_iou_thresh=0.5,
                                                stability_thresh=0.5)).generate(_image(1), "x")
     assert all(len(level) for level in levels)
     assert set(levels[0].output.tolist()) <= {0, 1, 2}
     for index, level in enumerate(levels[1:]):
         assert set(level.output.tolist()) == {index}
     crop_areas = set(np.concatenate([level.crop_area for level in levels]).tolist())
-    assert crop_areas <= {60 * 80} | {float(a) for a in _sub_crop_areas()}
+    assert crop_areas <= {float(a) for a in _crop_areas()}
 
 
-def _sub_crop_areas():
+def _crop_areas():
     from segment_anything.utils.amg import generate_crop_boxes
 
-    boxes, _ = generate_crop_boxes((60, 80), 1, 512 / 1500)
+    boxes, _ = generate_crop_boxes((48, 64), 1, 512 / 1500)
     return [(x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in boxes]
 
 
