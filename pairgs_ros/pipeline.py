@@ -4,6 +4,9 @@
 and one feature per node), loading it from the model cache when it is there and current;
 :class:`~pairgs_ros.query.QueryEngine` answers text queries on it. The stages are
 ``docs/method.md``'s; each lives in its own module (raster, graph, tree, refine).
+
+The stage modules (torch, numba kernels) are imported when a build runs, not when a cached model
+is loaded: a node restarting from its cache needs none of them.
 """
 
 from __future__ import annotations
@@ -25,17 +28,11 @@ from .cache import (
     default_cache_dir,
 )
 from .errors import PairGSError, PathLike, check_cancel
-from .graph import affinity, centre_only_codes, fit_pca, knn_edges, node_descriptors
 from .io.discovery import SceneFiles, discover, read_cameras
 from .io.features import FeatureLevel, read_language_features
 from .io.gaussians import read_gaussians
 from .io.scene import GaussianScene
 from .params import STAGES, PairGSParams
-from .raster import ViewInput, gather_views, prepare
-from .raster.conventions import INVISIBLE
-from .raster.stats import resolve_device
-from .refine import refine
-from .tree import ClusterTree, hdbscan_tree, single_level_dbscan, tree_dbscan
 
 __all__ = ["STAGES", "SceneInputs", "Lifted", "build", "check_files", "format_timings", "lift", "load_cached",
            "load_inputs", "run_pipeline"]
@@ -118,6 +115,9 @@ def lift_reduced(inputs: SceneInputs, dim: int, variant: str, device="cpu", near
                             for lv in inputs.levels]).astype(np.float64)
     if len(tables) == 0 or areas.sum() <= 0:
         raise PairGSError("no masks in any view at the chosen feature level", inputs.files.features)
+    from .graph import fit_pca
+    from .raster import ViewInput, gather_views, prepare
+
     pca = fit_pca(tables, dim=dim, weights=areas)
     views = [ViewInput(camera, lv.mask_ids, pca.transform(lv.features) if lv.n_masks else
                        np.zeros((0, dim), np.float32))
@@ -132,18 +132,25 @@ def _stage_in(inputs: SceneInputs, params: PairGSParams, device, progress: bool,
 
 
 def _stage_sp(inputs: SceneInputs, stats, params: PairGSParams, device):
+    from .graph import knn_edges, node_descriptors
+
     descriptors = node_descriptors(stats.lifted, inputs.scene.means, k=params.k, sample_size=params.lambda_sample,
                                    seed=params.seed, scale=None if params.scale_position else 1.0)
     return descriptors, knn_edges(descriptors.z, k=params.k, mode=params.edge_mode, device=device)
 
 
 def _stage_pa(stats, edges, params: PairGSParams, device):
+    from .graph import affinity, centre_only_codes
+    from .raster.conventions import INVISIBLE
+
     codes = stats.m_iv if params.index_mode == "max" else centre_only_codes(stats.m_iv, stats.m_center)
     weight = stats.weight if params.use_contribution else (stats.m_iv != INVISIBLE).astype(np.float32)
     return affinity(edges, codes, weight, device=device)
 
 
-def _stage_hc(edges, weights, n, params: PairGSParams) -> ClusterTree:
+def _stage_hc(edges, weights, n, params: PairGSParams):
+    from .tree import hdbscan_tree, single_level_dbscan, tree_dbscan
+
     if params.clustering == "dbscan":
         return single_level_dbscan(edges.src, edges.dst, weights, n, k=params.k, theta=params.theta_min)
     if params.clustering == "hdbscan":
@@ -164,6 +171,8 @@ class Lifted:
 def lift(inputs: SceneInputs, params: PairGSParams, device="auto", progress: bool = True) -> Lifted:
     """Stage IN alone."""
     started = time.perf_counter()
+    from .raster.stats import resolve_device
+
     stats, pca = _stage_in(inputs, params, resolve_device(device), progress)
     return Lifted(stats, pca, time.perf_counter() - started)
 
@@ -174,6 +183,9 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     """All stages on loaded inputs (no cache). ``lifted`` reuses a stage IN run with the same
     variant and feature level; its time is reported as IN. Setting ``cancel`` stops the run
     with BuildCancelled at the next view, level or stage."""
+    from .raster.stats import resolve_device
+    from .refine import refine
+
     device = resolve_device(device)
     timer = StageTimer(on_stage, cancel)
     if lifted is None:

@@ -93,16 +93,17 @@ def _in_thread(function: Callable, name: str) -> Future:
 def _query_encoder(name: str, checkpoint: Optional[str]):
     """The text encoder, set up for one short query at a time.
 
-    One torch thread: a query is a single short sequence, and with two threads torch's workers
-    wait on each other whenever the machine is busy (measured on 2 shared cores: 9 ms per query
-    with one thread, 50-900 ms with two). The build's CPU stages do not use torch.
+    OpenCLIP runs on one torch thread: a query is a single short sequence, and with two threads
+    torch's workers wait on each other whenever the machine is busy (measured on 2 shared cores:
+    9 ms per query with one thread, 50-900 ms with two). The build's CPU stages do not use torch.
+    MiniLM runs in numpy and limits its own BLAS threads; it does not import torch at all.
     """
-    import torch
-
     from ..encoders import make_encoder
 
-    torch.set_num_threads(1)
-    torch.set_flush_denormal(True)
+    if name.startswith("openclip"):
+        import torch
+
+        torch.set_num_threads(1)
     return make_encoder(name, checkpoint=checkpoint)
 
 
