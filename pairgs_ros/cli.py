@@ -373,6 +373,9 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 def main(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     warnings.showwarning = _one_line_warning
+    # numba says so whenever the machine's TBB is older than it likes; it then uses its other
+    # threading layers, and the user can do nothing about it.
+    warnings.filterwarnings("ignore", message="The TBB threading layer requires")
     try:
         return args.run(args)
     except PairGSError as exc:

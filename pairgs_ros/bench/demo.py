@@ -23,9 +23,10 @@ from ..errors import PairGSError
 DEMO_QUERIES: List[Tuple[str, object]] = [
     ("object", "red ball"),
     ("part", "mug handle"),
-    ("plural", {"text": "red balls", "mode": "plural"}),
+    ("plural", "red balls"),
     ("paraphrase", "a small sphere"),
     ("object", "green mug"),
+    ("absent", "a banana"),
 ]
 
 
@@ -87,14 +88,15 @@ def run_demo(out: str = "demo_out", timeout: float = 900.0) -> int:
         rows = []
         for number, (kind, query) in enumerate(DEMO_QUERIES):
             last, points, latency = client.ask(query)
-            if "error" in last:
-                rows.append((kind, _query_text(query), 0, float("nan"), "-", float("nan")))
+            if "error" in last or not last.get("match", True):  # an error, or nothing in the scene matches
+                rows.append((kind, _query_text(query), 0, last.get("match_score") or float("nan"), "none",
+                             1000 * latency if latency else float("nan")))
                 continue
             stem = os.path.join(out, f"target_{number}_{_query_text(query).replace(' ', '_')}")
             _, index = lookup.query(points, k=1)  # the demo publishes in scene coordinates
             write_ply(scene.subset(np.unique(index)), stem + ".ply")
             write_overlay_png(stem + ".png", scene, cameras[number % len(cameras)], np.unique(index))
-            rows.append((kind, _query_text(query), len(points), last["score"],
+            rows.append((kind, _query_text(query), len(points), last["match_score"],
                          ",".join(str(level) for level in last["levels"]), 1000 * latency))
         print(f"\n{'kind':<11} {'query':<22} {'points':>7} {'score':>6} {'level':>6} {'latency':>10}")
         for kind, text, count, score, level, latency in rows:
