@@ -82,8 +82,8 @@ def _case_raster(n: int, width: int, height: int, views: int = 12) -> Dict:
         started = time.perf_counter()
         out = composite(prepared, camera)
         seconds.append(time.perf_counter() - started)
-        evaluations += out["evaluations"]
-        pairs += out["footprint_pairs"]
+        evaluations += out.evaluations
+        pairs += out.footprint_pairs
     total = float(np.sum(seconds))
     return {"gaussians": n, "resolution": f"{width}x{height}", "views": len(seconds),
             "s_per_view": float(np.median(seconds)), "evaluations_per_s": evaluations / total,

@@ -23,6 +23,7 @@ to an independent float64 reference and to each other.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numba
 import numpy as np
@@ -119,6 +120,46 @@ class Projected:
     radius: torch.Tensor
     opacity: torch.Tensor
     center_px: torch.Tensor
+
+
+@dataclass(frozen=True)
+class CompositeResult:
+    """One composited view, as both back ends return it (numpy arrays on the host).
+
+    Attributes
+    ----------
+    weight : (N,) float32
+        ω_iv = Σ_p α_ip·T_ip per Gaussian.
+    center_px : (N,) int64
+        Flat index y·W + x of the projected centre; −1 behind the near plane or outside.
+    max_px : (N,) int64
+        Flat index of the pixel of largest weight (lowest index on ties); −1 for none.
+    id_map : (H, W) int64
+        Per pixel the Gaussian of largest weight (the front-most on ties); −1 where none.
+    alpha : (H, W) float32
+        Accumulated opacity 1 − T.
+    rgb : (H, W, 3) float32 or None
+        Σ w·colour, when colours were given.
+    feature_sum : (N, D) float32 or None
+        Σ_p w_ip·F(p) over the pixels that have a feature, when pixel features were given.
+    feature_weight : (N,) float32 or None
+        Σ_p w_ip over those pixels.
+    evaluations : int
+        Splat-pixel evaluations: footprint pixels reached before their pixel stopped.
+    footprint_pairs : int
+        Every (Gaussian, pixel) pair of the clipped footprint boxes, stopped or not.
+    """
+
+    weight: np.ndarray
+    center_px: np.ndarray
+    max_px: np.ndarray
+    id_map: np.ndarray
+    alpha: np.ndarray
+    rgb: Optional[np.ndarray]
+    feature_sum: Optional[np.ndarray]
+    feature_weight: Optional[np.ndarray]
+    evaluations: int
+    footprint_pairs: int
 
 
 def check_camera(camera: Camera) -> None:

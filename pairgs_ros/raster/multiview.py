@@ -7,7 +7,6 @@ are filled), so peak memory is the (N, V) arrays plus one view's buffers.
 from __future__ import annotations
 
 import threading
-import time
 from dataclasses import dataclass
 from typing import List, Optional, Sequence, Union
 
@@ -23,6 +22,8 @@ from .stats import check_mask_shape, composite, prepare, reconcile_masks
 
 LIFT_VARIANTS = ("full", "fast")
 _INT16_MAX = np.iinfo(np.int16).max
+#: views composited before their rows are transposed into the (N, V) arrays
+_BLOCK_VIEWS = 32
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,6 @@ class MultiViewStats:
         The total weight behind each lifted feature (0 = no feature).
     evaluations : int
         Splat-pixel evaluations over all views.
-    seconds : float
     """
 
     weight: np.ndarray
@@ -75,12 +75,22 @@ class MultiViewStats:
     lifted: Optional[np.ndarray] = None
     lifted_weight: Optional[np.ndarray] = None
     evaluations: int = 0
-    seconds: float = 0.0
 
-    @property
-    def visible(self) -> np.ndarray:
-        """(N, V) bool: not INVISIBLE."""
-        return self.m_iv != INVISIBLE
+
+@numba.njit(parallel=True, cache=True)
+def transpose_into(src, dst, offset):
+    """dst[j, offset + i] = src[i, j] for src (R, C), tile by tile in parallel.
+
+    numpy's copy of a transposed view walks one side with a large stride; 64 × 64 tiles keep
+    both sides in cache, several times faster on (V, N) statistics.
+    """
+    rows, cols = src.shape
+    tiles_c = (cols + 63) // 64
+    for t in numba.prange(((rows + 63) // 64) * tiles_c):
+        i0, j0 = (t // tiles_c) * 64, (t % tiles_c) * 64
+        for i in range(i0, min(rows, i0 + 64)):
+            for j in range(j0, min(cols, j0 + 64)):
+                dst[j, offset + i] = src[i, j]
 
 
 @numba.njit(parallel=True, cache=True)
@@ -92,13 +102,6 @@ def _lift_centres(m_iv, m_center, weight, features, lifted, lifted_weight):
             lifted_weight[i] += w
             for c in range(features.shape[1]):
                 lifted[i, c] += w * features[m_center[i], c]
-
-
-def _pixel_features(view: ViewInput):
-    mask = view.mask_ids
-    features = np.asarray(view.features, dtype=np.float32)
-    valid = mask >= 0
-    return features[np.where(valid, mask, 0)], valid
 
 
 def _check_view(view: ViewInput, lift: Optional[str]) -> Optional[np.ndarray]:
@@ -143,12 +146,14 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
     n, n_views = len(prepared), len(views)
     if n_views == 0:
         raise PairGSError("no views to composite")
-    started = time.perf_counter()
-    # Filled one view (row) at a time, transposed to (N, V) at the end: writing columns of an
-    # (N, V) array costs a cache miss per Gaussian and per array.
-    weight = np.zeros((n_views, n), np.float32)
-    m_iv = np.full((n_views, n), INVISIBLE, np.int16)
-    m_center = np.full((n_views, n), -1, np.int16)
+    # Views are composited into rows of a small (views, N) block, and each full block is
+    # transposed into the (N, V) arrays: writing columns of an (N, V) array view by view costs
+    # a cache miss per Gaussian and array, and a (V, N) copy of everything would double memory.
+    weight = np.empty((n, n_views), np.float32)
+    m_iv = np.empty((n, n_views), np.int16)
+    m_center = np.empty((n, n_views), np.int16)
+    block = min(n_views, _BLOCK_VIEWS)
+    rows = (np.empty((block, n), np.float32), np.empty((block, n), np.int16), np.empty((block, n), np.int16))
     id_maps, names = [], []
     lifted = lifted_weight = None
     evaluations = 0
@@ -156,36 +161,34 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
                                   disable=not progress, leave=False)):
         check_cancel(cancel)
         mask = _check_view(view, lift)
-        pixel_features = pixel_valid = None
-        if lift == "full":
-            pixel_features, pixel_valid = _pixel_features(view)
-        out = composite(prepared, view.camera, backend=backend, near=near,
-                        pixel_features=pixel_features, pixel_valid=pixel_valid)
-        weight[v] = out["weight"]
-        evaluations += out["evaluations"]
+        full = lift == "full"
+        out = composite(prepared, view.camera, backend=backend, near=near, mask_ids=mask if full else None,
+                        mask_features=view.features if full else None)
+        evaluations += out.evaluations
         names.append(view.camera.name)
         if keep_id_maps:
-            id_maps.append(out["id_map"].astype(np.int32, copy=False))
+            id_maps.append(out.id_map.astype(np.int32, copy=False))
+        r = v % block
+        rows[0][r] = out.weight
         if mask is None:
-            continue
-        centre, _, reconciled = reconcile_masks(mask, out["weight"], out["center_px"], out["max_px"])
-        m_iv[v] = reconciled
-        m_center[v] = centre
-        if lift is None:
-            continue
-        if lifted is None:
-            lifted = np.zeros((n, np.shape(view.features)[1]), np.float32)
-            lifted_weight = np.zeros(n, np.float32)
-        if lift == "full":
-            lifted += out["feature_sum"]
-            lifted_weight += out["feature_weight"]
+            rows[1][r], rows[2][r] = INVISIBLE, -1
         else:
-            _lift_centres(reconciled, centre, out["weight"], np.asarray(view.features, np.float32),
-                          lifted, lifted_weight)
+            centre, _, reconciled = reconcile_masks(mask, out.weight, out.center_px, out.max_px)
+            rows[1][r], rows[2][r] = reconciled, centre
+            if lift is not None and lifted is None:
+                lifted = np.zeros((n, np.shape(view.features)[1]), np.float32)
+                lifted_weight = np.zeros(n, np.float32)
+            if full:
+                lifted += out.feature_sum
+                lifted_weight += out.feature_weight
+            elif lift == "fast":
+                _lift_centres(reconciled, centre, out.weight, np.asarray(view.features, np.float32),
+                              lifted, lifted_weight)
+        if r == block - 1 or v == n_views - 1:
+            for src, dst in zip(rows, (weight, m_iv, m_center)):
+                transpose_into(src[:r + 1], dst, v - r)
     if lifted is not None:
         has = lifted_weight > 0
         lifted[has] /= lifted_weight[has, None]
-    return MultiViewStats(weight=np.ascontiguousarray(weight.T), m_iv=np.ascontiguousarray(m_iv.T),
-                          m_center=np.ascontiguousarray(m_center.T), id_maps=id_maps, names=names,
-                          lifted=lifted, lifted_weight=lifted_weight, evaluations=evaluations,
-                          seconds=time.perf_counter() - started)
+    return MultiViewStats(weight=weight, m_iv=m_iv, m_center=m_center, id_maps=id_maps, names=names,
+                          lifted=lifted, lifted_weight=lifted_weight, evaluations=evaluations)

@@ -35,7 +35,7 @@ def render(scene: Union[GaussianScene, PreparedScene], camera: Camera, subset=No
             index = np.nonzero(index)[0]
         prepared = prepared.subset(torch.as_tensor(index, dtype=torch.int64, device=prepared.device))
     out = composite(prepared, camera, backend=backend, near=near, with_rgb=True)
-    return out["rgb"], out["alpha"]
+    return out.rgb, out.alpha
 
 
 def save_png(path: PathLike, image: np.ndarray) -> None:

@@ -18,10 +18,9 @@ from .conventions import (
     INVISIBLE,
     NOISE,
     VISIBLE_EPS,
+    CompositeResult,
     PreparedScene,
     as_numpy,
-    depth_order,
-    footprint_bounds,
     project,
     project_cpu,
 )
@@ -135,33 +134,30 @@ def check_mask_shape(mask_ids: np.ndarray, camera: Camera) -> np.ndarray:
 
 
 def composite(prepared: PreparedScene, camera: Camera, backend: str = "auto", near: float = DEFAULT_NEAR,
-              with_rgb: bool = False, pixel_features: Optional[np.ndarray] = None,
-              pixel_valid: Optional[np.ndarray] = None) -> dict:
+              with_rgb: bool = False, mask_ids: Optional[np.ndarray] = None,
+              mask_features: Optional[np.ndarray] = None) -> CompositeResult:
     """Project and composite one view on the chosen back end; numpy outputs.
 
-    Returns the back end's dict (weight, max_px, id_map, alpha, rgb, feature_sum, feature_weight,
-    evaluations) plus center_px.
+    ``mask_ids`` (H, W) int (−1 = no mask) with ``mask_features`` (M, D) float32 adds the
+    weighted feature sums over the pixels that have a mask.
     """
     backend = resolve_backend(backend, prepared.device)
     colors = prepared.colors if with_rgb else None
+    if mask_ids is not None:
+        mask_ids = check_mask_shape(mask_ids, camera)
+        mask_features = np.asarray(mask_features, np.float32)
+        top = int(mask_ids.max()) if mask_ids.size else -1
+        if mask_features.ndim != 2 or top >= len(mask_features):
+            raise PairGSError(f"view {camera.name!r}: mask id {top} needs an (M, D) feature table with more "
+                              f"than {top} rows, got shape {mask_features.shape}")
     if backend == "numba":
-        projected = project_cpu(prepared, camera, near)
-        out = numba_backend.rasterize(projected, camera.width, camera.height,
-                                      colors=None if colors is None else as_numpy(colors),
-                                      pixel_features=pixel_features, pixel_valid=pixel_valid)
-        out["center_px"] = projected.center_px
-        return out
+        return numba_backend.rasterize(project_cpu(prepared, camera, near), camera.width, camera.height,
+                                       colors=None if colors is None else as_numpy(colors),
+                                       mask_ids=mask_ids, mask_features=mask_features)
     device = prepared.device
-    projected = project(prepared, camera, near)
-    out = torch_backend.rasterize(
-        depth_order(projected), projected.xy, projected.conic, projected.opacity,
-        footprint_bounds(projected, camera.width, camera.height), camera.width, camera.height,
-        colors=colors,
-        pixel_features=None if pixel_features is None else torch.as_tensor(pixel_features, device=device),
-        pixel_valid=None if pixel_valid is None else torch.as_tensor(pixel_valid, device=device))
-    out = {k: as_numpy(v) if isinstance(v, torch.Tensor) else v for k, v in out.items()}
-    out["center_px"] = as_numpy(projected.center_px)
-    return out
+    as_tensor = lambda a: None if a is None else torch.as_tensor(a, device=device)  # noqa: E731
+    return torch_backend.rasterize(project(prepared, camera, near), camera.width, camera.height, colors=colors,
+                                   mask_ids=as_tensor(mask_ids), mask_features=as_tensor(mask_features))
 
 
 def view_stats(scene: Union[GaussianScene, PreparedScene], camera: Camera, mask_ids: Optional[np.ndarray] = None,
@@ -191,7 +187,7 @@ def view_stats(scene: Union[GaussianScene, PreparedScene], camera: Camera, mask_
     out = composite(prepared, camera, backend=backend, near=near, with_rgb=with_rgb)
     masks = (None, None, None)
     if mask_ids is not None:
-        masks = reconcile_masks(mask_ids, out["weight"], out["center_px"], out["max_px"])
-    return ViewStats(weight=out["weight"], center_px=out["center_px"], max_px=out["max_px"],
-                     id_map=out["id_map"], alpha=out["alpha"], rgb=out["rgb"], m_center=masks[0],
-                     m_max=masks[1], m_iv=masks[2], evaluations=out["evaluations"])
+        masks = reconcile_masks(mask_ids, out.weight, out.center_px, out.max_px)
+    return ViewStats(weight=out.weight, center_px=out.center_px, max_px=out.max_px, id_map=out.id_map,
+                     alpha=out.alpha, rgb=out.rgb, m_center=masks[0], m_max=masks[1], m_iv=masks[2],
+                     evaluations=out.evaluations)

@@ -11,7 +11,16 @@ from __future__ import annotations
 
 import torch
 
-from .conventions import ALPHA_MAX, ALPHA_MIN, T_MIN
+from .conventions import (
+    ALPHA_MAX,
+    ALPHA_MIN,
+    T_MIN,
+    CompositeResult,
+    Projected,
+    as_numpy,
+    depth_order,
+    footprint_bounds,
+)
 
 
 def _tile_pairs(order, bounds, width, tile):
@@ -34,12 +43,16 @@ def _tile_pairs(order, bounds, width, tile):
     return tile_id[perm], gauss[rank[perm]]
 
 
-def rasterize(order, xy, conic, opacity, bounds, width, height, colors=None, pixel_features=None,
-              pixel_valid=None, tile=16, budget=1 << 22):
-    """Same contract and outputs as :func:`pairgs_ros.raster.numba_backend.rasterize`, on tensors.
+def rasterize(projected: Projected, width: int, height: int, colors=None, mask_ids=None, mask_features=None,
+              tile: int = 16, budget: int = 1 << 22) -> CompositeResult:
+    """Same contract as :func:`pairgs_ros.raster.numba_backend.rasterize`, on the projection's device.
 
-    Returns a dict of tensors (on the inputs' device) plus ``evaluations`` as an int.
+    ``colors`` (N, 3), ``mask_ids`` (H, W) and ``mask_features`` (M, D) are tensors on that
+    device; the result is copied to the host.
     """
+    xy, conic, opacity = projected.xy, projected.conic, projected.opacity
+    order = depth_order(projected)
+    bounds = footprint_bounds(projected, width, height)
     device = xy.device
     n = xy.shape[0]
     x0, x1, y0, y1 = bounds
@@ -48,7 +61,7 @@ def rasterize(order, xy, conic, opacity, bounds, width, height, colors=None, pix
     n_tiles = tiles_x * tiles_y
     per_tile = torch.bincount(tile_of_pair, minlength=n_tiles)
     tile_first = torch.cumsum(per_tile, 0) - per_tile
-    n_feat = 0 if pixel_features is None else pixel_features.shape[2]
+    n_feat = 0 if mask_ids is None else mask_features.shape[1]
 
     weight = torch.zeros(n, dtype=torch.float32, device=device)
     max_w = torch.zeros(n, dtype=torch.float32, device=device)
@@ -58,9 +71,8 @@ def rasterize(order, xy, conic, opacity, bounds, width, height, colors=None, pix
     id_map = torch.full((height * width,), -1, dtype=torch.int64, device=device)
     alpha_map = torch.zeros(height * width, dtype=torch.float32, device=device)
     rgb = torch.zeros((height * width, 3), dtype=torch.float32, device=device) if colors is not None else None
-    flat_features = pixel_features.reshape(-1, n_feat) if n_feat else None
-    flat_valid = pixel_valid.reshape(-1) if n_feat else None
-    evaluations = 0
+    flat_mask = mask_ids.reshape(-1).to(torch.int64) if n_feat else None
+    evaluations = footprint_pairs = 0
 
     local = torch.arange(tile * tile, device=device)
     occupied = torch.nonzero(per_tile).flatten()
@@ -96,6 +108,7 @@ def rasterize(order, xy, conic, opacity, bounds, width, height, colors=None, pix
         # Evaluations as the splatting back end counts them: footprint pixels not yet stopped.
         stopped_before = torch.cumsum((alpha > 0) & (t_after < T_MIN), dim=2) - ((alpha > 0) & (t_after < T_MIN)).to(torch.int64)
         evaluations += int((inside & (stopped_before == 0)).sum())
+        footprint_pairs += int(inside.sum())
 
         flat_px = (py * width + px).clamp(max=height * width - 1)  # (C, P)
         pix_sel = pixel_ok.flatten()
@@ -115,8 +128,10 @@ def rasterize(order, xy, conic, opacity, bounds, width, height, colors=None, pix
         tile_maxima.append((g_sel, tile_max_w.flatten()[sel], tile_max_px.flatten()[sel]))
         max_w.scatter_reduce_(0, g_sel, tile_max_w.flatten()[sel], reduce="amax")
         if n_feat:
-            pf = flat_features[flat_px] * (flat_valid[flat_px] & pixel_ok)[..., None]  # (C, P, D)
-            wv = w * (flat_valid[flat_px] & pixel_ok)[..., None]
+            mask = flat_mask[flat_px]  # (C, P)
+            has = (mask >= 0) & pixel_ok
+            pf = mask_features[mask.clamp(min=0)] * has[..., None]  # (C, P, D)
+            wv = w * has[..., None]
             feature_sum.index_add_(0, g_sel, torch.einsum("cpl,cpd->cld", w, pf).reshape(-1, n_feat)[sel])
             feature_w.index_add_(0, g_sel, wv.sum(dim=1).flatten()[sel])
 
@@ -126,7 +141,10 @@ def rasterize(order, xy, conic, opacity, bounds, width, height, colors=None, pix
         hit = (tile_w == max_w[g_sel]) & (tile_w > 0)
         max_px.scatter_reduce_(0, g_sel[hit], tile_px[hit], reduce="amin")
     max_px = torch.where(max_px == height * width, torch.full_like(max_px, -1), max_px)
-    return {"weight": weight, "max_px": max_px, "id_map": id_map.reshape(height, width),
-            "alpha": alpha_map.reshape(height, width),
-            "rgb": rgb.reshape(height, width, 3) if rgb is not None else None,
-            "feature_sum": feature_sum, "feature_weight": feature_w, "evaluations": evaluations}
+    optional = lambda t: None if t is None else as_numpy(t)  # noqa: E731
+    return CompositeResult(weight=as_numpy(weight), center_px=as_numpy(projected.center_px), max_px=as_numpy(max_px),
+                           id_map=as_numpy(id_map.reshape(height, width)),
+                           alpha=as_numpy(alpha_map.reshape(height, width)),
+                           rgb=None if rgb is None else as_numpy(rgb.reshape(height, width, 3)),
+                           feature_sum=optional(feature_sum), feature_weight=optional(feature_w),
+                           evaluations=evaluations, footprint_pairs=footprint_pairs)

@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 from raster_reference import reference
@@ -17,7 +19,8 @@ from pairgs_ros.raster import (
     view_stats,
     write_overlay_png,
 )
-from pairgs_ros.raster.conventions import project, project_cpu
+from pairgs_ros.raster.conventions import CompositeResult, project, project_cpu
+from pairgs_ros.raster.stats import composite
 
 BACKENDS = ["numba", "torch"]
 
@@ -94,6 +97,32 @@ def test_backends_agree_on_a_toy_scene():
     np.testing.assert_allclose(a.rgb, b.rgb, atol=1e-4)
     assert (a.max_px == b.max_px).mean() > 0.99 and (a.id_map == b.id_map).mean() > 0.99
     assert a.evaluations == b.evaluations
+
+
+def test_backends_return_one_result():
+    toy = make_toy_scene(n_gaussians=3000, n_views=1, width=48, height=36, seed=3)
+    prepared = prepare(toy.scene, "cpu")
+    rng = np.random.default_rng(0)
+    mask_ids = rng.integers(-1, 4, (36, 48))
+    table = rng.normal(size=(4, 3)).astype(np.float32)
+    out = {b: composite(prepared, toy.cameras[0], backend=b, with_rgb=True, mask_ids=mask_ids, mask_features=table)
+           for b in BACKENDS}
+    a, b = out["numba"], out["torch"]
+    assert type(a) is type(b) is CompositeResult
+    for field in dataclasses.fields(CompositeResult):
+        x, y = getattr(a, field.name), getattr(b, field.name)
+        if isinstance(x, np.ndarray):
+            assert isinstance(y, np.ndarray) and x.shape == y.shape and x.dtype == y.dtype, field.name
+        else:
+            assert type(x) is type(y) is int, field.name
+    assert a.feature_sum.shape == (3000, 3) and a.id_map.shape == (36, 48)
+    assert a.evaluations == b.evaluations and a.footprint_pairs == b.footprint_pairs >= a.evaluations > 0
+    np.testing.assert_allclose(a.feature_sum, b.feature_sum, atol=1e-4)
+    np.testing.assert_allclose(a.feature_weight, b.feature_weight, atol=1e-4)
+    # The weights behind the features are the weights over pixels that have a mask.
+    plain = composite(prepared, toy.cameras[0], backend="numba", mask_ids=np.zeros((36, 48), int), mask_features=table)
+    np.testing.assert_allclose(plain.feature_weight, plain.weight, rtol=1e-5, atol=1e-7)
+    assert composite(prepared, toy.cameras[0]).feature_sum is None
 
 
 def test_projections_agree():
