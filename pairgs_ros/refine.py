@@ -9,8 +9,10 @@ For cluster C and view v (DESIGN.md section 2, paper supplement):
 - f_C = Σ_i α_i f_i / Σ_i α_i, over the i whose f_i is defined.
 
 f_C is a mix of at most V mask features, so it is formed from per-(node, view) coefficients and
-the views' feature tables: no (N, D) buffer is ever held. Nodes created at the same tree level
-are disjoint, so each level is one pass of the numba kernels over all its nodes.
+the views' feature tables: no (N, D) buffer is ever held. Every quantity of a node depends on
+its own members only, so nodes run in parallel (dealt to threads by size), each reading its
+members' rows of the (N, V) statistics and its members' pixels: the ID maps are regrouped once
+into per-Gaussian runs of (view, mask, pixel count), so no pass scans every pixel per level.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .errors import PairGSError, check_cancel
+from .raster.numba_backend import deal
 from .tree import ClusterTree
 
 
@@ -37,86 +40,104 @@ class NodeFeatures:
     views_kept: np.ndarray
 
 
-@numba.njit(parallel=True, cache=True)
-def _view_pass(node_of, n_nodes, m_vn, w_vn, id_flat, mask_flat, pixel_start, mask_count, tau, major, weight):
-    """Per view: majority mask of each node, IoU check, and W_v (0 for dropped views)."""
-    n_views, n = m_vn.shape
-    for v in numba.prange(n_views):
-        n_masks = mask_count[v]
-        votes = np.zeros((n_nodes, max(n_masks, 1)), np.int32)
-        for i in range(n):
-            c = node_of[i]
-            m = m_vn[v, i]
-            if c >= 0 and m >= 0:
-                votes[c, m] += 1
-        best = np.full(n_nodes, -1, np.int64)
-        for c in range(n_nodes):
-            top = 0
-            for m in range(n_masks):
-                if votes[c, m] > top:
-                    top = votes[c, m]
-                    best[c] = m
-        area = np.zeros(n_nodes, np.int64)
-        inter = np.zeros(n_nodes, np.int64)
-        mask_area = np.zeros(max(n_masks, 1), np.int64)
-        for p in range(pixel_start[v], pixel_start[v + 1]):
-            m = mask_flat[p]
-            if m >= 0:
-                mask_area[m] += 1
-            g = id_flat[p]
-            if g >= 0:
-                c = node_of[g]
-                if c >= 0:
-                    area[c] += 1
-                    if m >= 0 and m == best[c]:
-                        inter[c] += 1
-        matched = np.zeros(n_nodes, np.float64)
-        for i in range(n):
-            c = node_of[i]
-            if c >= 0 and best[c] >= 0 and m_vn[v, i] == best[c]:
-                matched[c] += w_vn[v, i]
-        for c in range(n_nodes):
-            major[c, v] = best[c]
-            weight[c, v] = 0.0
-            if best[c] >= 0:
-                union = area[c] + mask_area[best[c]] - inter[c]
-                if union > 0 and inter[c] >= tau * union:
-                    weight[c, v] = matched[c] * mask_area[best[c]]
+@numba.njit(cache=True)
+def _count_runs(id_flat, mask_flat, runs):
+    """runs[g] += the number of runs of equal (Gaussian, mask) in one view's pixels."""
+    previous_g, previous_m = -1, -1
+    for p in range(id_flat.shape[0]):
+        g, m = id_flat[p], mask_flat[p]
+        if g >= 0 and (g != previous_g or m != previous_m):
+            runs[g] += 1
+        previous_g, previous_m = g, m
 
 
-@numba.njit(parallel=True, cache=True)
-def _gaussian_pass(node_of, m_nv, major, weight, opacity, share):
-    """share_i = α_i / Σ_v [m_iv = m_major,v] W_v, 0 where that sum is 0."""
-    n, n_views = m_nv.shape
-    for i in numba.prange(n):
-        c = node_of[i]
-        share[i] = 0.0
-        if c < 0:
+@numba.njit(cache=True)
+def _fill_runs(id_flat, mask_flat, view, cursor, run_view, run_mask, run_count):
+    """Append one view's runs to each Gaussian's (view, mask, count) list at ``cursor[g]``."""
+    previous_g, previous_m = -1, -1
+    for p in range(id_flat.shape[0]):
+        g, m = id_flat[p], mask_flat[p]
+        if g < 0:
+            previous_g = -1
             continue
-        total = 0.0
-        for v in range(n_views):
-            if weight[c, v] > 0 and m_nv[i, v] == major[c, v]:
-                total += weight[c, v]
-        if total > 0:
-            share[i] = opacity[i] / total
+        if g != previous_g or m != previous_m:
+            run_view[cursor[g]] = view
+            run_mask[cursor[g]] = m
+            run_count[cursor[g]] = 0
+            cursor[g] += 1
+        run_count[cursor[g] - 1] += 1
+        previous_g, previous_m = g, m
 
 
 @numba.njit(parallel=True, cache=True)
-def _coefficient_pass(node_of, n_nodes, m_vn, major, weight, share, opacity, coef, alpha_sum):
-    """coef[c, v] = W_v Σ_{i∈c, m_iv = major} share_i; alpha_sum[c] = Σ α_i over defined f_i."""
-    n_views, n = m_vn.shape
-    for v in numba.prange(n_views):
-        acc = np.zeros(n_nodes, np.float64)
-        for i in range(n):
-            c = node_of[i]
-            if c >= 0 and share[i] > 0 and m_vn[v, i] == major[c, v]:
-                acc[c] += share[i]
-        for c in range(n_nodes):
-            coef[c, v] = weight[c, v] * acc[c]
-    for i in range(n):
-        c = node_of[i]
-        if c >= 0 and share[i] > 0:
-            alpha_sum[c] += opacity[i]
+def _node_pass(nodes, worker_start, member_start, member_index, m_nv, w_nv, run_start, run_view, run_mask,
+               run_count, mask_start, mask_area, opacity, tau, major, coef, alpha_sum):
+    """Per node c: m_major,v, the IoU check, W_v and the coefficients coef[c, v], alpha_sum[c].
+
+    Sums run over members in increasing index, views in increasing order (as a per-view scan
+    over all Gaussians would form them).
+    """
+    n_views = m_nv.shape[1]
+    max_masks = 1
+    for v in range(n_views):
+        max_masks = max(max_masks, mask_start[v + 1] - mask_start[v])
+    for worker in numba.prange(worker_start.shape[0] - 1):
+        votes = np.zeros((n_views, max_masks), np.int32)
+        area = np.zeros(n_views, np.int64)
+        inter = np.zeros(n_views, np.int64)
+        matched = np.zeros(n_views, np.float64)
+        weight = np.zeros(n_views, np.float64)
+        acc = np.zeros(n_views, np.float64)
+        for q in range(worker_start[worker], worker_start[worker + 1]):
+            c = nodes[q]
+            members = member_index[member_start[c]:member_start[c + 1]]
+            votes[:] = 0
+            area[:] = 0
+            inter[:] = 0
+            matched[:] = 0.0
+            acc[:] = 0.0
+            for i in members:
+                for v in range(n_views):
+                    m = m_nv[i, v]
+                    if m >= 0:
+                        votes[v, m] += 1
+            for v in range(n_views):  # the most frequent valid mask, the lowest id on ties
+                top, best = 0, -1
+                for m in range(mask_start[v + 1] - mask_start[v]):
+                    if votes[v, m] > top:
+                        top, best = votes[v, m], m
+                major[c, v] = best
+            for i in members:
+                for r in range(run_start[i], run_start[i + 1]):
+                    v = run_view[r]
+                    area[v] += run_count[r]
+                    if run_mask[r] >= 0 and run_mask[r] == major[c, v]:
+                        inter[v] += run_count[r]
+                for v in range(n_views):
+                    if major[c, v] >= 0 and m_nv[i, v] == major[c, v]:
+                        matched[v] += w_nv[i, v]
+            for v in range(n_views):
+                weight[v] = 0.0
+                if major[c, v] >= 0:
+                    best_area = mask_area[mask_start[v] + major[c, v]]
+                    union = area[v] + best_area - inter[v]
+                    if union > 0 and inter[v] >= tau * union:
+                        weight[v] = matched[v] * best_area
+            # share_i = α_i / Σ_v [m_iv = m_major,v] W_v; coef[c, v] = W_v Σ_{m_iv = m_major,v} share_i
+            for i in members:
+                total = 0.0
+                for v in range(n_views):
+                    if weight[v] > 0 and m_nv[i, v] == major[c, v]:
+                        total += weight[v]
+                if total > 0:
+                    share = opacity[i] / total
+                    if share > 0:
+                        for v in range(n_views):
+                            if m_nv[i, v] == major[c, v]:
+                                acc[v] += share
+                        alpha_sum[c] += opacity[i]
+            for v in range(n_views):
+                coef[c, v] = weight[v] * acc[v]
 
 
 def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Sequence[np.ndarray],
@@ -146,38 +167,41 @@ def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Seq
     if not 0 < tau <= 1:
         raise PairGSError(f"IoU threshold tau must lie in (0, 1], got {tau}")
     m_nv = np.ascontiguousarray(m_iv, np.int16)
-    m_vn = np.ascontiguousarray(m_nv.T)
-    w_vn = np.ascontiguousarray(np.asarray(weight, np.float32).T)
-    id_flat = np.concatenate([np.asarray(a, np.int64).ravel() for a in id_maps])
-    mask_flat = np.concatenate([np.asarray(a, np.int64).ravel() for a in masks])
-    pixel_start = np.concatenate([[0], np.cumsum([np.size(a) for a in masks])]).astype(np.int64)
-    if len(id_flat) != len(mask_flat):
+    w_nv = np.ascontiguousarray(weight, np.float32)
+    if any(np.shape(a) != np.shape(b) for a, b in zip(id_maps, masks)):
         raise PairGSError("ID maps and mask maps differ in size")
     mask_count = np.array([int(np.max(a)) + 1 if np.size(a) else 0 for a in masks], np.int64)
+    if n_views > np.iinfo(np.int16).max or mask_count.max(initial=0) > np.iinfo(np.int16).max:
+        raise PairGSError(f"refinement handles at most 32767 views and masks per view, got {n_views} views "
+                          f"and {mask_count.max(initial=0)} masks")
+    mask_start = np.concatenate([[0], np.cumsum(mask_count)]).astype(np.int64)
+    flat = [(np.asarray(ids).ravel(), np.asarray(mask).ravel()) for ids, mask in zip(id_maps, masks)]
+    mask_area = np.zeros(mask_start[-1], np.int64)
+    runs = np.zeros(n, np.int64)
+    for v, (ids, mask) in enumerate(flat):
+        mask_area[mask_start[v]:mask_start[v + 1]] = np.bincount(mask[mask >= 0], minlength=mask_count[v])
+        _count_runs(ids, mask, runs)
+    run_start = np.concatenate([[0], np.cumsum(runs)]).astype(np.int64)
+    run_view = np.empty(run_start[-1], np.int16)
+    run_mask = np.empty(run_start[-1], np.int16)
+    run_count = np.empty(run_start[-1], np.int32)
+    cursor = run_start[:-1].copy()
+    for v, (ids, mask) in enumerate(flat):
+        _fill_runs(ids, mask, v, cursor, run_view, run_mask, run_count)
     opacity = np.asarray(opacities, np.float64)
 
     m_nodes = len(tree)
     major = np.full((m_nodes, n_views), -1, np.int64)
     coef = np.zeros((m_nodes, n_views), np.float64)
     alpha_sum = np.zeros(m_nodes, np.float64)
+    sizes = tree.size()
     levels = sorted(set(tree.level.tolist()))
     for level in tqdm(levels, desc="SR: refine levels", unit="level", disable=not progress, leave=False):
         check_cancel(cancel)
         nodes = np.nonzero(tree.level == level)[0]
-        node_of = np.full(n, -1, np.int64)
-        for local, node in enumerate(nodes):
-            node_of[tree.members(node)] = local
-        k = len(nodes)
-        level_major = np.empty((k, n_views), np.int64)
-        level_weight = np.empty((k, n_views), np.float64)
-        _view_pass(node_of, k, m_vn, w_vn, id_flat, mask_flat, pixel_start, mask_count, tau,
-                   level_major, level_weight)
-        share = np.empty(n, np.float64)
-        _gaussian_pass(node_of, m_nv, level_major, level_weight, opacity, share)
-        level_coef = np.empty((k, n_views), np.float64)
-        level_alpha = np.zeros(k, np.float64)
-        _coefficient_pass(node_of, k, m_vn, level_major, level_weight, share, opacity, level_coef, level_alpha)
-        major[nodes], coef[nodes], alpha_sum[nodes] = level_major, level_coef, level_alpha
+        order, worker_start = deal(sizes[nodes], numba.get_num_threads())
+        _node_pass(nodes[order], worker_start, tree.member_start, tree.member_index, m_nv, w_nv, run_start,
+                   run_view, run_mask, run_count, mask_start, mask_area, opacity, float(tau), major, coef, alpha_sum)
 
     features = None
     for v in range(n_views):

@@ -94,25 +94,29 @@ def _gather_and_bin(order, splat, bounds, colors, n_bands, band_height, n_chunks
 
 
 @numba.njit(cache=True)
-def _deal_bands(band_cost, n_workers):
-    """Bands per worker, longest first to the least loaded: (band (n_bands,), worker_start)."""
-    n_bands = band_cost.shape[0]
-    owner = np.empty(n_bands, np.int64)
+def deal(cost, n_workers):
+    """Items per worker, costliest first to the least loaded: (item (n,), worker_start (n_workers + 1,)).
+
+    Worker w takes ``item[worker_start[w]:worker_start[w + 1]]``; prange over the workers then
+    balances uneven items, which its equal contiguous shares do not.
+    """
+    n = cost.shape[0]
+    owner = np.empty(n, np.int64)
     load = np.zeros(n_workers, np.int64)
-    for b in np.argsort(-band_cost, kind="mergesort"):
+    for b in np.argsort(-cost, kind="mergesort"):
         w = np.argmin(load)
         owner[b] = w
-        load[w] += band_cost[b]
+        load[w] += cost[b]
     worker_start = np.zeros(n_workers + 1, np.int64)
-    for b in range(n_bands):
+    for b in range(n):
         worker_start[owner[b] + 1] += 1
     worker_start = np.cumsum(worker_start)
-    band = np.empty(n_bands, np.int64)
+    item = np.empty(n, np.int64)
     fill = worker_start[:-1].copy()
-    for b in range(n_bands):
-        band[fill[owner[b]]] = b
+    for b in range(n):
+        item[fill[owner[b]]] = b
         fill[owner[b]] += 1
-    return band, worker_start
+    return item, worker_start
 
 
 @numba.njit(parallel=True, fastmath=True, cache=True)
@@ -246,7 +250,7 @@ def rasterize(projected: ProjectedCPU, width: int, height: int, colors=None, mas
     n_workers = numba.get_num_threads()
     splat, bounds, colors_k, entries, start, first, slot, band_cost = _gather_and_bin(
         order, projected.splat, projected.bounds, colors, n_bands, band_height, 8 * n_workers)
-    band_of_worker, worker_start = _deal_bands(band_cost, n_workers)
+    band_of_worker, worker_start = deal(band_cost, n_workers)
     n_entries = entries.shape[0]
     if mask_ids is None:
         mask_ids, mask_features = np.zeros((1, 1), np.int32), np.zeros((0, 0), np.float32)
