@@ -7,6 +7,7 @@ tiles, no bands, no skipping beyond what the contract itself says.
 import math
 
 import numpy as np
+import pytest
 
 
 def _rotation(q):
@@ -78,3 +79,20 @@ def reference(scene, camera, near=0.01):
             alpha_map[y, x] = 1 - T
     return {"weight": weight, "per_pixel": per_pixel, "max_w": max_w, "max_px": max_px, "id_map": id_map, "alpha": alpha_map,
             "rgb": rgb, "center_px": center_px}
+
+
+def assert_matches_reference(stats, ref):
+    """A ViewStats equals the reference up to float32 rounding; max_px and id_map may differ only
+    at exact ties (and id_map at no more than 1 % of the pixels)."""
+    np.testing.assert_allclose(stats.weight, ref["weight"], atol=1e-4)
+    np.testing.assert_allclose(stats.alpha, ref["alpha"], atol=1e-4)
+    np.testing.assert_array_equal(stats.center_px, ref["center_px"])
+    per_pixel = ref["per_pixel"]
+    for i in np.nonzero(stats.max_px != ref["max_px"])[0]:  # only exact ties may differ
+        assert stats.max_px[i] >= 0 and ref["max_px"][i] >= 0
+        assert per_pixel[i, stats.max_px[i]] == pytest.approx(per_pixel[i, ref["max_px"][i]], abs=1e-6)
+    differ = np.nonzero(stats.id_map.ravel() != ref["id_map"].ravel())[0]
+    for p in differ:
+        a, b = stats.id_map.ravel()[p], ref["id_map"].ravel()[p]
+        assert a >= 0 and b >= 0 and per_pixel[a, p] == pytest.approx(per_pixel[b, p], abs=1e-6)
+    assert len(differ) <= 0.01 * stats.id_map.size

@@ -1,7 +1,11 @@
-"""Benchmarks (scripts, not tests): ``python -m pairgs_ros.bench {ply,raster,all} [--out DIR]``.
+"""Benchmarks (scripts, not tests): ``python -m pairgs_ros.bench {ply,raster,pipeline,node,real-scale,all} [--out DIR]``.
 
 Each case runs in its own process so that its peak RSS is its own. Results are printed as a
 table, written to ``DIR/<name>.json`` and drawn as ``DIR/<name>.png``.
+
+``real-scale`` builds a generated tabletop of real-scene size (``pairgs synth``: 1 M Gaussians,
+150 views, masks at 960 × 720 by default), full PairGS and PairGS-Fast, on ``--device``; the
+scene is generated once before the clock starts (or reused with ``--scene DIR``).
 """
 
 from __future__ import annotations
@@ -213,6 +217,150 @@ def _case_node(n: int = 300_000, queries: int = 200) -> Dict:
         shutil.rmtree(folder, ignore_errors=True)
 
 
+def _case_real_scale(scene_dir: str, variant: str, device: str) -> Dict:
+    """One build of a generated scene, stage by stage (loading the files is not a stage).
+
+    A build of a small part of the scene runs first, so that numba's compilation (cached on disk
+    after the first run) is not timed.
+    """
+    import dataclasses
+
+    from ..io.discovery import discover
+    from ..params import STAGES, PairGSParams
+    from ..pipeline import load_inputs, run_pipeline
+
+    params = PairGSParams(variant=variant)
+    inputs = load_inputs(discover(scene_dir), params.feature_level)
+    part = np.sort(np.random.default_rng(0).choice(len(inputs.scene), min(len(inputs.scene), 20_000), replace=False))
+    run_pipeline(dataclasses.replace(inputs, scene=inputs.scene.subset(part), cameras=inputs.cameras[:3],
+                                     levels=inputs.levels[:3]), params, device=device, progress=False)
+    model = run_pipeline(inputs, params, device=device, progress=False)
+    seconds = {stage: model.timings[stage] for stage in STAGES}
+    height, width = inputs.levels[0].mask_ids.shape
+    return {"variant": variant, "device": str(model.info["device"]), "gaussians": len(inputs.scene),
+            "views": len(inputs.cameras), "resolution": f"{width}x{height}", "seconds": seconds,
+            "total_s": sum(seconds.values()), "nodes": len(model.tree), "edges": model.info["edges"],
+            "evaluations": model.info["evaluations"]}
+
+
+#: real-scale defaults: the size of a medium LERF-OVS scene
+REAL_SCALE = {"size": 1_000_000, "views": 150, "width": 960, "height": 720}
+
+
+def _real_scale_name(variant: str, size: int, views: int, width: int, height: int) -> str:
+    count = f"{size / 1e6:g}M" if size >= 1_000_000 else f"{size // 1000}k"
+    return f"pairgs_{variant}_{count}_{views}views_{width}x{height}"
+
+
+def real_scale(out: str, size: int, views: int, width: int, height: int, device: str = "cpu",
+               scene: str = None, variants=("full", "fast")) -> Dict:
+    """Generate (or reuse) the scene, build it once per variant in its own process, write
+    ``out/real_scale.json`` and ``.png``; returns what was written."""
+    import shutil
+
+    from .synth import SynthOptions, generate
+
+    os.makedirs(out, exist_ok=True)
+    where = machine()
+    print(f"machine: {where}")
+    folder = scene or tempfile.mkdtemp(prefix="pairgs-real-scale-")
+    try:
+        if not os.path.exists(os.path.join(folder, "cameras.json")):
+            print(f"generating the scene in {folder} (not timed) ...", flush=True)
+            generate(folder, options=SynthOptions(n_gaussians=size, train_views=views, eval_views=0, width=width,
+                                                  height=height), force=True)
+        rows = []
+        for variant in variants:
+            extra = ["--scene", folder, "--variant", variant, "--device", device]
+            result = {"case": _real_scale_name(variant, size, views, width, height),
+                      **_run_isolated("real-scale", extra)}
+            rows.append(result)
+            print(json.dumps(result), flush=True)
+    finally:
+        if scene is None:
+            shutil.rmtree(folder, ignore_errors=True)
+    data = {"machine": where, "scene": {"generator": "pairgs synth", "seed": 0, "size": size, "views": views,
+                                        "width": width, "height": height}, "results": rows}
+    with open(os.path.join(out, "real_scale.json"), "w", encoding="utf-8") as handle:
+        json.dump(data, handle, indent=1)
+    _plot_stages(os.path.join(out, "real_scale.png"), f"real-scale builds — {where}", rows)
+    print(real_scale_table(data))
+    return data
+
+
+def real_scale_table(data: Dict) -> str:
+    """The markdown table of a real_scale.json."""
+    from ..params import STAGES
+
+    lines = ["| case | device | " + " | ".join(STAGES) + " | total | nodes | peak RSS |",
+             "|---|---|" + "---|" * len(STAGES) + "---|---|---|"]
+    for r in data["results"]:
+        lines.append(f"| {r['case']} | {r['device']} | " + " | ".join(f"{r['seconds'][s]:.1f}" for s in STAGES)
+                     + f" | {r['total_s']:.1f} s | {r['nodes']} | {r['peak_rss_gb']:.1f} GB |")
+    return "\n".join(lines)
+
+
+def compare_table(folder: str, baseline: str) -> str:
+    """Markdown: every real_scale.json under ``folder`` (e.g. device runs), each case beside the
+    same case of ``baseline`` (e.g. the CPU figures in docs/bench), stage by stage."""
+    from ..params import STAGES
+
+    def load(path):
+        with open(path, encoding="utf-8") as handle:
+            return json.load(handle)
+
+    reference = {}
+    if os.path.exists(baseline):
+        base = load(baseline)
+        reference = {r["case"]: (r, base["machine"]) for r in base["results"]}
+    lines = ["| case | machine | " + " | ".join(STAGES) + " | total | peak RSS |",
+             "|---|---|" + "---|" * len(STAGES) + "---|---|"]
+    found = sorted(os.path.join(root, name) for root, _, names in os.walk(folder) for name in names
+                   if name == "real_scale.json")
+    for path in found:
+        data = load(path)
+        for r in data["results"]:
+            rows = [(r, f"{data['machine']} ({r['device']})")]
+            if r["case"] in reference:
+                base_row, base_machine = reference[r["case"]]
+                rows.append((base_row, f"{base_machine} ({base_row['device']})"))
+            else:
+                lines.append(f"| {r['case']} | {baseline}: no such case | " + " | ".join("—" for _ in STAGES)
+                             + " | — | — |")
+            for row, where in rows:
+                lines.append(f"| {r['case']} | {where} | " + " | ".join(f"{row['seconds'][s]:.1f}" for s in STAGES)
+                             + f" | {row['total_s']:.1f} s | {row['peak_rss_gb']:.1f} GB |")
+    if not found:
+        lines.append(f"| no real_scale.json under {folder} | | " + " | ".join("" for _ in STAGES) + " | | |")
+    return "\n".join(lines)
+
+
+def _plot_stages(path: str, title: str, rows: List[Dict]) -> None:
+    """Stacked bars: where each build's time goes, stage by stage."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..params import STAGES
+
+    fig, ax = plt.subplots(figsize=(8, 0.7 * len(rows) + 1.6))
+    left = np.zeros(len(rows))
+    for stage, color in zip(STAGES, ("#3b7dd8", "#e08a2e", "#5aa05a", "#c44e52", "#8172b2")):
+        values = np.array([r["seconds"][stage] for r in rows])
+        ax.barh([r["case"] for r in rows], values, left=left, color=color, label=stage)
+        left += values
+    for y, r in enumerate(rows):
+        ax.text(left[y], y, f" {r['total_s']:.0f} s, {r['peak_rss_gb']:.1f} GB", va="center", fontsize=8)
+    ax.set_xlabel("seconds")
+    ax.set_title(title, fontsize=9)
+    ax.invert_yaxis()
+    ax.legend(ncol=len(STAGES), fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 CASES: Dict[str, Dict[str, Callable[[], Dict]]] = {
     "ply": {
         "ply_1M_sh3": lambda: _case_ply(1_000_000),
@@ -236,7 +384,11 @@ CASES: Dict[str, Dict[str, Callable[[], Dict]]] = {
 }
 
 
-def _run_case(name: str) -> Dict:
+def _run_case(name: str, args) -> Dict:
+    if name == "real-scale":
+        result = _case_real_scale(args.scene, args.variant, args.device)
+        result["peak_rss_gb"] = peak_rss_mb() / 1024
+        return result
     for group in CASES.values():
         if name in group:
             result = group[name]()
@@ -245,8 +397,8 @@ def _run_case(name: str) -> Dict:
     raise SystemExit(f"error: unknown case {name!r}")
 
 
-def _run_isolated(name: str) -> Dict:
-    output = subprocess.run([sys.executable, "-m", "pairgs_ros.bench", "--case", name],
+def _run_isolated(name: str, extra=()) -> Dict:
+    output = subprocess.run([sys.executable, "-m", "pairgs_ros.bench", "--case", name, *extra],
                             check=True, capture_output=True, text=True).stdout
     return json.loads(output.strip().splitlines()[-1])
 
@@ -323,6 +475,11 @@ def markdown(folder: str) -> str:
                         f"package's own single-level pass {r['own_dbscan_x_levels_s']:.2f} s "
                         f"({r['speedup_vs_own']:.1f}× slower)."]
         out.append("")
+    data = load("real_scale")
+    if data:
+        scene = data["scene"]
+        out += [f"PairGS on a generated scene of real size ({scene['size']:,} Gaussians, {scene['views']} views, masks "
+                f"at {scene['width']}×{scene['height']}; seconds per stage):", "", real_scale_table(data), ""]
     data = load("node")
     if data:
         out += ["The node (300k Gaussians; 200 queries, each timed from publishing the query to receiving the "
@@ -337,17 +494,37 @@ def markdown(folder: str) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pairgs_ros.bench", description=__doc__)
-    parser.add_argument("group", nargs="?", choices=sorted(CASES) + ["all", "report"], default="all",
-                        help="a group of cases, all of them, or 'report' (markdown tables of what --out holds)")
+    parser.add_argument("group", nargs="?", choices=sorted(CASES) + ["real-scale", "all", "report", "compare"],
+                        default="all", help="a group of cases, all of them, 'report' (markdown tables of what --out "
+                        "holds) or 'compare' (real-scale runs under --out beside --baseline)")
+    parser.add_argument("--baseline", default=os.path.join("docs", "bench", "real_scale.json"),
+                        help="compare: the real_scale.json to put beside the runs")
     parser.add_argument("--out", default="bench_out", help="folder for JSON and PNG results")
+    scale = parser.add_argument_group("real-scale")
+    for name, value in REAL_SCALE.items():
+        scale.add_argument(f"--{name}", type=int, default=value)
+    scale.add_argument("--device", default="cpu", help="cpu or cuda")
+    scale.add_argument("--scene", help="a generated scene folder to reuse (generated there when missing)")
+    scale.add_argument("--variant", choices=("full", "fast"), action="append",
+                       help="only this variant (repeatable; default both)")
     parser.add_argument("--case", help=argparse.SUPPRESS)  # internal: run one case, print JSON
     args = parser.parse_args(argv)
     if args.case:
-        print(json.dumps(_run_case(args.case)))
+        if args.variant:
+            args.variant = args.variant[0]
+        print(json.dumps(_run_case(args.case, args)))
         return 0
     if args.group == "report":
         print(markdown(args.out))
         return 0
+    if args.group == "compare":
+        print(compare_table(args.out, args.baseline))
+        return 0
+    if args.group in ("real-scale", "all"):
+        real_scale(args.out, args.size, args.views, args.width, args.height, device=args.device, scene=args.scene,
+                   variants=tuple(args.variant or ("full", "fast")))
+        if args.group == "real-scale":
+            return 0
     groups = sorted(CASES) if args.group == "all" else [args.group]
     os.makedirs(args.out, exist_ok=True)
     where = machine()

@@ -2,7 +2,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from raster_reference import reference
+from raster_reference import assert_matches_reference, reference
 
 from pairgs_ros.bench.toy import make_toy_scene
 from pairgs_ros.errors import PairGSError
@@ -52,21 +52,6 @@ def _structured_scene():
     return GaussianScene.from_arrays(means, quats, scales, opacities, colors)
 
 
-def _assert_matches_reference(stats, ref):
-    np.testing.assert_allclose(stats.weight, ref["weight"], atol=1e-4)
-    np.testing.assert_allclose(stats.alpha, ref["alpha"], atol=1e-4)
-    np.testing.assert_array_equal(stats.center_px, ref["center_px"])
-    per_pixel = ref["per_pixel"]
-    for i in np.nonzero(stats.max_px != ref["max_px"])[0]:  # only exact ties may differ
-        assert stats.max_px[i] >= 0 and ref["max_px"][i] >= 0
-        assert per_pixel[i, stats.max_px[i]] == pytest.approx(per_pixel[i, ref["max_px"][i]], abs=1e-6)
-    differ = np.nonzero(stats.id_map.ravel() != ref["id_map"].ravel())[0]
-    for p in differ:
-        a, b = stats.id_map.ravel()[p], ref["id_map"].ravel()[p]
-        assert a >= 0 and b >= 0 and per_pixel[a, p] == pytest.approx(per_pixel[b, p], abs=1e-6)
-    assert len(differ) <= 0.01 * stats.id_map.size
-
-
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("case", ["random", "dense", "structured", "non_square", "off_centre"])
 def test_matches_brute_force_reference(backend, case):
@@ -83,7 +68,7 @@ def test_matches_brute_force_reference(backend, case):
         scene, camera = _random_scene(150, seed=3), _camera(cx=17.3, cy=11.1)
     stats = view_stats(scene, camera, backend=backend, with_rgb=True, device="cpu")
     ref = reference(scene, camera)
-    _assert_matches_reference(stats, ref)
+    assert_matches_reference(stats, ref)
     np.testing.assert_allclose(stats.rgb, ref["rgb"], atol=1e-4)
     assert stats.evaluations > 0
 
@@ -161,7 +146,7 @@ def test_edge_cases(backend):
          for z in np.linspace(-0.4, 0.4, 5) + 0.007])   # 6..30 an opaque wall in front of 0 and 3
     stats = view_stats(scene, camera, backend=backend, device="cpu")
     ref = reference(scene, camera)
-    _assert_matches_reference(stats, ref)
+    assert_matches_reference(stats, ref)
     assert stats.weight[1] == 0 and stats.center_px[1] == -1 and stats.max_px[1] == -1
     assert stats.weight[2] > 0 and stats.center_px[2] == -1 and stats.max_px[2] >= 0
     assert stats.weight[3] == 0 and stats.max_px[3] == -1 and stats.center_px[3] >= 0
@@ -183,7 +168,7 @@ def test_empty_view_and_one_pixel(backend):
     assert (stats.max_px == -1).all() and (stats.center_px == -1).all()
     tiny = Camera(look_at((0, -3, 0), (0, 0, 0)), 2.0, 2.0, 0.5, 0.5, 1, 1, "tiny")
     stats = view_stats(scene, tiny, backend=backend, device="cpu")
-    _assert_matches_reference(stats, reference(scene, tiny))
+    assert_matches_reference(stats, reference(scene, tiny))
     assert stats.id_map.shape == (1, 1) and stats.alpha[0, 0] > 0
 
 
