@@ -36,7 +36,8 @@ def machine() -> str:
     import torch
 
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
-    return f"{cpu}, {os.cpu_count()} cores, numba {numba.get_num_threads()} threads, {gpu}"
+    return (f"{cpu}, {os.cpu_count()} cores, numba {numba.get_num_threads()} threads "
+            f"(OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}), {gpu}")
 
 
 def peak_rss_mb() -> float:
@@ -493,6 +494,10 @@ def markdown(folder: str) -> str:
 
 
 def main(argv=None) -> int:
+    # Idle OpenMP threads sleep instead of spinning: on a machine shared with other work a
+    # spinning thread takes the CPU its busy sibling needs (3-4x slower views measured on a
+    # loaded 2-core machine); set before numba's and torch's OpenMP runtimes start.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     parser = argparse.ArgumentParser(prog="python -m pairgs_ros.bench", description=__doc__)
     parser.add_argument("group", nargs="?", choices=sorted(CASES) + ["real-scale", "all", "report", "compare"],
                         default="all", help="a group of cases, all of them, 'report' (markdown tables of what --out "

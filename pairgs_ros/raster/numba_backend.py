@@ -207,18 +207,12 @@ def _reduce_entries(order, first, slot, entry_weight, entry_max_w, entry_max_px,
             if entry_max_w[e] > best:
                 best = entry_max_w[e]
                 best_px = entry_max_px[e]
+            if n_feat > 0:  # feature_sum and feature_w start at zero
+                feature_w[g] += entry_feature_w[e]
+                for c in range(n_feat):
+                    feature_sum[g, c] += entry_feature[e, c]
         weight[g] = total
         max_px[g] = best_px
-        if n_feat > 0:
-            total = np.float32(0.0)
-            for q in range(first[j], first[j + 1]):
-                total += entry_feature_w[slot[q]]
-            feature_w[g] = total
-            for c in range(n_feat):
-                total = np.float32(0.0)
-                for q in range(first[j], first[j + 1]):
-                    total += entry_feature[slot[q], c]
-                feature_sum[g, c] = total
     for y in numba.prange(best_rank.shape[0]):
         for x in range(best_rank.shape[1]):
             id_map[y, x] = order[best_rank[y, x]] if best_rank[y, x] >= 0 else -1
