@@ -138,3 +138,25 @@ def test_device_check_dry_run():
     plan = result.stdout
     for step in ("pip install", "pytest -q -rs -m cuda tests", "real-scale", "--device cuda", "--size 1000000", "--size 2500000"):
         assert step in plan, step
+
+
+def test_compare_table_puts_cpu_figures_beside_the_device_ones(tmp_path):
+    import json
+
+    from pairgs_ros.bench.perf import compare_table
+
+    stages = {"IN": 10.0, "SP": 2.0, "PA": 1.0, "HC": 1.0, "SR": 1.0}
+
+    def result(case, device, scale):
+        return {"case": case, "device": device, "seconds": {k: v * scale for k, v in stages.items()},
+                "total_s": 15.0 * scale, "peak_rss_gb": 3.0, "nodes": 10}
+
+    baseline = tmp_path / "cpu.json"
+    baseline.write_text(json.dumps({"machine": "cpu box", "results": [result("a", "cpu", 1.0)]}))
+    (tmp_path / "runs" / "1M").mkdir(parents=True)
+    (tmp_path / "runs" / "1M" / "real_scale.json").write_text(json.dumps(
+        {"machine": "gpu box", "results": [result("a", "cuda", 0.1), result("b", "cuda", 0.2)]}))
+    lines = compare_table(str(tmp_path / "runs"), str(baseline)).splitlines()
+    assert [line.split(" | ")[1] for line in lines[2:]] == ["gpu box (cuda)", "cpu box (cpu)", "gpu box (cuda)",
+                                                            f"{baseline}: no such case"]
+    assert "| 1.5 s |" in lines[2] and "| 15.0 s |" in lines[3]

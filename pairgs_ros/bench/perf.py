@@ -235,13 +235,19 @@ def _case_real_scale(scene_dir: str, variant: str, device: str) -> Dict:
     part = np.sort(np.random.default_rng(0).choice(len(inputs.scene), min(len(inputs.scene), 20_000), replace=False))
     run_pipeline(dataclasses.replace(inputs, scene=inputs.scene.subset(part), cameras=inputs.cameras[:3],
                                      levels=inputs.levels[:3]), params, device=device, progress=False)
-    model = run_pipeline(inputs, params, device=device, progress=False)
+    # CPU time per stage (all threads): on a machine shared with other work it moves much less
+    # than the wall time, which is what the stages are timed by.
+    cpu_at = {}
+    model = run_pipeline(inputs, params, device=device, progress=False,
+                         on_stage=lambda stage: cpu_at.setdefault(stage, time.process_time()))
+    cpu_at["end"] = time.process_time()
     seconds = {stage: model.timings[stage] for stage in STAGES}
+    marks = [cpu_at[stage] for stage in STAGES] + [cpu_at["end"]]
     height, width = inputs.levels[0].mask_ids.shape
     return {"variant": variant, "device": str(model.info["device"]), "gaussians": len(inputs.scene),
             "views": len(inputs.cameras), "resolution": f"{width}x{height}", "seconds": seconds,
-            "total_s": sum(seconds.values()), "nodes": len(model.tree), "edges": model.info["edges"],
-            "evaluations": model.info["evaluations"]}
+            "total_s": sum(seconds.values()), "cpu_seconds": dict(zip(STAGES, np.diff(marks).tolist())),
+            "nodes": len(model.tree), "edges": model.info["edges"], "evaluations": model.info["evaluations"]}
 
 
 #: real-scale defaults: the size of a medium LERF-OVS scene
@@ -293,11 +299,12 @@ def real_scale_table(data: Dict) -> str:
     """The markdown table of a real_scale.json."""
     from ..params import STAGES
 
-    lines = ["| case | device | " + " | ".join(STAGES) + " | total | nodes | peak RSS |",
-             "|---|---|" + "---|" * len(STAGES) + "---|---|---|"]
+    lines = ["| case | device | " + " | ".join(STAGES) + " | total | CPU time | nodes | peak RSS |",
+             "|---|---|" + "---|" * len(STAGES) + "---|---|---|---|"]
     for r in data["results"]:
+        cpu = f"{sum(r['cpu_seconds'].values()):.0f} s" if "cpu_seconds" in r else "—"
         lines.append(f"| {r['case']} | {r['device']} | " + " | ".join(f"{r['seconds'][s]:.1f}" for s in STAGES)
-                     + f" | {r['total_s']:.1f} s | {r['nodes']} | {r['peak_rss_gb']:.1f} GB |")
+                     + f" | {r['total_s']:.1f} s | {cpu} | {r['nodes']} | {r['peak_rss_gb']:.1f} GB |")
     return "\n".join(lines)
 
 
@@ -325,12 +332,12 @@ def compare_table(folder: str, baseline: str) -> str:
             if r["case"] in reference:
                 base_row, base_machine = reference[r["case"]]
                 rows.append((base_row, f"{base_machine} ({base_row['device']})"))
-            else:
-                lines.append(f"| {r['case']} | {baseline}: no such case | " + " | ".join("—" for _ in STAGES)
-                             + " | — | — |")
             for row, where in rows:
                 lines.append(f"| {r['case']} | {where} | " + " | ".join(f"{row['seconds'][s]:.1f}" for s in STAGES)
                              + f" | {row['total_s']:.1f} s | {row['peak_rss_gb']:.1f} GB |")
+            if r["case"] not in reference:
+                lines.append(f"| {r['case']} | {baseline}: no such case | " + " | ".join("—" for _ in STAGES)
+                             + " | — | — |")
     if not found:
         lines.append(f"| no real_scale.json under {folder} | | " + " | ".join("" for _ in STAGES) + " | | |")
     return "\n".join(lines)
