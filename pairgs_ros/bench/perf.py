@@ -290,7 +290,7 @@ def real_scale(out: str, size: int, views: int, width: int, height: int, device:
                                         "width": width, "height": height}, "results": rows}
     with open(os.path.join(out, "real_scale.json"), "w", encoding="utf-8") as handle:
         json.dump(data, handle, indent=1)
-    _plot_stages(os.path.join(out, "real_scale.png"), f"real-scale builds — {where}", rows)
+    _plot_stages(os.path.join(out, "real_scale.png"), f"real-scale builds\n{where}", rows)
     print(real_scale_table(data))
     return data
 
@@ -352,7 +352,7 @@ def _plot_stages(path: str, title: str, rows: List[Dict]) -> None:
 
     from ..params import STAGES
 
-    fig, ax = plt.subplots(figsize=(8, 0.7 * len(rows) + 1.6))
+    fig, ax = plt.subplots(figsize=(9, 0.7 * len(rows) + 2.2))
     left = np.zeros(len(rows))
     for stage, color in zip(STAGES, ("#3b7dd8", "#e08a2e", "#5aa05a", "#c44e52", "#8172b2")):
         values = np.array([r["seconds"][stage] for r in rows])
@@ -363,7 +363,8 @@ def _plot_stages(path: str, title: str, rows: List[Dict]) -> None:
     ax.set_xlabel("seconds")
     ax.set_title(title, fontsize=9)
     ax.invert_yaxis()
-    ax.legend(ncol=len(STAGES), fontsize=8, loc="lower right")
+    ax.set_xlim(0, 1.25 * left.max())
+    ax.legend(ncol=len(STAGES), fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.35))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
