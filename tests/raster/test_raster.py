@@ -1,6 +1,8 @@
+import dataclasses
+
 import numpy as np
 import pytest
-from raster_reference import reference
+from raster_reference import assert_matches_reference, reference
 
 from pairgs_ros.bench.toy import make_toy_scene
 from pairgs_ros.errors import PairGSError
@@ -17,7 +19,8 @@ from pairgs_ros.raster import (
     view_stats,
     write_overlay_png,
 )
-from pairgs_ros.raster.conventions import project, project_cpu
+from pairgs_ros.raster.conventions import CompositeResult, project, project_cpu
+from pairgs_ros.raster.stats import composite
 
 BACKENDS = ["numba", "torch"]
 
@@ -49,21 +52,6 @@ def _structured_scene():
     return GaussianScene.from_arrays(means, quats, scales, opacities, colors)
 
 
-def _assert_matches_reference(stats, ref):
-    np.testing.assert_allclose(stats.weight, ref["weight"], atol=1e-4)
-    np.testing.assert_allclose(stats.alpha, ref["alpha"], atol=1e-4)
-    np.testing.assert_array_equal(stats.center_px, ref["center_px"])
-    per_pixel = ref["per_pixel"]
-    for i in np.nonzero(stats.max_px != ref["max_px"])[0]:  # only exact ties may differ
-        assert stats.max_px[i] >= 0 and ref["max_px"][i] >= 0
-        assert per_pixel[i, stats.max_px[i]] == pytest.approx(per_pixel[i, ref["max_px"][i]], abs=1e-6)
-    differ = np.nonzero(stats.id_map.ravel() != ref["id_map"].ravel())[0]
-    for p in differ:
-        a, b = stats.id_map.ravel()[p], ref["id_map"].ravel()[p]
-        assert a >= 0 and b >= 0 and per_pixel[a, p] == pytest.approx(per_pixel[b, p], abs=1e-6)
-    assert len(differ) <= 0.01 * stats.id_map.size
-
-
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("case", ["random", "dense", "structured", "non_square", "off_centre"])
 def test_matches_brute_force_reference(backend, case):
@@ -80,7 +68,7 @@ def test_matches_brute_force_reference(backend, case):
         scene, camera = _random_scene(150, seed=3), _camera(cx=17.3, cy=11.1)
     stats = view_stats(scene, camera, backend=backend, with_rgb=True, device="cpu")
     ref = reference(scene, camera)
-    _assert_matches_reference(stats, ref)
+    assert_matches_reference(stats, ref)
     np.testing.assert_allclose(stats.rgb, ref["rgb"], atol=1e-4)
     assert stats.evaluations > 0
 
@@ -94,6 +82,32 @@ def test_backends_agree_on_a_toy_scene():
     np.testing.assert_allclose(a.rgb, b.rgb, atol=1e-4)
     assert (a.max_px == b.max_px).mean() > 0.99 and (a.id_map == b.id_map).mean() > 0.99
     assert a.evaluations == b.evaluations
+
+
+def test_backends_return_one_result():
+    toy = make_toy_scene(n_gaussians=3000, n_views=1, width=48, height=36, seed=3)
+    prepared = prepare(toy.scene, "cpu")
+    rng = np.random.default_rng(0)
+    mask_ids = rng.integers(-1, 4, (36, 48))
+    table = rng.normal(size=(4, 3)).astype(np.float32)
+    out = {b: composite(prepared, toy.cameras[0], backend=b, with_rgb=True, mask_ids=mask_ids, mask_features=table)
+           for b in BACKENDS}
+    a, b = out["numba"], out["torch"]
+    assert type(a) is type(b) is CompositeResult
+    for field in dataclasses.fields(CompositeResult):
+        x, y = getattr(a, field.name), getattr(b, field.name)
+        if isinstance(x, np.ndarray):
+            assert isinstance(y, np.ndarray) and x.shape == y.shape and x.dtype == y.dtype, field.name
+        else:
+            assert type(x) is type(y) is int, field.name
+    assert a.feature_sum.shape == (3000, 3) and a.id_map.shape == (36, 48)
+    assert a.evaluations == b.evaluations and a.footprint_pairs == b.footprint_pairs >= a.evaluations > 0
+    np.testing.assert_allclose(a.feature_sum, b.feature_sum, atol=1e-4)
+    np.testing.assert_allclose(a.feature_weight, b.feature_weight, atol=1e-4)
+    # The weights behind the features are the weights over pixels that have a mask.
+    plain = composite(prepared, toy.cameras[0], backend="numba", mask_ids=np.zeros((36, 48), int), mask_features=table)
+    np.testing.assert_allclose(plain.feature_weight, plain.weight, rtol=1e-5, atol=1e-7)
+    assert composite(prepared, toy.cameras[0]).feature_sum is None
 
 
 def test_projections_agree():
@@ -132,7 +146,7 @@ def test_edge_cases(backend):
          for z in np.linspace(-0.4, 0.4, 5) + 0.007])   # 6..30 an opaque wall in front of 0 and 3
     stats = view_stats(scene, camera, backend=backend, device="cpu")
     ref = reference(scene, camera)
-    _assert_matches_reference(stats, ref)
+    assert_matches_reference(stats, ref)
     assert stats.weight[1] == 0 and stats.center_px[1] == -1 and stats.max_px[1] == -1
     assert stats.weight[2] > 0 and stats.center_px[2] == -1 and stats.max_px[2] >= 0
     assert stats.weight[3] == 0 and stats.max_px[3] == -1 and stats.center_px[3] >= 0
@@ -154,7 +168,7 @@ def test_empty_view_and_one_pixel(backend):
     assert (stats.max_px == -1).all() and (stats.center_px == -1).all()
     tiny = Camera(look_at((0, -3, 0), (0, 0, 0)), 2.0, 2.0, 0.5, 0.5, 1, 1, "tiny")
     stats = view_stats(scene, tiny, backend=backend, device="cpu")
-    _assert_matches_reference(stats, reference(scene, tiny))
+    assert_matches_reference(stats, reference(scene, tiny))
     assert stats.id_map.shape == (1, 1) and stats.alpha[0, 0] > 0
 
 
