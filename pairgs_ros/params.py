@@ -126,8 +126,10 @@ class PairGSParams:
 
     ``variant`` full lifts by contribution (PairGS), fast by projected centre (PairGS-Fast).
     The ablation switches (``edge_mode``, ``index_mode``, ``use_contribution``,
-    ``scale_position``, ``clustering``) reproduce the paper's ablation table. See
-    ``docs/method.md`` for what each one does.
+    ``scale_position``, ``clustering``) reproduce the paper's ablation table. ``part_levels`` > 0
+    adds part evidence beyond the paper: the last ``part_levels`` TreeDBSCAN levels also require
+    agreement in the masks of SAM level ``part_feature_level`` (1 = s). See ``docs/method.md`` for
+    what each one does.
     """
 
     variant: str = "full"
@@ -146,11 +148,15 @@ class PairGSParams:
     use_contribution: bool = True
     scale_position: bool = True
     clustering: str = "tree"
+    part_levels: int = 0
+    part_feature_level: int = 1
     seed: int = 0
 
     def __post_init__(self):
         for name, value in check_values(dataclasses.asdict(self), PARAM_CONSTRAINTS).items():
             object.__setattr__(self, name, value)
+        if self.part_levels > self.levels:
+            raise PairGSError(f"parameter part_levels={self.part_levels}: expected at most levels={self.levels}")
         if not self.theta_min < self.theta_max:
             raise PairGSError(f"parameters theta_min={self.theta_min}, theta_max={self.theta_max}: "
                               "need theta_min < theta_max")
@@ -188,5 +194,7 @@ PARAM_CONSTRAINTS: Dict[str, Any] = {
     "use_contribution": BOOLEAN,
     "scale_position": BOOLEAN,
     "clustering": Options(CLUSTERINGS),
+    "part_levels": Interval("int", 0),
+    "part_feature_level": Interval("int", 0, len(LEVEL_NAMES) - 1),
     "seed": Interval("int", 0),
 }

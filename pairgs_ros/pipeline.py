@@ -51,6 +51,7 @@ class SceneInputs:
     levels: List[FeatureLevel]
     encoder: Optional[str]
     dim: int
+    part_masks: Optional[List[np.ndarray]] = None  # per view the mask ids of the part level, if loaded
 
 
 def check_files(files: SceneFiles) -> None:
@@ -67,8 +68,10 @@ def check_files(files: SceneFiles) -> None:
             raise PairGSError(f"scene has no {description}", files.root or "the given paths")
 
 
-def load_inputs(files: SceneFiles, feature_level: int = 0, gaussians: Optional[GaussianScene] = None) -> SceneInputs:
-    """Read a scene's Gaussians (unless given), cameras and features at ``feature_level``."""
+def load_inputs(files: SceneFiles, feature_level: int = 0, gaussians: Optional[GaussianScene] = None,
+                part_level: Optional[int] = None) -> SceneInputs:
+    """Read a scene's Gaussians (unless given), cameras and features at ``feature_level``, and the
+    mask maps of ``part_level`` when given (PairGS with part evidence)."""
     check_files(files)
     scene = gaussians if gaussians is not None else read_gaussians(files.gaussians)
     features = read_language_features(files.features)
@@ -76,8 +79,9 @@ def load_inputs(files: SceneFiles, feature_level: int = 0, gaussians: Optional[G
     if not matched.views:
         raise PairGSError("no feature view matches a camera (by image name)", files.features)
     levels = [view.level(feature_level) for view in matched.views]
+    parts = None if part_level is None else [view.level(part_level).mask_ids for view in matched.views]
     return SceneInputs(files=files, scene=scene, cameras=matched.cameras, levels=levels,
-                       encoder=features.encoder, dim=features.dim)
+                       encoder=features.encoder, dim=features.dim, part_masks=parts)
 
 
 # --------------------------------------------------------------------------- stages
@@ -103,13 +107,17 @@ class StageTimer:
 
 
 def lift_reduced(inputs: SceneInputs, dim: int, variant: str, device="cpu", near: float = 0.01,
-                 progress: bool = True, keep_id_maps: bool = True, cancel: Optional[threading.Event] = None):
+                 progress: bool = True, keep_id_maps: bool = True, cancel: Optional[threading.Event] = None,
+                 use_parts: bool = False):
     """Stage IN with the mask features reduced to ``dim`` by PCA: (MultiViewStats, PCA).
 
     The PCA is fitted on all views' masks weighted by their pixel area and applied before
     lifting: lifting is a weighted mean, so lifting the reduced features equals reducing the
-    lifted ones, and no (N, 512) array is ever formed.
+    lifted ones, and no (N, 512) array is ever formed. ``use_parts`` also reconciles the part
+    level's masks (``inputs.part_masks``) into ``m_iv_part``.
     """
+    if use_parts and inputs.part_masks is None:
+        raise PairGSError("part evidence needs the part level's masks: load the inputs with part_level")
     tables = np.concatenate([lv.features for lv in inputs.levels])
     areas = np.concatenate([np.bincount(lv.mask_ids[lv.mask_ids >= 0].ravel(), minlength=lv.n_masks)
                             for lv in inputs.levels]).astype(np.float64)
@@ -119,16 +127,18 @@ def lift_reduced(inputs: SceneInputs, dim: int, variant: str, device="cpu", near
     from .raster import ViewInput, gather_views, prepare
 
     pca = fit_pca(tables, dim=dim, weights=areas)
+    parts = inputs.part_masks if use_parts else None
     views = [ViewInput(camera, lv.mask_ids, pca.transform(lv.features) if lv.n_masks else
-                       np.zeros((0, dim), np.float32))
-             for camera, lv in zip(inputs.cameras, inputs.levels)]
+                       np.zeros((0, dim), np.float32), None if parts is None else parts[v])
+             for v, (camera, lv) in enumerate(zip(inputs.cameras, inputs.levels))]
     stats = gather_views(prepare(inputs.scene, device), views, lift=variant, near=near, progress=progress,
-                         keep_id_maps=keep_id_maps, cancel=cancel)
+                         keep_id_maps=keep_id_maps, cancel=cancel, part_masks=use_parts)
     return stats, pca
 
 
 def _stage_in(inputs: SceneInputs, params: PairGSParams, device, progress: bool, cancel=None):
-    return lift_reduced(inputs, params.pca_dim, params.variant, device, params.near, progress, cancel=cancel)
+    return lift_reduced(inputs, params.pca_dim, params.variant, device, params.near, progress, cancel=cancel,
+                        use_parts=params.part_levels > 0)
 
 
 def _stage_sp(inputs: SceneInputs, stats, params: PairGSParams, device):
@@ -145,10 +155,11 @@ def _stage_pa(stats, edges, params: PairGSParams, device):
 
     codes = stats.m_iv if params.index_mode == "max" else centre_only_codes(stats.m_iv, stats.m_center)
     weight = stats.weight if params.use_contribution else (stats.m_iv != INVISIBLE).astype(np.float32)
-    return affinity(edges, codes, weight, device=device)
+    part = affinity(edges, stats.m_iv_part, weight, device=device) if params.part_levels else None
+    return affinity(edges, codes, weight, device=device), part
 
 
-def _stage_hc(edges, weights, n, params: PairGSParams):
+def _stage_hc(edges, weights, part_weights, n, params: PairGSParams):
     from .tree import hdbscan_tree, single_level_dbscan, tree_dbscan
 
     if params.clustering == "dbscan":
@@ -156,7 +167,7 @@ def _stage_hc(edges, weights, n, params: PairGSParams):
     if params.clustering == "hdbscan":
         return hdbscan_tree(edges.src, edges.dst, weights, n, min_samples=params.k)
     return tree_dbscan(edges.src, edges.dst, weights, n, k=params.k, thresholds=params.thresholds,
-                       rho_min=params.rho_min)
+                       rho_min=params.rho_min, part_weight=part_weights, part_levels=params.part_levels)
 
 
 @dataclass(frozen=True)
@@ -194,8 +205,8 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
         stats, pca = lifted.stats, lifted.pca
         timer.timings["IN"] = lifted.seconds
     descriptors, edges = timer.run("SP", _stage_sp, inputs, stats, params, device)
-    weights = timer.run("PA", _stage_pa, stats, edges, params, device)
-    tree = timer.run("HC", _stage_hc, edges, weights, len(inputs.scene), params)
+    weights, part_weights = timer.run("PA", _stage_pa, stats, edges, params, device)
+    tree = timer.run("HC", _stage_hc, edges, weights, part_weights, len(inputs.scene), params)
     if len(tree) == 0:
         warnings.warn("the cluster tree is empty: no Gaussian is core at the lowest threshold", stacklevel=2)
     refined = timer.run("SR", refine, tree, stats.m_iv, stats.weight, stats.id_maps,
@@ -247,7 +258,8 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
             warnings.warn(f"unreadable model cache, rebuilding it: {exc}", stacklevel=2)
     if on_stage is not None:
         on_stage("load")
-    inputs = load_inputs(files, params.feature_level, gaussians=gaussians)
+    inputs = load_inputs(files, params.feature_level, gaussians=gaussians,
+                         part_level=params.part_feature_level if params.part_levels else None)
     model = run_pipeline(inputs, params, device=device, progress=progress, on_stage=on_stage, cancel=cancel)
     model.key = key
     if use_cache:

@@ -43,6 +43,7 @@ from ..query import QueryEngine
 ABLATIONS = {
     "pairgs": {},
     "pairgs-fast": {"variant": "fast"},
+    "pairgs-parts": {"part_levels": 3},
     "centre-index-only": {"index_mode": "center"},
     "no-contribution": {"use_contribution": False},
     "undirected-knn": {"edge_mode": "undirected"},
@@ -100,7 +101,7 @@ def load_benchmark(path: PathLike) -> BenchmarkScene:
     for camera in cameras:
         with np.load(os.path.join(gt, f"{camera.name}.npz"), allow_pickle=False) as data:
             maps.append({"object": data["object"], "entity": data["entity"]})
-    inputs = load_inputs(discover(path))
+    inputs = load_inputs(discover(path), part_level=PairGSParams().part_feature_level)
     if len(entity) != len(inputs.scene):
         raise PairGSError(f"gt/gaussians.npz labels {len(entity)} Gaussians, the PLY has {len(inputs.scene)}", gt)
     return BenchmarkScene(path, inputs, entity, obj, noise, entities, queries, cameras, maps)
@@ -192,9 +193,10 @@ def _answer_all(scene, model, encoder, scores_for_oracle: bool) -> Tuple[List[np
 
 def _pairgs(scene, encoder, overrides, lifted_by_variant) -> Selections:
     params = PairGSParams(**overrides)
-    if params.variant not in lifted_by_variant:
-        lifted_by_variant[params.variant] = lift(scene.inputs, params, device="cpu", progress=False)
-    model = run_pipeline(scene.inputs, params, device="cpu", progress=False, lifted=lifted_by_variant[params.variant])
+    key = (params.variant, params.part_levels > 0)  # variants with part evidence also reconcile part masks
+    if key not in lifted_by_variant:
+        lifted_by_variant[key] = lift(scene.inputs, params, device="cpu", progress=False)
+    model = run_pipeline(scene.inputs, params, device="cpu", progress=False, lifted=lifted_by_variant[key])
     indices, records = _answer_all(scene, model, encoder, scores_for_oracle=True)
     return Selections(indices, sum(model.timings.values()), model.node_features.shape[1], records,
                       {"nodes": len(model.tree)})

@@ -37,11 +37,15 @@ class ViewInput:
         Local mask id per pixel (−1 = none), at the camera's resolution.
     features : (M, D) float32, optional
         Feature of each local mask id (e.g. PCA-reduced CLIP features); needed for lifting.
+    part_mask_ids : (H, W) int, optional
+        A second mask-id map of the view (PairGS with part evidence: SAM's part level),
+        reconciled against the same compositing into ``MultiViewStats.m_iv_part``.
     """
 
     camera: Camera
     mask_ids: Optional[np.ndarray] = None
     features: Optional[np.ndarray] = None
+    part_mask_ids: Optional[np.ndarray] = None
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,8 @@ class MultiViewStats:
         The total weight behind each lifted feature (0 = no feature).
     evaluations : int
         Splat-pixel evaluations over all views.
+    m_iv_part : (N, V) int16 or None
+        The reconciled index of the views' ``part_mask_ids`` (when every view has them).
     """
 
     weight: np.ndarray
@@ -75,6 +81,7 @@ class MultiViewStats:
     lifted: Optional[np.ndarray] = None
     lifted_weight: Optional[np.ndarray] = None
     evaluations: int = 0
+    m_iv_part: Optional[np.ndarray] = None
 
 
 @numba.njit(parallel=True, cache=True)
@@ -125,7 +132,7 @@ def _check_view(view: ViewInput, lift: Optional[str]) -> Optional[np.ndarray]:
 def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[ViewInput],
                  lift: Optional[str] = None, backend: str = "auto", device="auto",
                  near: float = DEFAULT_NEAR, keep_id_maps: bool = True, progress: bool = True,
-                 cancel: Optional[threading.Event] = None) -> MultiViewStats:
+                 cancel: Optional[threading.Event] = None, part_masks: bool = False) -> MultiViewStats:
     """Composite every view and collect (N, V) weights and mask indices, lifting if asked.
 
     Parameters
@@ -139,6 +146,8 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
         the centre is visible and has a mask.
     cancel : threading.Event, optional
         When set, the loop stops before the next view with BuildCancelled.
+    part_masks : bool
+        Reconcile every view's ``part_mask_ids`` too (``MultiViewStats.m_iv_part``).
     """
     if lift is not None and lift not in LIFT_VARIANTS:
         raise PairGSError(f"unknown lifting variant {lift!r}; choose one of {', '.join(LIFT_VARIANTS)}")
@@ -152,8 +161,14 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
     weight = np.empty((n, n_views), np.float32)
     m_iv = np.empty((n, n_views), np.int16)
     m_center = np.empty((n, n_views), np.int16)
+    outputs = [weight, m_iv, m_center]
     block = min(n_views, _BLOCK_VIEWS)
-    rows = (np.empty((block, n), np.float32), np.empty((block, n), np.int16), np.empty((block, n), np.int16))
+    rows = [np.empty((block, n), np.float32), np.empty((block, n), np.int16), np.empty((block, n), np.int16)]
+    m_iv_part = None
+    if part_masks:
+        m_iv_part = np.empty((n, n_views), np.int16)
+        outputs.append(m_iv_part)
+        rows.append(np.empty((block, n), np.int16))
     id_maps, names = [], []
     lifted = lifted_weight = None
     evaluations = 0
@@ -170,6 +185,11 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
             id_maps.append(out.id_map.astype(np.int32, copy=False))
         r = v % block
         rows[0][r] = out.weight
+        if m_iv_part is not None:
+            if view.part_mask_ids is None:
+                raise PairGSError(f"view {view.camera.name!r}: no part-level mask map (every view needs one)")
+            part = check_mask_shape(view.part_mask_ids, view.camera)
+            rows[3][r] = reconcile_masks(part, out.weight, out.center_px, out.max_px)[2]
         if mask is None:
             rows[1][r], rows[2][r] = INVISIBLE, -1
         else:
@@ -185,10 +205,10 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
                 _lift_centres(reconciled, centre, out.weight, np.asarray(view.features, np.float32),
                               lifted, lifted_weight)
         if r == block - 1 or v == n_views - 1:
-            for src, dst in zip(rows, (weight, m_iv, m_center)):
+            for src, dst in zip(rows, outputs):
                 transpose_into(src[:r + 1], dst, v - r)
     if lifted is not None:
         has = lifted_weight > 0
         lifted[has] /= lifted_weight[has, None]
     return MultiViewStats(weight=weight, m_iv=m_iv, m_center=m_center, id_maps=id_maps, names=names,
-                          lifted=lifted, lifted_weight=lifted_weight, evaluations=evaluations)
+                          lifted=lifted, lifted_weight=lifted_weight, evaluations=evaluations, m_iv_part=m_iv_part)

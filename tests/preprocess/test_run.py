@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 import torch
-from preprocess_models import ScriptedMasks
 from PIL import Image
+from preprocess_models import ScriptedMasks
 
 from pairgs_ros.cli import main
 from pairgs_ros.io.cameras import Camera, look_at, write_cameras_json
@@ -149,8 +149,9 @@ def test_one_line_errors(photo_scene, tiny_sam, tiny_clip, capsys, tmp_path):
 
 
 def test_build_without_features_says_to_run_preprocess(photo_scene, capsys):
-    from pairgs_ros.io.scene import write_ply
     from conftest import random_scene
+
+    from pairgs_ros.io.scene import write_ply
 
     write_ply(random_scene(n=50), photo_scene / "point_cloud.ply")
     err = _error(capsys, ["build", str(photo_scene)])
