@@ -155,3 +155,21 @@ def test_encoder_dimension_mismatch(built):
 
     with pytest.raises(PairGSError, match="dimension 384"):
         QueryEngine(model, Fake())
+
+
+def test_part_evidence_equal_to_the_object_level_changes_nothing(toy_scene_dir):
+    # The toy writes the same masks at every SAM level: the part affinity equals the object
+    # affinity, min(e, e) = e, and the tree with part evidence is the plain one.
+    from pairgs_ros.io.discovery import discover
+    from pairgs_ros.pipeline import load_inputs, run_pipeline
+
+    folder, _ = toy_scene_dir
+    inputs = load_inputs(discover(folder), part_level=1)
+    plain = run_pipeline(inputs, PairGSParams(), device="cpu", progress=False)
+    parts = run_pipeline(inputs, PairGSParams(part_levels=4), device="cpu", progress=False)
+    np.testing.assert_array_equal(parts.tree.parent, plain.tree.parent)
+    np.testing.assert_array_equal(parts.tree.member_index, plain.tree.member_index)
+    with pytest.raises(PairGSError, match="part_levels=11: expected at most levels=10"):
+        PairGSParams(part_levels=11)
+    with pytest.raises(PairGSError, match="part level's masks"):
+        run_pipeline(load_inputs(discover(folder)), PairGSParams(part_levels=2), device="cpu", progress=False)
