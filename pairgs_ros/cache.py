@@ -12,8 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import zipfile
-import zlib
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence
 
@@ -23,6 +21,7 @@ from .errors import PairGSError, PathLike
 from .io.atomic import atomic_path
 from .io.discovery import SceneFiles, camera_files
 from .io.gaussians import gaussian_files
+from .io.npz import read_npz
 from .params import PairGSParams
 from .tree import ClusterTree
 
@@ -65,25 +64,22 @@ class SegmentationModel:
 
     @classmethod
     def load(cls, path: PathLike) -> "SegmentationModel":
-        """The model in ``path``; PairGSError for any file that is not a whole, readable model."""
+        """The model in ``path``; PairGSError for any file that is not a whole, readable model
+        (an interrupted copy, a flipped bit, a file of something else, a folder)."""
+        arrays = read_npz(path)
         try:
-            with np.load(path, allow_pickle=False) as arrays:
-                meta = json.loads(str(arrays["model_meta"]))
-                if not isinstance(meta, dict) or meta.get("format") != MODEL_FORMAT:
-                    raise PairGSError(f"not a model of format {MODEL_FORMAT}", path)
-                tree = ClusterTree.from_arrays(arrays, "tree_")
-                features, valid = arrays["node_features"], arrays["node_valid"]
-                model = cls(tree=tree, node_features=features, node_valid=valid, encoder=meta["encoder"],
-                            params=PairGSParams.from_dict(meta["params"]), timings=meta["timings"],
-                            info=meta["info"], key=meta["key"])
+            meta = json.loads(str(arrays["model_meta"]))
+            if not isinstance(meta, dict) or meta.get("format") != MODEL_FORMAT:
+                raise PairGSError(f"not a model of format {MODEL_FORMAT}", path)
+            tree = ClusterTree.from_arrays(arrays, "tree_")
+            model = cls(tree=tree, node_features=arrays["node_features"], node_valid=arrays["node_valid"],
+                        encoder=meta["encoder"], params=PairGSParams.from_dict(meta["params"]),
+                        timings=meta["timings"], info=meta["info"], key=meta["key"])
         except PairGSError as exc:
             raise exc.with_path(path) from None
-        except FileNotFoundError:
-            raise PairGSError("no such file", path) from None
-        except (OSError, ValueError, KeyError, TypeError, EOFError, RecursionError, zipfile.BadZipFile,
-                zlib.error) as exc:
-            # An interrupted copy, a flipped bit or a file of something else entirely.
-            raise PairGSError(f"not a readable model file ({type(exc).__name__})", path) from None
+        except (KeyError, ValueError, TypeError, AttributeError, RecursionError) as exc:
+            # Whole arrays (CRC-checked) that are not this format's: another program's .npz.
+            raise PairGSError(f"not a model file ({type(exc).__name__})", path) from None
         if len(model.node_features) != len(tree) or len(model.node_valid) != len(tree):
             raise PairGSError("model arrays disagree with the tree", path)
         return model
@@ -149,7 +145,9 @@ def check_cache_dir(cache_dir: str) -> None:
         if parent == probe:
             break
         probe = parent
+    if probe == cache_dir and not os.path.isdir(probe):
+        raise PairGSError("is a file, not a cache folder", cache_dir)
     if not os.path.isdir(probe):
-        raise PairGSError(f"cache folder {cache_dir} cannot be created: {probe} is a file", cache_dir)
+        raise PairGSError(f"cache folder cannot be created: {probe} is a file", cache_dir)
     if not os.access(probe, os.W_OK | os.X_OK):
         raise PairGSError("cache folder is not writable", probe)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import warnings
 from typing import List, Optional
@@ -18,7 +19,12 @@ from .errors import PairGSError
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from .io.summary import format_summary, summarize_path
 
-    summary = summarize_path(args.path)
+    try:
+        summary = summarize_path(args.path)
+    except PairGSError as exc:
+        if args.json:  # a JSON reader of stdout gets an answer too
+            print(json.dumps({"error": str(exc)}))
+        raise
     print(json.dumps(summary) if args.json else format_summary(summary))
     return 0
 
@@ -88,8 +94,8 @@ def _params(args: argparse.Namespace):
             raise PairGSError(f"--param {item!r}: expected NAME=VALUE")
         try:
             values[key] = json.loads(raw)
-        except json.JSONDecodeError:
-            values[key] = raw
+        except (json.JSONDecodeError, RecursionError):
+            values[key] = raw  # a word (edge_mode=mutual); the parameter's check judges it
     return PairGSParams.from_dict(values)
 
 
@@ -97,7 +103,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from .pipeline import build, format_timings
 
     model = build(args.scene, _params(args), device=args.device, cache_dir=args.cache_dir,
-                  use_cache=not args.no_cache)
+                  use_cache=not args.no_cache, progress=sys.stderr.isatty())
     info = model.info
     print(format_timings(model))
     print(f"{info['gaussians']} Gaussians, {info['views']} views, {info['edges']} edges, "
@@ -129,18 +135,16 @@ def _cmd_query(args: argparse.Namespace) -> int:
     from .io.discovery import discover
     from .io.gaussians import read_gaussians
     from .io.scene import write_ply
-    from .params import Interval
     from .pipeline import load_cached
     from .query import QueryEngine, parse_request
     from .raster import write_overlay_png
 
     request = parse_request(args.text, mode=args.mode, min_score=args.min_score)
-    margin = Interval("float", 0, 2).check("--margin", args.margin)
     text = request.text
     model = load_cached(args.scene, _params(args), cache_dir=args.cache_dir)
     encoder = make_encoder(args.encoder or model.encoder or "openclip", checkpoint=args.clip_checkpoint)
     result = QueryEngine(model, encoder).query(text, mode=request.mode, min_score=request.min_score,
-                                              relevancy=args.relevancy, margin=margin)
+                                              relevancy=args.relevancy, margin=args.margin)
     if args.out or args.png:
         scene = read_gaussians(discover(args.scene).gaussians)
         if args.out:
@@ -148,11 +152,15 @@ def _cmd_query(args: argparse.Namespace) -> int:
         if args.png:
             camera = _picture_camera(_find_camera(args.scene, args.view))
             write_overlay_png(args.png, scene, camera, result.indices)
+        if not len(result.indices):
+            written = " and ".join(f"{path} ({what})" for path, what in
+                                   ((args.out, "0 Gaussians"), (args.png, "nothing tinted")) if path)
+            warnings.warn(f"nothing selected for {text!r} ({result.reason}); wrote {written}")
     if args.json:
         print(json.dumps(result.to_dict()))
         return 0
     if not result.nodes:
-        print(f"no node reaches min_score {request.min_score} for {text!r}")
+        print(f"nothing selected for {text!r}: {result.reason}")
     for node, level, score in zip(result.nodes, result.levels, result.scores):
         print(f"{text!r}: node {node} (level {level}, score {score:.3f}, {model.tree.size(node)} Gaussians)")
     print("top alternatives: " + ", ".join(f"node {c.node} L{c.level} {c.score:.3f} ({c.size})"
@@ -196,14 +204,39 @@ def _add_model_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scene", help="scene folder (point_cloud/, cameras.json or sparse/0, language_features/)")
     parser.add_argument("--variant", choices=["full", "fast"], default="full",
                         help="full: contribution-weighted lifting (PairGS); fast: centre-based (PairGS-Fast)")
-    parser.add_argument("--level", type=int, default=0, help="SAM level of the masks: 0..3 = default/s/m/l")
+    parser.add_argument("--level", type=int, choices=range(4), default=0, metavar="{0,1,2,3}",
+                        help="SAM level of the masks: 0..3 = default/s/m/l")
     parser.add_argument("--param", action="append", metavar="NAME=VALUE",
                         help="any other PairGS parameter, e.g. k=10, rho_min=0.5, edge_mode=mutual")
     parser.add_argument("--cache-dir", help="where models are cached (default: SCENE/.pairgs_cache)")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors as one line, like every other error of the command."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def _number(low: Optional[float] = None, high: Optional[float] = None):
+    """An argparse type: a finite float, within [low, high] where given."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        if (low is not None and value < low) or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"{text} is outside [{low:g}, {high:g}]")
+        return value
+
+    parse.__name__ = "number"  # argparse names the type in its messages
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="pairgs", description="PairGS: open-vocabulary segmentation of 3D Gaussian Splatting scenes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     inspect = sub.add_parser("inspect", help="summarise a splat file, cameras.json, COLMAP model or scene folder",
@@ -233,8 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_options(query)
     query.add_argument("text", help="the query, e.g. 'red mug'")
     query.add_argument("--mode", choices=["best", "plural"], default="best")
-    query.add_argument("--min-score", type=float, help="select nothing below this score")
-    query.add_argument("--margin", type=float, default=0.05, help="plural mode: score margin below the best")
+    query.add_argument("--min-score", type=_number(), help="select nothing below this score")
+    query.add_argument("--margin", type=_number(0, 2), default=0.05,
+                       help="plural mode: score margin below the best (0..2)")
     query.add_argument("--relevancy", action="store_true", help="score by LangSplat relevancy, not cosine")
     query.add_argument("--encoder", help="text encoder (default: the one the scene's meta.json names)")
     query.add_argument("--clip-checkpoint", help="local OpenCLIP checkpoint file")
@@ -283,9 +317,13 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    args = build_parser().parse_args(argv)
+    # Paths from the command line may hold undecodable bytes (surrogates): print them escaped,
+    # as stderr already does, rather than fail on them.
+    if hasattr(sys.stdout, "reconfigure"):
+        sys.stdout.reconfigure(errors="backslashreplace")
     warnings.showwarning = _one_line_warning
     try:
+        args = build_parser().parse_args(argv)
         return args.run(args)
     except PairGSError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -215,6 +215,8 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
         on_stage("cache")
     key = cache_key(files, params)
     path = cache_path(cache_dir, files, params)
+    if use_cache and os.path.isdir(path):
+        raise PairGSError("a folder is where the model file belongs; remove it or use another cache folder", path)
     if use_cache and os.path.exists(path):
         try:
             cached = SegmentationModel.load(path)
@@ -223,7 +225,7 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
                 return cached
             warnings.warn(f"{path}: stale cache (inputs, parameters or algorithm changed); rebuilding", stacklevel=2)
         except PairGSError as exc:
-            warnings.warn(f"unreadable model cache, rebuilding it: {exc}", stacklevel=2)
+            warnings.warn(f"{path}: unreadable model cache ({exc.message}); rebuilding it", stacklevel=2)
     if on_stage is not None:
         on_stage("load")
     inputs = load_inputs(files, params.feature_level, gaussians=gaussians)
@@ -241,11 +243,20 @@ def load_cached(scene: Optional[PathLike], params: Optional[PairGSParams] = None
     params = params or PairGSParams()
     files = files or discover(scene)
     check_files(files)
-    path = cache_path(cache_dir or default_cache_dir(files), files, params)
+    cache_dir = cache_dir or default_cache_dir(files)
+    if os.path.exists(cache_dir) and not os.path.isdir(cache_dir):
+        raise PairGSError("is a file, not a cache folder", cache_dir)
+    path = cache_path(cache_dir, files, params)
+    if os.path.isdir(path):
+        raise PairGSError("a folder is where the model file belongs; remove it and run 'pairgs build'", path)
     if not os.path.exists(path):
         raise PairGSError(f"no model built for these parameters (expected {path}); run 'pairgs build' first",
                           files.root or scene)
-    model = SegmentationModel.load(path)
+    try:
+        model = SegmentationModel.load(path)
+    except PairGSError as exc:
+        raise PairGSError(f"unreadable model cache ({exc.message}); run 'pairgs build' to rebuild it",
+                          path) from None
     if model.key != cache_key(files, params):
         raise PairGSError("the cached model is stale (inputs changed); run 'pairgs build' again", path)
     model.info["cache"] = path

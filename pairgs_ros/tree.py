@@ -31,6 +31,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .errors import PairGSError, PathLike
 from .io.atomic import atomic_path
+from .io.npz import read_npz
 
 TREE_FORMAT = "pairgs-cluster-tree/1"
 
@@ -115,18 +116,16 @@ class ClusterTree:
             return cls(meta["n_points"], arrays[f"{prefix}parent"], arrays[f"{prefix}level"],
                        arrays[f"{prefix}threshold"], arrays[f"{prefix}member_start"],
                        arrays[f"{prefix}member_index"], arrays[f"{prefix}thresholds"])
-        except (KeyError, ValueError, json.JSONDecodeError) as exc:
-            raise PairGSError(f"not a cluster tree ({exc})") from None
+        except (KeyError, ValueError, TypeError, AttributeError, RecursionError) as exc:
+            raise PairGSError(f"not a cluster tree ({type(exc).__name__}: {exc})") from None
 
     @classmethod
     def load(cls, path: PathLike) -> "ClusterTree":
+        arrays = read_npz(path)
         try:
-            with np.load(path, allow_pickle=False) as arrays:
-                return cls.from_arrays(arrays)
+            return cls.from_arrays(arrays)
         except PairGSError as exc:
             raise exc.with_path(path) from None
-        except (OSError, ValueError, EOFError) as exc:
-            raise PairGSError(f"not a readable .npz file ({exc})", path) from None
 
 
 def _check_edges(src, dst, weight, n_nodes):

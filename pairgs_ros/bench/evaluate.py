@@ -93,8 +93,8 @@ def load_benchmark(path: PathLike) -> BenchmarkScene:
             entities = json.load(handle)
         with open(os.path.join(path, "queries.json"), encoding="utf-8") as handle:
             queries = json.load(handle)
-    except (OSError, KeyError, ValueError) as exc:
-        raise PairGSError(f"unreadable ground truth ({exc})", gt) from None
+    except (OSError, KeyError, ValueError, RecursionError) as exc:
+        raise PairGSError(f"unreadable ground truth ({type(exc).__name__}: {exc})", gt) from None
     cameras = read_cameras_json(os.path.join(gt, "eval_cameras.json"))
     maps = []
     for camera in cameras:

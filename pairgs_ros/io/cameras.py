@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import os
 import struct
 import warnings
@@ -25,6 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import PairGSError, PathLike
 from .atomic import atomic_write_text
+from .jsonfile import read_json
 
 #: COLMAP camera model id -> (name, number of parameters)
 COLMAP_MODELS = {0: ("SIMPLE_PINHOLE", 3), 1: ("PINHOLE", 4), 2: ("SIMPLE_RADIAL", 4),
@@ -75,9 +77,18 @@ class Camera:
         rotation = w2c[:3, :3]
         if np.abs(rotation @ rotation.T - np.eye(3)).max() > 1e-4 or np.linalg.det(rotation) < 0:
             raise PairGSError(f"{label}: rotation is not orthonormal (a proper rotation)")
+        for key in ("width", "height"):
+            value = getattr(self, key)
+            whole = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) \
+                and int(value) == value
+            if not whole or int(value) < 1:
+                raise PairGSError(f"{label}: {key} must be a positive integer, got {value}")
+            object.__setattr__(self, key, int(value))
         for key in ("fx", "fy"):
             value = float(getattr(self, key))
-            if not (math.isfinite(value) and value > 0):
+            if not math.isfinite(value):
+                raise PairGSError(f"{label}: focal length {key} is not finite ({value:g})")
+            if not value > 0:
                 raise PairGSError(f"{label}: focal length {key} must be > 0, got {value:g}")
             object.__setattr__(self, key, value)
         for key in ("cx", "cy"):
@@ -85,11 +96,6 @@ class Camera:
             if not math.isfinite(value):
                 raise PairGSError(f"{label}: principal point {key} is not finite")
             object.__setattr__(self, key, value)
-        for key in ("width", "height"):
-            value = getattr(self, key)
-            if int(value) != value or int(value) < 1:
-                raise PairGSError(f"{label}: {key} must be a positive integer, got {value}")
-            object.__setattr__(self, key, int(value))
         object.__setattr__(self, "world_to_camera", w2c)
         object.__setattr__(self, "distortion", tuple(float(d) for d in self.distortion))
 
@@ -141,13 +147,7 @@ def read_cameras_json(path: PathLike) -> List[Camera]:
     ``position`` (camera centre), ``rotation`` (3×3 camera-to-world), ``fx``, ``fy``; the
     principal point is the image centre."""
     path = os.fspath(path)
-    try:
-        with open(path, "r", encoding="utf-8") as handle:
-            entries = json.load(handle)
-    except FileNotFoundError:
-        raise PairGSError("no such file", path) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise PairGSError(f"not valid JSON ({exc})", path) from None
+    entries = read_json(path)
     if not isinstance(entries, list) or not entries:
         raise PairGSError("expected a non-empty JSON list of cameras", path)
     cameras = []

@@ -36,6 +36,7 @@ from typing import List, Optional
 
 from ..errors import PairGSError, PathLike
 from .cameras import Camera, read_cameras_json, read_colmap
+from .features import image_stem
 from .formats.detect import is_sog_meta
 from .formats.nerfstudio import is_transforms_json, read_transforms_json
 
@@ -121,6 +122,8 @@ def discover(root: Optional[PathLike] = None, gaussians: Optional[PathLike] = No
              cameras: Optional[PathLike] = None, features: Optional[PathLike] = None) -> SceneFiles:
     """The scene's files: explicit paths as given, the rest found under ``root``."""
     root = os.fspath(root) if root is not None else None
+    if root is not None and os.path.isfile(root):
+        raise PairGSError("is a file, not a scene folder", root)
     if root is not None and not os.path.isdir(root):
         raise PairGSError("scene folder does not exist", root)
     found_splat = found_cameras = found_features = None
@@ -139,10 +142,26 @@ def read_cameras(path: PathLike) -> List[Camera]:
     """Cameras from a 3DGS ``cameras.json``, a COLMAP model folder or a nerfstudio ``transforms.json``."""
     path = os.fspath(path)
     if os.path.isdir(path):
-        return read_colmap(path)
-    if path.endswith(".json"):
-        return read_transforms_json(path) if is_transforms_json(path) else read_cameras_json(path)
-    raise PairGSError("not a cameras.json, transforms.json or COLMAP model folder", path)
+        cameras = read_colmap(path)
+    elif path.endswith(".json"):
+        cameras = read_transforms_json(path) if is_transforms_json(path) else read_cameras_json(path)
+    else:
+        raise PairGSError("not a cameras.json, transforms.json or COLMAP model folder", path)
+    _warn_repeated_names(cameras, path)
+    return cameras
+
+
+def _warn_repeated_names(cameras: List[Camera], path: str) -> None:
+    """Cameras are matched to images by name stem: a repeated stem would hide all but one."""
+    seen, repeated = set(), []
+    for camera in cameras:
+        stem = image_stem(camera.name)
+        if stem in seen:
+            repeated.append(camera.name)
+        seen.add(stem)
+    if repeated:
+        warnings.warn(f"{path}: {len(repeated)} of {len(cameras)} cameras repeat the image name of an earlier "
+                      f"one (e.g. {repeated[0]!r}); the first camera of each name is used", stacklevel=3)
 
 
 def camera_files(path: PathLike) -> List[str]:

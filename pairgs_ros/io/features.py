@@ -23,9 +23,14 @@ import numpy as np
 from ..errors import PairGSError, PathLike
 from .atomic import atomic_path, atomic_write_text
 from .cameras import Camera
+from .jsonfile import read_json
 
 LEVEL_NAMES = ("default", "s", "m", "l")
+NPY_MAGIC = b"\x93NUMPY"
 META_FILE = "meta.json"
+#: relative difference of width/height between a mask map and its camera still taken as equal
+#: (a resize rounds each side to whole pixels)
+ASPECT_TOLERANCE = 0.02
 
 
 def image_stem(name: str) -> str:
@@ -58,9 +63,16 @@ class FeatureLevel:
 
 def _load_array(path: str) -> np.ndarray:
     try:
-        return np.load(path, mmap_mode="r", allow_pickle=False)
+        with open(path, "rb") as handle:
+            magic = handle.read(len(NPY_MAGIC))
     except FileNotFoundError:
         raise PairGSError("no such file", path) from None
+    except OSError as exc:
+        raise PairGSError(f"cannot read ({exc.strerror or exc})", path) from None
+    if magic != NPY_MAGIC:
+        raise PairGSError("not a .npy file (no NumPy header)", path)
+    try:
+        return np.load(path, mmap_mode="r", allow_pickle=False)
     except ValueError as exc:
         if "object" in str(exc).lower() or "pickle" in str(exc).lower():
             raise PairGSError("holds Python objects, not a numeric array (levels of different sizes?)",
@@ -114,6 +126,16 @@ class FeatureView:
         if high >= feat.shape[0]:
             raise PairGSError(f"mask index {high:g} beyond the {feat.shape[0]} rows of "
                               f"{os.path.basename(self.features_path)}", self.segments_path)
+        # A NaN or inf row is a broken preprocessing output: refused, as dropping it would
+        # silently turn its masks into "no mask" and change what the build sees.
+        finite = np.isfinite(feat).all(axis=1)
+        if not finite.all():
+            raise PairGSError(f"feature row {int(np.argmin(finite))} holds NaN or inf "
+                              f"({int((~finite).sum())} of {len(finite)} rows do)", self.features_path)
+
+    def zero_rows(self) -> int:
+        """How many feature rows are all zero (a feature with no direction carries no meaning)."""
+        return int((~np.any(self.features, axis=1)).sum())
 
     def level(self, level: int) -> FeatureLevel:
         """Local mask ids and feature rows at ``level`` (0..3)."""
@@ -157,7 +179,9 @@ class LanguageFeatures:
         Views without a camera and cameras without a view are reported (returned and warned),
         never silently dropped.
         """
-        by_stem = {image_stem(camera.name): camera for camera in cameras}
+        by_stem: Dict[str, Camera] = {}
+        for camera in cameras:  # the first camera of a repeated name, as read_cameras warns
+            by_stem.setdefault(image_stem(camera.name), camera)
         pairs, unmatched_views = [], []
         for view in self.views:
             camera = by_stem.get(view.stem)
@@ -165,9 +189,10 @@ class LanguageFeatures:
                 unmatched_views.append(view.stem)
                 continue
             height, width = view.shape
-            if abs(width / height - camera.width / camera.height) > 0.02 * camera.width / camera.height:
-                warnings.warn(f"{view.segments_path}: mask map {width}x{height} has another aspect "
-                              f"ratio than camera {camera.width}x{camera.height}", stacklevel=2)
+            if abs(width / height - camera.width / camera.height) > ASPECT_TOLERANCE * camera.width / camera.height:
+                raise PairGSError(f"mask map {width}x{height} has another aspect ratio than camera "
+                                  f"{camera.name!r} ({camera.width}x{camera.height}): the masks are not of "
+                                  "this camera's image", view.segments_path)
             pairs.append((camera.scaled(width, height), view))
         matched = {view.stem for _, view in pairs}
         unmatched_cameras = [camera.name for camera in cameras if image_stem(camera.name) not in matched]
@@ -196,11 +221,7 @@ def read_meta(folder: PathLike) -> Dict:
     path = os.path.join(os.fspath(folder), META_FILE)
     if not os.path.isfile(path):
         return {}
-    try:
-        with open(path, "r", encoding="utf-8") as handle:
-            meta = json.load(handle)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise PairGSError(f"not valid JSON ({exc})", path) from None
+    meta = read_json(path)
     if not isinstance(meta, dict):
         raise PairGSError("expected a JSON object", path)
     return meta
@@ -227,6 +248,16 @@ def read_language_features(folder: PathLike) -> LanguageFeatures:
         raise PairGSError("no <stem>_s.npy / <stem>_f.npy pairs", folder)
     for view in views:
         view.validate()
+    zero = [view.zero_rows() for view in views]
+    rows = sum(view.features.shape[0] for view in views)
+    if rows and sum(zero) == rows:
+        raise PairGSError(f"every feature row of all {len(views)} views is zero: the features carry no meaning",
+                          folder)
+    if sum(zero):
+        first = next(view for view, count in zip(views, zero) if count)
+        warnings.warn(f"{folder}: {sum(zero)} of {rows} feature rows are all zero (in "
+                      f"{sum(1 for count in zero if count)} views, e.g. {os.path.basename(first.features_path)}); "
+                      "their masks carry no meaning", stacklevel=2)
     dims = {view.features.shape[1] for view in views}
     if len(dims) > 1:
         raise PairGSError(f"views have different feature dimensions {sorted(dims)}", folder)

@@ -64,7 +64,7 @@ def gaussian_files(path: PathLike) -> List[str]:
     try:
         with open(meta_path, "r", encoding="utf-8") as handle:
             meta = json.load(handle)
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return [meta_path]  # unreadable: reading the splat reports what is wrong
     entries = meta.values() if isinstance(meta, dict) else ()
     names = {name for entry in entries if isinstance(entry, dict) and isinstance(entry.get("files"), list)

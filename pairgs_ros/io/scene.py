@@ -22,6 +22,11 @@ from .atomic import atomic_path
 #: Zeroth-order real spherical harmonic; colour = SH_C0 · f_dc + 0.5 (INRIA 3DGS convention).
 SH_C0 = 0.28209479177387814
 
+#: |log σ| beyond which scales are clipped when activated: trained splats lie far inside
+#: (σ ≈ e^-12 .. e^3 scene units), and the projected covariance of σ = e^20 is already ~1e31 px²,
+#: so larger values (a log-scale of 100) would overflow float32 into inf.
+LOG_SCALE_LIMIT = 20.0
+
 _REQUIRED = ("x", "y", "z", "opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3")
 _DC = ("f_dc_0", "f_dc_1", "f_dc_2")
 _RGB = ("red", "green", "blue")  # nerfstudio's export in its "rgb" colour mode
@@ -144,8 +149,14 @@ class GaussianScene:
 
     @cached_property
     def scales(self) -> np.ndarray:
-        """(N, 3) float32 linear standard deviations."""
-        return np.exp(self.log_scales.astype(np.float64)).astype(np.float32)
+        """(N, 3) float32 linear standard deviations, log-scales clipped to ±LOG_SCALE_LIMIT
+        (with a warning counting the Gaussians clipped; ``log_scales`` keep the stored values)."""
+        log = self.log_scales.astype(np.float64)
+        beyond = int((np.abs(log) > LOG_SCALE_LIMIT).any(axis=1).sum())
+        if beyond:
+            warnings.warn(f"{beyond} of {len(self)} Gaussians have a log-scale beyond ±{LOG_SCALE_LIMIT:g}; "
+                          f"clipped to ±{LOG_SCALE_LIMIT:g} where used", stacklevel=2)
+        return np.exp(np.clip(log, -LOG_SCALE_LIMIT, LOG_SCALE_LIMIT)).astype(np.float32)
 
     @cached_property
     def opacities(self) -> np.ndarray:

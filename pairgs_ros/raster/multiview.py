@@ -98,6 +98,8 @@ def _pixel_features(view: ViewInput):
     mask = view.mask_ids
     features = np.asarray(view.features, dtype=np.float32)
     valid = mask >= 0
+    if not len(features):  # no mask in this view (_check_view saw none): it contributes nothing
+        return np.zeros(mask.shape + features.shape[1:], np.float32), valid
     return features[np.where(valid, mask, 0)], valid
 
 

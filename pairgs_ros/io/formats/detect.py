@@ -71,7 +71,7 @@ def is_sog_meta(path: str) -> bool:
             return False
         with open(path, "r", encoding="utf-8") as handle:
             meta = json.load(handle)
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):  # reading it as a splat or cameras says why
         return False
     return isinstance(meta, dict) and "means" in meta and "quats" in meta
 

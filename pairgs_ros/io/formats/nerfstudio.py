@@ -26,7 +26,6 @@ nerfstudio's PLY export (``ply_color_mode rgb``) has ``red, green, blue`` instea
 
 from __future__ import annotations
 
-import json
 import os
 import warnings
 from typing import List, Tuple
@@ -34,6 +33,7 @@ from typing import List, Tuple
 import numpy as np
 
 from ...errors import PairGSError, PathLike
+from ..jsonfile import read_json
 from ..cameras import Camera
 
 #: camera models nerfstudio treats as pinhole (perspective) projections
@@ -54,13 +54,7 @@ def is_transforms_json(path: str) -> bool:
 
 
 def _load(path: str, what: str) -> dict:
-    try:
-        with open(path, "r", encoding="utf-8") as handle:
-            data = json.load(handle)
-    except FileNotFoundError:
-        raise PairGSError("no such file", path) from None
-    except (ValueError, UnicodeDecodeError, OSError) as exc:
-        raise PairGSError(f"not valid JSON ({exc})", path) from None
+    data = read_json(path)
     if not isinstance(data, dict):
         raise PairGSError(f"expected a JSON object ({what})", path)
     return data

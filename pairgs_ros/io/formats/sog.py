@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import math
 import os
 import struct
@@ -45,6 +44,7 @@ from typing import Callable, Dict, List
 import numpy as np
 
 from ...errors import PairGSError, PathLike
+from ..jsonfile import parse_json
 from ..scene import GaussianScene, scene_from_parameters
 from .common import opacity_logits, read_bytes
 
@@ -197,10 +197,7 @@ def read_sog(path: PathLike) -> GaussianScene:
 
 def _decode(read: Callable[[str, int], bytes], raw: bytes, path: str) -> GaussianScene:
     """The scene of a SOG whose meta.json is ``raw`` and whose planes ``read`` returns."""
-    try:
-        meta = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise PairGSError(f"meta.json is not valid JSON ({exc})", path) from None
+    meta = parse_json(raw, path, "meta.json")
     if not isinstance(meta, dict):
         raise PairGSError("meta.json is not a JSON object", path)
     version = meta.get("version")
