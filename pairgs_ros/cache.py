@@ -147,8 +147,10 @@ def cache_path(cache_dir: str, files: SceneFiles, params: PairGSParams) -> str:
     return os.path.join(cache_dir, f"model-{params.variant}-{tag}.npz")
 
 
-def check_cache_dir(cache_dir: str) -> None:
-    """PairGSError when models cannot be written to ``cache_dir`` (checked before a build)."""
+def check_cache_dir(cache_dir: str, write: bool = True) -> None:
+    """PairGSError when ``cache_dir`` cannot hold models: it, or the nearest of its parents that
+    exists, is a file; with ``write``, also when models cannot be written there (checked before a
+    build, not after it)."""
     probe = cache_dir
     while not os.path.exists(probe):
         parent = os.path.dirname(probe)
@@ -159,5 +161,5 @@ def check_cache_dir(cache_dir: str) -> None:
         raise PairGSError("is a file, not a cache folder", cache_dir)
     if not os.path.isdir(probe):
         raise PairGSError(f"cache folder cannot be created: {probe} is a file", cache_dir)
-    if not os.access(probe, os.W_OK | os.X_OK):
+    if write and not os.access(probe, os.W_OK | os.X_OK):
         raise PairGSError("cache folder is not writable", probe)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import warnings
 from typing import List, Optional
@@ -100,13 +99,13 @@ def _target_options(args: argparse.Namespace):
 
 
 def _params(args: argparse.Namespace):
-    from .params import PairGSParams
+    from .params import PairGSParams, shown
 
     values = {"variant": args.variant, "feature_level": args.level}
     for item in args.param or []:
         key, sep, raw = item.partition("=")
         if not sep:
-            raise PairGSError(f"--param {item!r}: expected NAME=VALUE")
+            raise PairGSError(f"--param {shown(item)}: expected NAME=VALUE")
         try:
             values[key] = json.loads(raw)
         except (json.JSONDecodeError, RecursionError):
@@ -243,27 +242,29 @@ class _Parser(argparse.ArgumentParser):
     """argparse with usage errors as one line, like every other error of the command."""
 
     def error(self, message: str):
-        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+        raise PairGSError(f"{self.prog}: {message} (see {self.prog} --help)")
 
 
-def _number(low: Optional[float] = None, high: Optional[float] = None):
-    """An argparse type: a finite float, within [low, high] where given."""
-    def parse(text: str) -> float:
+def _number(constraint):
+    """An argparse type: a number checked against ``constraint`` (a params Interval)."""
+    def parse(text: str):
         try:
-            value = float(text)
+            value = int(text) if constraint.kind == "int" else float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-        if (low is not None and value < low) or (high is not None and value > high):
-            raise argparse.ArgumentTypeError(f"{text} is outside [{low:g}, {high:g}]")
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if constraint.kind == 'int' else 'a number'}") \
+                from None
+        problem = constraint.problem(value)
+        if problem is not None:
+            raise argparse.ArgumentTypeError(f"{text}: {problem}")
         return value
 
-    parse.__name__ = "number"  # argparse names the type in its messages
+    parse.__name__ = constraint.kind  # argparse names the type in its messages
     return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .params import Interval
+
     parser = _Parser(
         prog="pairgs", description="PairGS: open-vocabulary segmentation of 3D Gaussian Splatting scenes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -294,8 +295,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_options(query)
     query.add_argument("text", help="the query, e.g. 'red mug'")
     query.add_argument("--mode", choices=["best", "plural"], default="best")
-    query.add_argument("--min-score", type=_number(), help="select nothing below this score")
-    query.add_argument("--margin", type=_number(0, 2), default=0.05,
+    query.add_argument("--min-score", type=_number(Interval("float")), help="select nothing below this score")
+    query.add_argument("--margin", type=_number(Interval("float", 0, 2)), default=0.05,
                        help="plural mode: score margin below the best (0..2)")
     query.add_argument("--relevancy", action="store_true", help="score by LangSplat relevancy, not cosine")
     query.add_argument("--encoder", help="text encoder (default: the one the scene's meta.json names)")
@@ -346,7 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
                                description="Run a lifecycle transition on a running pairgs_node, or print its state.")
     lifecycle.add_argument("action", choices=["configure", "activate", "deactivate", "cleanup", "shutdown", "get"])
     lifecycle.add_argument("--node", default="/pairgs", help="the node's full name (default: /pairgs)")
-    lifecycle.add_argument("--timeout", type=float, default=600.0,
+    lifecycle.add_argument("--timeout", type=_number(Interval("float", 0, closed="neither")), default=600.0,
                            help="seconds to wait for the transition (configure waits for the build)")
     lifecycle.set_defaults(run=_cmd_lifecycle)
 
@@ -365,16 +366,19 @@ def main(argv: Optional[List[str]] = None) -> int:
     # as stderr already does, rather than fail on them.
     if hasattr(sys.stdout, "reconfigure"):
         sys.stdout.reconfigure(errors="backslashreplace")
-    warnings.showwarning = _one_line_warning
-    try:
-        args = build_parser().parse_args(argv)
-        return args.run(args)
-    except PairGSError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+    with warnings.catch_warnings():
+        # Entering resets which warnings were already shown: each is said once per command
+        # (also when main() runs again in one process), as one line; the caller's settings return.
+        warnings.showwarning = _one_line_warning
+        try:
+            args = build_parser().parse_args(argv)
+            return args.run(args)
+        except PairGSError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("error: interrupted", file=sys.stderr)
+            return 130
 
 
 if __name__ == "__main__":

@@ -26,6 +26,12 @@ INDEX_MODES = ("max", "center")
 CLUSTERINGS = ("tree", "dbscan", "hdbscan")
 
 
+def shown(value: Any, limit: int = 40) -> str:
+    """``repr(value)`` cut to ``limit`` characters: a message echoing a value stays one short line."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 @dataclass(frozen=True)
 class Interval:
     """A number of ``kind`` ``int`` or ``float`` in [low, high] (an open end where ``closed`` says)."""
@@ -36,20 +42,33 @@ class Interval:
     closed: str = "both"  # "both", "left", "right" or "neither"
 
     def check(self, name: str, value: Any) -> Any:
+        problem = self.problem(value)
+        if problem is not None:
+            raise PairGSError(f"parameter {name}={shown(self._normal(value))}: {problem}")
+        return self._normal(value)
+
+    def problem(self, value: Any) -> Optional[str]:
+        """What is wrong with ``value`` ("expected an integer", …), or None when it fits."""
         integral = isinstance(value, numbers.Integral) and not isinstance(value, bool)
         real = isinstance(value, numbers.Real) and not isinstance(value, bool)
         if self.kind == "int" and not integral:
-            raise PairGSError(f"parameter {name}={value!r}: expected an integer")
+            return "expected an integer"
         if self.kind == "float" and not real:
-            raise PairGSError(f"parameter {name}={value!r}: expected a number")
-        value = int(value) if self.kind == "int" else float(value)
+            return "expected a number"
+        value = self._normal(value)
         if not math.isfinite(value):
-            raise PairGSError(f"parameter {name}={value!r}: expected a finite number")
+            return "expected a finite number"
         low_ok = self.low is None or (value >= self.low if self.closed in ("both", "left") else value > self.low)
         high_ok = self.high is None or (value <= self.high if self.closed in ("both", "right") else value < self.high)
-        if not (low_ok and high_ok):
-            raise PairGSError(f"parameter {name}={value!r}: expected {self.describe()}")
-        return value
+        return None if low_ok and high_ok else f"expected {self.describe()}"
+
+    def _normal(self, value: Any) -> Any:
+        """``value`` as this kind's Python type where it has the type's shape, else unchanged."""
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            return value
+        if self.kind == "int":
+            return int(value) if isinstance(value, numbers.Integral) else value
+        return float(value)
 
     def describe(self) -> str:
         left = "[" if self.closed in ("both", "left") else "("
@@ -70,7 +89,7 @@ class Options:
 
     def check(self, name: str, value: Any) -> str:
         if not isinstance(value, str) or value not in self.values:
-            raise PairGSError(f"parameter {name}={value!r}: choose one of {', '.join(self.values)}")
+            raise PairGSError(f"parameter {name}={shown(value)}: choose one of {', '.join(self.values)}")
         return value
 
 
@@ -80,7 +99,7 @@ class _Boolean:
 
     def check(self, name: str, value: Any) -> bool:
         if not isinstance(value, (bool, np.bool_)):
-            raise PairGSError(f"parameter {name}={value!r}: expected true or false")
+            raise PairGSError(f"parameter {name}={shown(value)}: expected true or false")
         return bool(value)
 
 
@@ -92,7 +111,7 @@ class Text:
 
     def check(self, name: str, value: Any) -> str:
         if not isinstance(value, str):
-            raise PairGSError(f"parameter {name}={value!r}: expected a string")
+            raise PairGSError(f"parameter {name}={shown(value)}: expected a string")
         return value
 
 
@@ -107,7 +126,7 @@ class FloatList:
         ok = (not isinstance(value, (str, bytes)) and hasattr(value, "__len__") and len(value) == self.length
               and all(isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v) for v in value))
         if not ok:
-            raise PairGSError(f"parameter {name}={value!r}: expected {self.length} finite numbers")
+            raise PairGSError(f"parameter {name}={shown(value)}: expected {self.length} finite numbers")
         return [float(v) for v in value]
 
 

@@ -27,7 +27,7 @@ from .cache import (
 from .errors import PairGSError, PathLike, check_cancel
 from .graph import affinity, centre_only_codes, fit_pca, knn_edges, node_descriptors
 from .io.discovery import SceneFiles, discover, read_cameras
-from .io.features import FeatureLevel, read_language_features
+from .io.features import FeatureLevel, check_levels, read_language_features
 from .io.gaussians import read_gaussians
 from .io.scene import GaussianScene
 from .params import STAGES, PairGSParams
@@ -70,11 +70,14 @@ def load_inputs(files: SceneFiles, feature_level: int = 0, gaussians: Optional[G
     """Read a scene's Gaussians (unless given), cameras and features at ``feature_level``."""
     check_files(files)
     scene = gaussians if gaussians is not None else read_gaussians(files.gaussians)
+    if len(scene) == 0:
+        raise PairGSError("holds 0 Gaussians: nothing to segment", files.gaussians)
     features = read_language_features(files.features)
     matched = features.match(read_cameras(files.cameras))
     if not matched.views:
         raise PairGSError("no feature view matches a camera (by image name)", files.features)
     levels = [view.level(feature_level) for view in matched.views]
+    check_levels(matched.views, levels, feature_level)
     return SceneInputs(files=files, scene=scene, cameras=matched.cameras, levels=levels,
                        encoder=features.encoder, dim=features.dim)
 
@@ -180,8 +183,6 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     descriptors, edges = timer.run("SP", _stage_sp, inputs, stats, params, device)
     weights = timer.run("PA", _stage_pa, stats, edges, params, device)
     tree = timer.run("HC", _stage_hc, edges, weights, len(inputs.scene), params)
-    if len(tree) == 0:
-        warnings.warn("the cluster tree is empty: no Gaussian is core at the lowest threshold", stacklevel=2)
     refined = timer.run("SR", refine, tree, stats.m_iv, stats.weight, stats.id_maps,
                         [lv.mask_ids for lv in inputs.levels], lambda v: inputs.levels[v].features,
                         inputs.scene.opacities, tau=params.tau_iou, progress=progress, cancel=cancel)
@@ -195,6 +196,26 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     return SegmentationModel(tree=tree, node_features=refined.features, node_valid=refined.valid,
                              encoder=inputs.encoder, params=params, gaussian_weight=seen.astype(np.float32),
                              view_centres=view_centres.astype(np.float32), timings=timer.timings, info=info)
+
+
+def check_usable(model: SegmentationModel, where: str) -> None:
+    """PairGSError, saying why, when no node of ``model`` could answer a query: the tree is
+    empty, or no node has a feature. (Ablations in ``pairgs eval`` may yield such models; a
+    build must not, since every query would then answer nothing.)"""
+    info, tree = model.info, model.tree
+    seen = int((model.gaussian_weight > 0).sum())
+    if len(tree) == 0:
+        why = ("most are hidden behind very large Gaussians (scales stored linear instead of log?)"
+               if seen < tree.n_points / 2 else "the masks do not agree between neighbouring Gaussians "
+               "(masks of other images?)")
+        raise PairGSError(
+            f"the build yields no tree node: no Gaussian is core at the lowest threshold {model.params.theta_min:g} "
+            f"(mean affinity {info['mean_affinity']:.2f}; {seen} of {tree.n_points} Gaussians seen by a view): "
+            f"{why}", where)
+    if not model.node_valid.any():
+        raise PairGSError(
+            f"the build yields no node with a feature: none of the {len(tree)} tree nodes passes the view check "
+            f"(mask IoU >= tau_iou={model.params.tau_iou:g}) with a non-zero mask feature", where)
 
 
 def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, device="auto",
@@ -230,11 +251,12 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
                 return cached
             warnings.warn(f"{path}: stale cache (inputs, parameters or algorithm changed); rebuilding", stacklevel=2)
         except PairGSError as exc:
-            warnings.warn(f"{path}: unreadable model cache ({exc.message}); rebuilding it", stacklevel=2)
+            warnings.warn(f"{path}: unreadable model cache, rebuilding it: {exc.message}", stacklevel=2)
     if on_stage is not None:
         on_stage("load")
     inputs = load_inputs(files, params.feature_level, gaussians=gaussians)
     model = run_pipeline(inputs, params, device=device, progress=progress, on_stage=on_stage, cancel=cancel)
+    check_usable(model, files.root or files.gaussians)
     model.key = key
     if use_cache:
         model.save(path)
@@ -249,8 +271,7 @@ def load_cached(scene: Optional[PathLike], params: Optional[PairGSParams] = None
     files = files or discover(scene)
     check_files(files)
     cache_dir = cache_dir or default_cache_dir(files)
-    if os.path.exists(cache_dir) and not os.path.isdir(cache_dir):
-        raise PairGSError("is a file, not a cache folder", cache_dir)
+    check_cache_dir(cache_dir, write=False)
     path = cache_path(cache_dir, files, params)
     if os.path.isdir(path):
         raise PairGSError("a folder is where the model file belongs; remove it and run 'pairgs build'", path)
@@ -260,7 +281,7 @@ def load_cached(scene: Optional[PathLike], params: Optional[PairGSParams] = None
     try:
         model = SegmentationModel.load(path)
     except PairGSError as exc:
-        raise PairGSError(f"unreadable model cache ({exc.message}); run 'pairgs build' to rebuild it",
+        raise PairGSError(f"unreadable model cache (run 'pairgs build' to rebuild it): {exc.message}",
                           path) from None
     if model.key != cache_key(files, params):
         raise PairGSError("the cached model is stale (inputs changed); run 'pairgs build' again", path)

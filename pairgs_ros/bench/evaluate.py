@@ -36,6 +36,7 @@ from ..errors import PairGSError, PathLike
 from ..io.atomic import atomic_path, atomic_write_text
 from ..io.cameras import read_cameras_json
 from ..io.discovery import discover
+from ..io.jsonfile import read_json
 from ..params import PairGSParams
 from ..pipeline import SceneInputs, lift, load_inputs, run_pipeline
 from ..query import QueryEngine
@@ -89,12 +90,9 @@ def load_benchmark(path: PathLike) -> BenchmarkScene:
     try:
         with np.load(os.path.join(gt, "gaussians.npz"), allow_pickle=False) as labels:
             entity, obj, noise = labels["entity"], labels["object"], labels["noise"]
-        with open(os.path.join(gt, "entities.json"), encoding="utf-8") as handle:
-            entities = json.load(handle)
-        with open(os.path.join(path, "queries.json"), encoding="utf-8") as handle:
-            queries = json.load(handle)
-    except (OSError, KeyError, ValueError, RecursionError) as exc:
+    except (OSError, KeyError, ValueError) as exc:
         raise PairGSError(f"unreadable ground truth ({type(exc).__name__}: {exc})", gt) from None
+    entities, queries = read_json(os.path.join(gt, "entities.json")), read_json(os.path.join(path, "queries.json"))
     cameras = read_cameras_json(os.path.join(gt, "eval_cameras.json"))
     maps = []
     for camera in cameras:

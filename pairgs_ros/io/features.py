@@ -133,10 +133,6 @@ class FeatureView:
             raise PairGSError(f"feature row {int(np.argmin(finite))} holds NaN or inf "
                               f"({int((~finite).sum())} of {len(finite)} rows do)", self.features_path)
 
-    def zero_rows(self) -> int:
-        """How many feature rows are all zero (a feature with no direction carries no meaning)."""
-        return int((~np.any(self.features, axis=1)).sum())
-
     def level(self, level: int) -> FeatureLevel:
         """Local mask ids and feature rows at ``level`` (0..3)."""
         if not 0 <= level < len(LEVEL_NAMES):
@@ -248,16 +244,6 @@ def read_language_features(folder: PathLike) -> LanguageFeatures:
         raise PairGSError("no <stem>_s.npy / <stem>_f.npy pairs", folder)
     for view in views:
         view.validate()
-    zero = [view.zero_rows() for view in views]
-    rows = sum(view.features.shape[0] for view in views)
-    if rows and sum(zero) == rows:
-        raise PairGSError(f"every feature row of all {len(views)} views is zero: the features carry no meaning",
-                          folder)
-    if sum(zero):
-        first = next(view for view, count in zip(views, zero) if count)
-        warnings.warn(f"{folder}: {sum(zero)} of {rows} feature rows are all zero (in "
-                      f"{sum(1 for count in zero if count)} views, e.g. {os.path.basename(first.features_path)}); "
-                      "their masks carry no meaning", stacklevel=2)
     dims = {view.features.shape[1] for view in views}
     if len(dims) > 1:
         raise PairGSError(f"views have different feature dimensions {sorted(dims)}", folder)
@@ -266,6 +252,29 @@ def read_language_features(folder: PathLike) -> LanguageFeatures:
     if "dim" in meta and meta["dim"] != dim:
         raise PairGSError(f"declares dim {meta['dim']} but the features have {dim}", os.path.join(folder, META_FILE))
     return LanguageFeatures(folder=folder, views=views, dim=dim, meta=meta)
+
+
+def check_levels(views: Sequence[FeatureView], levels: Sequence[FeatureLevel], level: int) -> None:
+    """What a build at SAM ``level`` would silently get wrong in these views' masks: an error when
+    no mask has a feature with a direction (all-zero rows carry no meaning), one counted warning
+    each for views without any mask at ``level`` (they contribute nothing) and for masks whose
+    feature is all zero."""
+    name = LEVEL_NAMES[level]
+    folder = os.path.dirname(views[0].features_path) if views else ""
+    zero = [int((~lv.features.any(axis=1)).sum()) for lv in levels]
+    masks = sum(lv.n_masks for lv in levels)
+    if masks and sum(zero) == masks:
+        raise PairGSError(f"every one of the {masks} masks at level {name} has an all-zero feature: the features "
+                          "carry no meaning", folder)
+    empty = [view.stem for view, lv in zip(views, levels) if lv.n_masks == 0]
+    if empty and len(empty) < len(views):
+        warnings.warn(f"{folder}: {len(empty)} of {len(views)} views have no mask at level {name} (e.g. "
+                      f"{empty[0]}); they contribute nothing", stacklevel=3)
+    if sum(zero):
+        first = next(view for view, count in zip(views, zero) if count)
+        warnings.warn(f"{folder}: {sum(zero)} of {masks} masks at level {name} have an all-zero feature (in "
+                      f"{sum(1 for count in zero if count)} views, e.g. {os.path.basename(first.features_path)}); "
+                      "they carry no meaning", stacklevel=3)
 
 
 def write_meta(folder: PathLike, encoder: str, dim: int) -> None:

@@ -264,7 +264,9 @@ def read_ply(path: PathLike) -> GaussianScene:
     nerfstudio's export with ``red, green, blue`` (uchar 0–255 or float 0–1) instead of
     ``f_dc_*`` is read too: the colour becomes the SH DC term, ``(rgb - 0.5) / SH_C0``.
     Gaussians with NaN/inf values are dropped with a counted warning
-    (:func:`scene_from_parameters`). Other splat layouts are read by
+    (:func:`scene_from_parameters`). A PLY of 0 vertices (an empty selection that
+    ``pairgs query --out`` wrote) reads as a scene of 0 Gaussians, as :func:`write_ply` writes
+    one; a build refuses such a scene. Other splat layouts are read by
     :func:`pairgs_ros.io.gaussians.read_gaussians`; given one, this names it.
     """
     path = os.fspath(path)
@@ -279,8 +281,6 @@ def read_ply(path: PathLike) -> GaussianScene:
     missing = [name for name in _REQUIRED + colour if name not in names]
     if missing:
         raise PairGSError(_not_inria(ply, f"missing required vertex properties: {', '.join(missing)}"), path)
-    if vertex.count == 0:
-        raise PairGSError("zero vertices", path)
     rest = sorted((name for name in names if name.startswith("f_rest_")), key=lambda s: int(s[7:]))
     if rest != [f"f_rest_{i}" for i in range(len(rest))] or len(rest) % 3:
         raise PairGSError(f"f_rest_* properties are not f_rest_0..f_rest_{{3K-1}} ({len(rest)} found)", path)
@@ -323,7 +323,7 @@ def write_ply(scene: GaussianScene, path: PathLike, normals: bool = True) -> Non
     parts = [scene.means]
     if normals:
         parts.append(scene.normals if scene.normals is not None else np.zeros((n, 3), np.float32))
-    parts += [scene.sh[:, 0, :], scene.sh[:, 1:, :].transpose(0, 2, 1).reshape(n, -1),
+    parts += [scene.sh[:, 0, :], scene.sh[:, 1:, :].transpose(0, 2, 1).reshape(n, 3 * (k - 1)),
               scene.opacity_logits[:, None], scene.log_scales, scene.quats]
     matrix = np.ascontiguousarray(np.concatenate(parts, axis=1), dtype="<f4")
     records = matrix.view([(name, "<f4") for name in names]).reshape(n)

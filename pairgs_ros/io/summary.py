@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 from collections import Counter
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -19,8 +19,11 @@ from .gaussians import detect_format, read_gaussians
 from .scene import GaussianScene
 
 
-def _stats(values: np.ndarray) -> Dict[str, float]:
+def _stats(values: np.ndarray) -> Optional[Dict[str, float]]:
+    """min/median/mean/max; None for no values (a splat file of 0 Gaussians)."""
     values = np.asarray(values, dtype=np.float64)
+    if not values.size:
+        return None
     return {"min": float(values.min()), "median": float(np.median(values)),
             "mean": float(values.mean()), "max": float(values.max())}
 

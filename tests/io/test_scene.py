@@ -107,10 +107,19 @@ def test_nan_gaussians_dropped_with_a_count(tmp_path):
     assert len(scene) == 1
 
 
+@pytest.mark.parametrize("degree", [0, 3])
+def test_a_ply_of_zero_gaussians_round_trips(tmp_path, degree):
+    path = tmp_path / "empty.ply"
+    write_ply(random_scene(n=5, degree=degree).subset(np.zeros(0, np.int64)), path)
+    scene = read_ply(path)
+    assert len(scene) == 0 and scene.sh_degree == degree and scene.means.shape == (0, 3)
+    _write_vertices(tmp_path / "other.ply", {k: np.zeros(0) for k in _columns()})  # a PLY not written here
+    assert len(read_ply(tmp_path / "other.ply")) == 0
+
+
 @pytest.mark.parametrize("case, message", [
     ("truncated", "early end-of-file"),
     ("missing", "missing required vertex properties: opacity"),
-    ("empty", "zero vertices"),
     ("all_nan", "all 4 Gaussians"),
     ("zero_quats", "zero-norm"),
     ("bad_rest", "f_rest"),
@@ -125,8 +134,6 @@ def test_bad_ply(tmp_path, case, message):
         cols = _columns()
         del cols["opacity"]
         _write_vertices(path, cols)
-    elif case == "empty":
-        _write_vertices(path, {k: np.zeros(0) for k in _columns()})
     elif case == "all_nan":
         _write_vertices(path, _columns(y=np.full(4, np.nan)))
     elif case == "zero_quats":
