@@ -267,8 +267,8 @@ def _number(constraint):
         try:
             value = int(text) if constraint.kind == "int" else float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if constraint.kind == 'int' else 'a number'}") \
-                from None
+            what = "an integer" if constraint.kind == "int" else "a number"
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
         problem = constraint.problem(value)
         if problem is not None:
             raise argparse.ArgumentTypeError(f"{text}: {problem}")

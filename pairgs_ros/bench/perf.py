@@ -262,6 +262,8 @@ def _plot(path: str, title: str, group: str, rows: List[Dict]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from ..io.atomic import atomic_path
+
     key, unit = PLOTTED[group]
     names = [row["case"] for row in rows]
     values = [row[key] for row in rows]
@@ -274,7 +276,8 @@ def _plot(path: str, title: str, group: str, rows: List[Dict]) -> None:
     ax.set_title(title, fontsize=9)
     ax.invert_yaxis()
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
 

@@ -30,7 +30,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..errors import PairGSError, PathLike
-from ..io.atomic import atomic_write_text
+from ..io.atomic import atomic_path, atomic_write_text
 from ..io.cameras import Camera, orbit_cameras, write_cameras_json
 from ..io.features import write_meta, write_view
 from ..io.scene import GaussianScene, logit, write_ply
@@ -477,13 +477,15 @@ def generate(out: PathLike, seed: int = 0, options: Optional[SynthOptions] = Non
     gt = os.path.join(out, "gt")
     parent = np.array([e.parent if e.parent >= 0 else e.id for e in layout.entities], np.int32)
     os.makedirs(gt, exist_ok=True)
-    np.savez_compressed(os.path.join(gt, "gaussians.npz"), entity=entity,
-                        object=np.where(entity >= 0, parent[np.maximum(entity, 0)], NO_LABEL), noise=entity < 0)
+    with atomic_path(os.path.join(gt, "gaussians.npz")) as tmp:
+        np.savez_compressed(tmp, entity=entity, object=np.where(entity >= 0, parent[np.maximum(entity, 0)], NO_LABEL),
+                            noise=entity < 0)
     if eval_cameras:
         write_cameras_json(eval_cameras, os.path.join(gt, "eval_cameras.json"))
     for camera in eval_cameras:
         objects, entities = label_maps(caster, layout, camera)
-        np.savez_compressed(os.path.join(gt, f"{camera.name}.npz"), object=objects, entity=entities)
+        with atomic_path(os.path.join(gt, f"{camera.name}.npz")) as tmp:
+            np.savez_compressed(tmp, object=objects, entity=entities)
     atomic_write_text(os.path.join(gt, "entities.json"), json.dumps([asdict(e) for e in layout.entities], indent=1))
     queries = _queries(layout)
     atomic_write_text(os.path.join(out, "queries.json"), json.dumps(queries, indent=1))

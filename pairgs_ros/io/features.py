@@ -272,9 +272,9 @@ def check_levels(views: Sequence[FeatureView], levels: Sequence[FeatureLevel], l
                       f"{empty[0]}); they contribute nothing", stacklevel=3)
     if sum(zero):
         first = next(view for view, count in zip(views, zero) if count)
-        warnings.warn(f"{folder}: {sum(zero)} of {masks} masks at level {name} have an all-zero feature (in "
-                      f"{sum(1 for count in zero if count)} views, e.g. {os.path.basename(first.features_path)}); "
-                      "they carry no meaning", stacklevel=3)
+        warnings.warn(f"{folder}: {sum(zero)} of {masks} masks at level {name} have an all-zero feature "
+                      f"({sum(1 for count in zero if count)} of {len(views)} views, e.g. "
+                      f"{os.path.basename(first.features_path)}); they carry no meaning", stacklevel=3)
 
 
 def write_meta(folder: PathLike, encoder: str, dim: int, **extra) -> None:

@@ -1,3 +1,6 @@
+import dataclasses
+import warnings
+
 import numpy as np
 import pytest
 from conftest import random_scene
@@ -174,3 +177,19 @@ def test_camera_scaled_and_center():
 def test_bad_camera(overrides, message):
     with pytest.raises(PairGSError, match=message):
         _camera(**overrides)
+
+
+def test_huge_log_scales_are_clipped_where_used_and_kept_as_stored(tmp_path):
+    scene = random_scene(n=10)
+    log_scales = scene.log_scales.copy()
+    log_scales[:3, 1] = [100.0, -100.0, 25.0]
+    write_ply(dataclasses.replace(scene, log_scales=log_scales), tmp_path / "a.ply")
+    scene = read_ply(tmp_path / "a.ply")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no bare numpy overflow notice
+        with pytest.warns(UserWarning, match=r"3 of 10 Gaussians have a log-scale beyond ±20; clipped") as seen:
+            scales = scene.scales
+    assert len(seen) == 1 and np.isfinite(scales).all() and scales[0, 1] == np.float32(np.exp(20.0))
+    np.testing.assert_array_equal(scene.log_scales, log_scales)  # the stored values, bit for bit
+    write_ply(scene, tmp_path / "b.ply")
+    np.testing.assert_array_equal(read_ply(tmp_path / "b.ply").log_scales, log_scales)
