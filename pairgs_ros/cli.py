@@ -1,7 +1,8 @@
 """``pairgs``: the command-line entry point.
 
 Every sub-command reports bad input as one line ``error: <file>: <what is wrong>`` on stderr
-and exits with status 2; warnings are one line each, ``warning: ...``.
+and exits with status 2 (usage errors too); warnings are one line each, ``warning: ...``;
+Ctrl-C ends a command with ``error: interrupted`` and status 130. See ``docs/bad-input.md``.
 """
 
 from __future__ import annotations
