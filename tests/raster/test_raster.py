@@ -100,7 +100,8 @@ def test_backends_return_one_result():
             assert isinstance(y, np.ndarray) and x.shape == y.shape and x.dtype == y.dtype, field.name
         else:
             assert type(x) is type(y) is int, field.name
-    assert a.feature_sum.shape == (3000, 3) and a.id_map.shape == (36, 48)
+    # (toy scenes keep only Gaussians some camera sees: fewer than asked for with one view)
+    assert a.feature_sum.shape == (len(toy.scene), 3) and a.id_map.shape == (36, 48)
     assert a.evaluations == b.evaluations and a.footprint_pairs == b.footprint_pairs >= a.evaluations > 0
     np.testing.assert_allclose(a.feature_sum, b.feature_sum, atol=1e-4)
     np.testing.assert_allclose(a.feature_weight, b.feature_weight, atol=1e-4)
