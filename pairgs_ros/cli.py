@@ -1,7 +1,8 @@
 """``pairgs``: the command-line entry point.
 
 Every sub-command reports bad input as one line ``error: <file>: <what is wrong>`` on stderr
-and exits with status 2; warnings are one line each, ``warning: ...``.
+and exits with status 2 (usage errors too); warnings are one line each, ``warning: ...``;
+Ctrl-C ends a command with ``error: interrupted`` and status 130. See ``docs/bad-input.md``.
 """
 
 from __future__ import annotations
@@ -19,7 +20,12 @@ from .errors import PairGSError
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from .io.summary import format_summary, summarize_path
 
-    summary = summarize_path(args.path)
+    try:
+        summary = summarize_path(args.path)
+    except PairGSError as exc:
+        if args.json:  # a JSON reader of stdout gets an answer too
+            print(json.dumps({"error": str(exc)}))
+        raise
     print(json.dumps(summary) if args.json else format_summary(summary))
     return 0
 
@@ -109,17 +115,17 @@ def _cmd_preprocess(args: argparse.Namespace) -> int:
 
 
 def _params(args: argparse.Namespace):
-    from .params import PairGSParams
+    from .params import PairGSParams, shown
 
     values = {"variant": args.variant, "feature_level": args.level}
     for item in args.param or []:
         key, sep, raw = item.partition("=")
         if not sep:
-            raise PairGSError(f"--param {item!r}: expected NAME=VALUE")
+            raise PairGSError(f"--param {shown(item)}: expected NAME=VALUE")
         try:
             values[key] = json.loads(raw)
-        except json.JSONDecodeError:
-            values[key] = raw
+        except (json.JSONDecodeError, RecursionError):
+            values[key] = raw  # a word (edge_mode=mutual); the parameter's check judges it
     return PairGSParams.from_dict(values)
 
 
@@ -127,7 +133,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from .pipeline import build, format_timings
 
     model = build(args.scene, _params(args), device=args.device, cache_dir=args.cache_dir,
-                  use_cache=not args.no_cache)
+                  use_cache=not args.no_cache, progress=sys.stderr.isatty())
     info = model.info
     print(format_timings(model))
     print(f"{info['gaussians']} Gaussians, {info['views']} views, {info['edges']} edges, "
@@ -159,20 +165,18 @@ def _cmd_query(args: argparse.Namespace) -> int:
     from .io.discovery import discover
     from .io.gaussians import read_gaussians
     from .io.scene import write_ply
-    from .params import Interval
     from .pipeline import load_cached
     from .query import QueryEngine, parse_request
     from .raster import write_overlay_png
     from .target import make_target, oriented_normals
 
     request = parse_request(args.text, mode=args.mode, min_score=args.min_score)
-    margin = Interval("float", 0, 2).check("--margin", args.margin)
     options = _target_options(args)
     text = request.text
     model = load_cached(args.scene, _params(args), cache_dir=args.cache_dir)
     encoder = make_encoder(args.encoder or model.encoder or "openclip", checkpoint=args.clip_checkpoint)
     result = QueryEngine(model, encoder).query(text, mode=request.mode, min_score=request.min_score,
-                                              relevancy=args.relevancy, margin=margin,
+                                              relevancy=args.relevancy, margin=args.margin,
                                               reject_absent=not args.keep_absent)
     report = result.to_dict()
     if args.out or args.png:
@@ -187,6 +191,12 @@ def _cmd_query(args: argparse.Namespace) -> int:
         if args.png:
             camera = _picture_camera(_find_camera(args.scene, args.view))
             write_overlay_png(args.png, scene, camera, target.target)
+        if not len(target.target):
+            why = result.reason if not len(result.indices) else \
+                f"the target options dropped all {len(result.indices)} selected Gaussians"
+            written = " and ".join(f"{path} ({what})" for path, what in
+                                   ((args.out, "0 Gaussians"), (args.png, "nothing tinted")) if path)
+            warnings.warn(f"empty target for {text!r} ({why}); wrote {written}")
     if args.json:
         print(json.dumps(report))
         return 0
@@ -238,14 +248,41 @@ def _add_model_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scene", help="scene folder (point_cloud/, cameras.json or sparse/0, language_features/)")
     parser.add_argument("--variant", choices=["full", "fast"], default="full",
                         help="full: contribution-weighted lifting (PairGS); fast: centre-based (PairGS-Fast)")
-    parser.add_argument("--level", type=int, default=0, help="SAM level of the masks: 0..3 = default/s/m/l")
+    parser.add_argument("--level", type=int, choices=range(4), default=0, metavar="{0,1,2,3}",
+                        help="SAM level of the masks: 0..3 = default/s/m/l")
     parser.add_argument("--param", action="append", metavar="NAME=VALUE",
                         help="any other PairGS parameter, e.g. k=10, rho_min=0.5, edge_mode=mutual")
     parser.add_argument("--cache-dir", help="where models are cached (default: SCENE/.pairgs_cache)")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors as one line, like every other error of the command."""
+
+    def error(self, message: str):
+        raise PairGSError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+def _number(constraint):
+    """An argparse type: a number checked against ``constraint`` (a params Interval)."""
+    def parse(text: str):
+        try:
+            value = int(text) if constraint.kind == "int" else float(text)
+        except ValueError:
+            what = "an integer" if constraint.kind == "int" else "a number"
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+        problem = constraint.problem(value)
+        if problem is not None:
+            raise argparse.ArgumentTypeError(f"{text}: {problem}")
+        return value
+
+    parse.__name__ = constraint.kind  # argparse names the type in its messages
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from .params import Interval
+
+    parser = _Parser(
         prog="pairgs", description="PairGS: open-vocabulary segmentation of 3D Gaussian Splatting scenes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     inspect = sub.add_parser("inspect", help="summarise a splat file, cameras.json, COLMAP model or scene folder",
@@ -303,8 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     query.add_argument("text", help="the query, e.g. 'red mug'")
     query.add_argument("--mode", choices=["auto", "best", "plural"], default="auto",
                        help="auto (default): plural for a plural noun phrase such as 'red balls'")
-    query.add_argument("--min-score", type=float, help="select nothing below this score")
-    query.add_argument("--margin", type=float, default=0.05, help="plural mode: score margin below the best")
+    query.add_argument("--min-score", type=_number(Interval("float")), help="select nothing below this score")
+    query.add_argument("--margin", type=_number(Interval("float", 0, 2)), default=0.05,
+                       help="plural mode: score margin below the best (0..2)")
     query.add_argument("--relevancy", action="store_true", help="score by LangSplat relevancy, not cosine")
     query.add_argument("--keep-absent", action="store_true",
                        help="select the best node even when the absent-object rule says nothing in the scene matches")
@@ -356,7 +394,7 @@ def build_parser() -> argparse.ArgumentParser:
                                description="Run a lifecycle transition on a running pairgs_node, or print its state.")
     lifecycle.add_argument("action", choices=["configure", "activate", "deactivate", "cleanup", "shutdown", "get"])
     lifecycle.add_argument("--node", default="/pairgs", help="the node's full name (default: /pairgs)")
-    lifecycle.add_argument("--timeout", type=float, default=600.0,
+    lifecycle.add_argument("--timeout", type=_number(Interval("float", 0, closed="neither")), default=600.0,
                            help="seconds to wait for the transition (configure waits for the build)")
     lifecycle.set_defaults(run=_cmd_lifecycle)
 
@@ -371,19 +409,26 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    args = build_parser().parse_args(argv)
-    warnings.showwarning = _one_line_warning
-    # numba says so whenever the machine's TBB is older than it likes; it then uses its other
-    # threading layers, and the user can do nothing about it.
-    warnings.filterwarnings("ignore", message="The TBB threading layer requires")
-    try:
-        return args.run(args)
-    except PairGSError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+    # Paths from the command line may hold undecodable bytes (surrogates): print them escaped,
+    # as stderr already does, rather than fail on them.
+    if hasattr(sys.stdout, "reconfigure"):
+        sys.stdout.reconfigure(errors="backslashreplace")
+    with warnings.catch_warnings():
+        # Entering resets which warnings were already shown: each is said once per command
+        # (also when main() runs again in one process), as one line; the caller's settings return.
+        warnings.showwarning = _one_line_warning
+        # numba says so whenever the machine's TBB is older than it likes; it then uses its other
+        # threading layers, and the user can do nothing about it.
+        warnings.filterwarnings("ignore", message="The TBB threading layer requires")
+        try:
+            args = build_parser().parse_args(argv)
+            return args.run(args)
+        except PairGSError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("error: interrupted", file=sys.stderr)
+            return 130
 
 
 if __name__ == "__main__":

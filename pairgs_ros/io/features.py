@@ -23,9 +23,14 @@ import numpy as np
 from ..errors import PairGSError, PathLike
 from .atomic import atomic_path, atomic_write_text
 from .cameras import Camera
+from .jsonfile import read_json
 
 LEVEL_NAMES = ("default", "s", "m", "l")
+NPY_MAGIC = b"\x93NUMPY"
 META_FILE = "meta.json"
+#: relative difference of width/height between a mask map and its camera still taken as equal
+#: (a resize rounds each side to whole pixels)
+ASPECT_TOLERANCE = 0.02
 
 
 def image_stem(name: str) -> str:
@@ -58,9 +63,16 @@ class FeatureLevel:
 
 def _load_array(path: str) -> np.ndarray:
     try:
-        return np.load(path, mmap_mode="r", allow_pickle=False)
+        with open(path, "rb") as handle:
+            magic = handle.read(len(NPY_MAGIC))
     except FileNotFoundError:
         raise PairGSError("no such file", path) from None
+    except OSError as exc:
+        raise PairGSError(f"cannot read ({exc.strerror or exc})", path) from None
+    if magic != NPY_MAGIC:
+        raise PairGSError("not a .npy file (no NumPy header)", path)
+    try:
+        return np.load(path, mmap_mode="r", allow_pickle=False)
     except ValueError as exc:
         if "object" in str(exc).lower() or "pickle" in str(exc).lower():
             raise PairGSError("holds Python objects, not a numeric array (levels of different sizes?)",
@@ -114,6 +126,12 @@ class FeatureView:
         if high >= feat.shape[0]:
             raise PairGSError(f"mask index {high:g} beyond the {feat.shape[0]} rows of "
                               f"{os.path.basename(self.features_path)}", self.segments_path)
+        # A NaN or inf row is a broken preprocessing output: refused, as dropping it would
+        # silently turn its masks into "no mask" and change what the build sees.
+        finite = np.isfinite(feat).all(axis=1)
+        if not finite.all():
+            raise PairGSError(f"feature row {int(np.argmin(finite))} holds NaN or inf "
+                              f"({int((~finite).sum())} of {len(finite)} rows do)", self.features_path)
 
     def level(self, level: int) -> FeatureLevel:
         """Local mask ids and feature rows at ``level`` (0..3)."""
@@ -157,7 +175,9 @@ class LanguageFeatures:
         Views without a camera and cameras without a view are reported (returned and warned),
         never silently dropped.
         """
-        by_stem = {image_stem(camera.name): camera for camera in cameras}
+        by_stem: Dict[str, Camera] = {}
+        for camera in cameras:  # the first camera of a repeated name, as read_cameras warns
+            by_stem.setdefault(image_stem(camera.name), camera)
         pairs, unmatched_views = [], []
         for view in self.views:
             camera = by_stem.get(view.stem)
@@ -165,9 +185,10 @@ class LanguageFeatures:
                 unmatched_views.append(view.stem)
                 continue
             height, width = view.shape
-            if abs(width / height - camera.width / camera.height) > 0.02 * camera.width / camera.height:
-                warnings.warn(f"{view.segments_path}: mask map {width}x{height} has another aspect "
-                              f"ratio than camera {camera.width}x{camera.height}", stacklevel=2)
+            if abs(width / height - camera.width / camera.height) > ASPECT_TOLERANCE * camera.width / camera.height:
+                raise PairGSError(f"mask map {width}x{height} has another aspect ratio than camera "
+                                  f"{camera.name!r} ({camera.width}x{camera.height}): the masks are not of "
+                                  "this camera's image", view.segments_path)
             pairs.append((camera.scaled(width, height), view))
         matched = {view.stem for _, view in pairs}
         unmatched_cameras = [camera.name for camera in cameras if image_stem(camera.name) not in matched]
@@ -196,11 +217,7 @@ def read_meta(folder: PathLike) -> Dict:
     path = os.path.join(os.fspath(folder), META_FILE)
     if not os.path.isfile(path):
         return {}
-    try:
-        with open(path, "r", encoding="utf-8") as handle:
-            meta = json.load(handle)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise PairGSError(f"not valid JSON ({exc})", path) from None
+    meta = read_json(path)
     if not isinstance(meta, dict):
         raise PairGSError("expected a JSON object", path)
     return meta
@@ -235,6 +252,29 @@ def read_language_features(folder: PathLike) -> LanguageFeatures:
     if "dim" in meta and meta["dim"] != dim:
         raise PairGSError(f"declares dim {meta['dim']} but the features have {dim}", os.path.join(folder, META_FILE))
     return LanguageFeatures(folder=folder, views=views, dim=dim, meta=meta)
+
+
+def check_levels(views: Sequence[FeatureView], levels: Sequence[FeatureLevel], level: int) -> None:
+    """What a build at SAM ``level`` would silently get wrong in these views' masks: an error when
+    no mask has a feature with a direction (all-zero rows carry no meaning), one counted warning
+    each for views without any mask at ``level`` (they contribute nothing) and for masks whose
+    feature is all zero."""
+    name = LEVEL_NAMES[level]
+    folder = os.path.dirname(views[0].features_path) if views else ""
+    zero = [int((~lv.features.any(axis=1)).sum()) for lv in levels]
+    masks = sum(lv.n_masks for lv in levels)
+    if masks and sum(zero) == masks:
+        raise PairGSError(f"every one of the {masks} masks at level {name} has an all-zero feature: the features "
+                          "carry no meaning", folder)
+    empty = [view.stem for view, lv in zip(views, levels) if lv.n_masks == 0]
+    if empty and len(empty) < len(views):
+        warnings.warn(f"{folder}: {len(empty)} of {len(views)} views have no mask at level {name} (e.g. "
+                      f"{empty[0]}); they contribute nothing", stacklevel=3)
+    if sum(zero):
+        first = next(view for view, count in zip(views, zero) if count)
+        warnings.warn(f"{folder}: {sum(zero)} of {masks} masks at level {name} have an all-zero feature "
+                      f"({sum(1 for count in zero if count)} of {len(views)} views, e.g. "
+                      f"{os.path.basename(first.features_path)}); they carry no meaning", stacklevel=3)
 
 
 def write_meta(folder: PathLike, encoder: str, dim: int, **extra) -> None:

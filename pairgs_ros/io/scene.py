@@ -22,6 +22,11 @@ from .atomic import atomic_path
 #: Zeroth-order real spherical harmonic; colour = SH_C0 · f_dc + 0.5 (INRIA 3DGS convention).
 SH_C0 = 0.28209479177387814
 
+#: |log σ| beyond which scales are clipped when activated: trained splats lie far inside
+#: (σ ≈ e^-12 .. e^3 scene units), and the projected covariance of σ = e^20 is already ~1e31 px²,
+#: so larger values (a log-scale of 100) would overflow float32 into inf.
+LOG_SCALE_LIMIT = 20.0
+
 _REQUIRED = ("x", "y", "z", "opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3")
 _DC = ("f_dc_0", "f_dc_1", "f_dc_2")
 _RGB = ("red", "green", "blue")  # nerfstudio's export in its "rgb" colour mode
@@ -144,8 +149,14 @@ class GaussianScene:
 
     @cached_property
     def scales(self) -> np.ndarray:
-        """(N, 3) float32 linear standard deviations."""
-        return np.exp(self.log_scales.astype(np.float64)).astype(np.float32)
+        """(N, 3) float32 linear standard deviations, log-scales clipped to ±LOG_SCALE_LIMIT
+        (with a warning counting the Gaussians clipped; ``log_scales`` keep the stored values)."""
+        log = self.log_scales.astype(np.float64)
+        beyond = int((np.abs(log) > LOG_SCALE_LIMIT).any(axis=1).sum())
+        if beyond:
+            warnings.warn(f"{beyond} of {len(self)} Gaussians have a log-scale beyond ±{LOG_SCALE_LIMIT:g}; "
+                          f"clipped to ±{LOG_SCALE_LIMIT:g} where used", stacklevel=2)
+        return np.exp(np.clip(log, -LOG_SCALE_LIMIT, LOG_SCALE_LIMIT)).astype(np.float32)
 
     @cached_property
     def opacities(self) -> np.ndarray:
@@ -253,7 +264,9 @@ def read_ply(path: PathLike) -> GaussianScene:
     nerfstudio's export with ``red, green, blue`` (uchar 0–255 or float 0–1) instead of
     ``f_dc_*`` is read too: the colour becomes the SH DC term, ``(rgb - 0.5) / SH_C0``.
     Gaussians with NaN/inf values are dropped with a counted warning
-    (:func:`scene_from_parameters`). Other splat layouts are read by
+    (:func:`scene_from_parameters`). A PLY of 0 vertices (an empty selection that
+    ``pairgs query --out`` wrote) reads as a scene of 0 Gaussians, as :func:`write_ply` writes
+    one; a build refuses such a scene. Other splat layouts are read by
     :func:`pairgs_ros.io.gaussians.read_gaussians`; given one, this names it.
     """
     path = os.fspath(path)
@@ -268,8 +281,6 @@ def read_ply(path: PathLike) -> GaussianScene:
     missing = [name for name in _REQUIRED + colour if name not in names]
     if missing:
         raise PairGSError(_not_inria(ply, f"missing required vertex properties: {', '.join(missing)}"), path)
-    if vertex.count == 0:
-        raise PairGSError("zero vertices", path)
     rest = sorted((name for name in names if name.startswith("f_rest_")), key=lambda s: int(s[7:]))
     if rest != [f"f_rest_{i}" for i in range(len(rest))] or len(rest) % 3:
         raise PairGSError(f"f_rest_* properties are not f_rest_0..f_rest_{{3K-1}} ({len(rest)} found)", path)
@@ -312,7 +323,7 @@ def write_ply(scene: GaussianScene, path: PathLike, normals: bool = True) -> Non
     parts = [scene.means]
     if normals:
         parts.append(scene.normals if scene.normals is not None else np.zeros((n, 3), np.float32))
-    parts += [scene.sh[:, 0, :], scene.sh[:, 1:, :].transpose(0, 2, 1).reshape(n, -1),
+    parts += [scene.sh[:, 0, :], scene.sh[:, 1:, :].transpose(0, 2, 1).reshape(n, 3 * (k - 1)),
               scene.opacity_logits[:, None], scene.log_scales, scene.quats]
     matrix = np.ascontiguousarray(np.concatenate(parts, axis=1), dtype="<f4")
     records = matrix.view([(name, "<f4") for name in names]).reshape(n)

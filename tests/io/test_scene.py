@@ -1,3 +1,6 @@
+import dataclasses
+import warnings
+
 import numpy as np
 import pytest
 from conftest import random_scene
@@ -107,10 +110,19 @@ def test_nan_gaussians_dropped_with_a_count(tmp_path):
     assert len(scene) == 1
 
 
+@pytest.mark.parametrize("degree", [0, 3])
+def test_a_ply_of_zero_gaussians_round_trips(tmp_path, degree):
+    path = tmp_path / "empty.ply"
+    write_ply(random_scene(n=5, degree=degree).subset(np.zeros(0, np.int64)), path)
+    scene = read_ply(path)
+    assert len(scene) == 0 and scene.sh_degree == degree and scene.means.shape == (0, 3)
+    _write_vertices(tmp_path / "other.ply", {k: np.zeros(0) for k in _columns()})  # a PLY not written here
+    assert len(read_ply(tmp_path / "other.ply")) == 0
+
+
 @pytest.mark.parametrize("case, message", [
     ("truncated", "early end-of-file"),
     ("missing", "missing required vertex properties: opacity"),
-    ("empty", "zero vertices"),
     ("all_nan", "all 4 Gaussians"),
     ("zero_quats", "zero-norm"),
     ("bad_rest", "f_rest"),
@@ -125,8 +137,6 @@ def test_bad_ply(tmp_path, case, message):
         cols = _columns()
         del cols["opacity"]
         _write_vertices(path, cols)
-    elif case == "empty":
-        _write_vertices(path, {k: np.zeros(0) for k in _columns()})
     elif case == "all_nan":
         _write_vertices(path, _columns(y=np.full(4, np.nan)))
     elif case == "zero_quats":
@@ -167,3 +177,19 @@ def test_camera_scaled_and_center():
 def test_bad_camera(overrides, message):
     with pytest.raises(PairGSError, match=message):
         _camera(**overrides)
+
+
+def test_huge_log_scales_are_clipped_where_used_and_kept_as_stored(tmp_path):
+    scene = random_scene(n=10)
+    log_scales = scene.log_scales.copy()
+    log_scales[:3, 1] = [100.0, -100.0, 25.0]
+    write_ply(dataclasses.replace(scene, log_scales=log_scales), tmp_path / "a.ply")
+    scene = read_ply(tmp_path / "a.ply")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no bare numpy overflow notice
+        with pytest.warns(UserWarning, match=r"3 of 10 Gaussians have a log-scale beyond ±20; clipped") as seen:
+            scales = scene.scales
+    assert len(seen) == 1 and np.isfinite(scales).all() and scales[0, 1] == np.float32(np.exp(20.0))
+    np.testing.assert_array_equal(scene.log_scales, log_scales)  # the stored values, bit for bit
+    write_ply(scene, tmp_path / "b.ply")
+    np.testing.assert_array_equal(read_ply(tmp_path / "b.ply").log_scales, log_scales)

@@ -96,8 +96,8 @@ def test_rerun_skips_done_views_and_overwrite_redoes_them(photo_scene, tiny_sam,
     assert "1 processed, 2 already done" in capsys.readouterr().out
     np.testing.assert_array_equal(np.load(folder / "frame_b_s.npy"), first)  # deterministic
     assert _preprocess(photo_scene, models, "--points-per-side", "3") == 2  # other settings: refused
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error: ") and "--overwrite" in err and "\n" not in err
+    *warned, err = capsys.readouterr().err.strip().splitlines()  # each command repeats its warnings
+    assert err.startswith("error: ") and "--overwrite" in err and all(w.startswith("warning: ") for w in warned)
     np.save(folder / "stale_s.npy", first)
     np.save(folder / "stale_f.npy", np.zeros((100, 512), np.float32))
     assert _preprocess(photo_scene, models, "--points-per-side", "3", "--overwrite") == 0
