@@ -562,21 +562,24 @@ def test_process_ctrl_c_mid_build_exits_130_and_leaves_nothing(fuzz_scene, tmp_p
     shutil.copytree(source, folder, ignore=shutil.ignore_patterns(".pairgs_cache"))
     cameras = json.loads((folder / "cameras.json").read_text())
     repeated = []
-    for copy in range(6):
+    for copy in range(600):  # a stage IN of several seconds: the interrupt lands inside it
         for camera in cameras:
             repeated.append(dict(camera, id=len(repeated), img_name=f"{camera['img_name']}_{copy}"))
             for suffix in ("_f.npy", "_s.npy"):
-                shutil.copyfile(folder / FEATURES / f"{camera['img_name']}{suffix}",
-                                folder / FEATURES / f"{camera['img_name']}_{copy}{suffix}")
+                os.link(folder / FEATURES / f"{camera['img_name']}{suffix}",
+                        folder / FEATURES / f"{camera['img_name']}_{copy}{suffix}")
     (folder / "cameras.json").write_text(json.dumps(repeated + cameras))
     cache = tmp_path / "cache"
     child = subprocess.Popen([sys.executable, "-m", "pairgs_ros.cli", "build", str(folder), "--cache-dir", str(cache)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
-    time.sleep(2.0)  # the cli module is imported; the command (its imports, then the build) runs
+    # Stage IN over the repeated views takes several seconds even on a fast machine; an interrupt
+    # that lands earlier (during the imports) must end the same way.
+    time.sleep(2.5)
     child.send_signal(signal.SIGINT)
     out, err = child.communicate(timeout=60)
     assert child.returncode == 130 and out == b"", (out, err)
-    _one_line(err, "error", b"interrupted")
+    messages = err
+    _one_line(messages, "error", b"interrupted")
     assert not cache.exists() or os.listdir(cache) == []
 
 

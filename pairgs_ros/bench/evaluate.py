@@ -516,8 +516,7 @@ def write_gallery(path: str, scene: BenchmarkScene, prepared, selections: Dict[s
 SUITES = {
     "ci": {"seeds": [0], "options": {"n_gaussians": 15000, "train_views": 12, "eval_views": 2, "width": 128,
                                      "height": 96}},
-    "regression": {"seeds": [5], "options": {"n_gaussians": 60000, "train_views": 40, "eval_views": 4,
-                                             "width": 200, "height": 150}},
+    "regression": {"seeds": [5], "options": {"n_gaussians": 100000, "train_views": 60, "eval_views": 4}},
     "dev": {"seeds": list(range(8)), "options": {}},
     "fresh": {"seeds": list(range(100, 108)), "options": {}},
 }
