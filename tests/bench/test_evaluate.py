@@ -74,3 +74,17 @@ def test_lang_per_gaussian_picks_the_best_threshold_of_its_sweep():
     answer = _lang_per_gaussian(scene, encoder, features, 0.0)
     assert 0.58 < answer.extra["threshold"] <= 0.62
     assert answer.indices[0].tolist() == list(range(10)) and answer.feature_dim == 2
+
+
+def test_quality_regression_on_a_mid_size_scene(tmp_path_factory, minilm):
+    # The `regression` suite's scene (100k Gaussians, 60 views, seed 5) is deterministic. Measured
+    # when this test was written: pairgs mIoU 0.619, lang-per-gaussian (full dimension) 0.550,
+    # pairgs absent rejection 0.90 and present false rejection 0.045; the bounds leave room for
+    # floating-point differences between machines, not for a method that got worse.
+    scenes = suite_scenes("regression", str(tmp_path_factory.mktemp("regression")), minilm)
+    report = evaluate(scenes, tmp_path_factory.mktemp("out"), methods=["pairgs", "lang-per-gaussian"],
+                      encoder=minilm, progress=False, gallery=False)
+    pairgs, baseline = report["methods"]["pairgs"], report["methods"]["lang-per-gaussian"]
+    assert pairgs["miou"] - baseline["miou"] >= 0.05, (pairgs["miou"], baseline["miou"])
+    assert pairgs["by_kind"]["object"] >= 0.78
+    assert pairgs["absent_rejection"] >= 0.8 and pairgs["present_false_rejection"] <= 0.1
