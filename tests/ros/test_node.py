@@ -259,13 +259,20 @@ def test_diagnostics(running):
 
 def test_superseded_queries_are_answered_as_such(running):
     client, *_ = running
-    since = len(client.answers)
-    for query in ("a book", "green mug", "red ball"):  # faster than the node answers
+    since, dropped = len(client.answers), client.status.get("queries_dropped", 0)
+    # A burst published much faster than one query is answered (~0.1 ms per publish against
+    # several ms per answer), so some are replaced before the worker takes them. ~/status is
+    # latched with depth 1, so a client may miss some of the notices; the counter counts them all.
+    burst = [f"{name} {i}" for i, name in enumerate(["a book", "green mug", "red ball"] * 3)]
+    for query in burst:
         client.send(query)
-    assert client.spin_until(lambda: all(client.answer_to(q, since) for q in ("a book", "green mug", "red ball")), 30)
-    answers = {q: client.answer_to(q, since) for q in ("a book", "green mug", "red ball")}
-    assert answers["green mug"]["superseded"] and "superseded" in answers["green mug"]["error"]
-    assert answers["red ball"]["points"] > 0 and "error" not in answers["red ball"]
+    assert client.spin_until(lambda: client.answer_to(burst[-1], since) is not None, 30)
+    assert client.answer_to(burst[-1], since)["points"] > 0  # the newest is never replaced
+    assert client.spin_until(lambda: client.status.get("queries_dropped", 0) > dropped, 5)
+    seen = [a for a in client.answers[since:] if a.get("raw") in burst]
+    assert any(a.get("superseded") for a in seen)
+    for answer in seen:  # each is answered or superseded, never both
+        assert ("superseded" in answer["error"]) if answer.get("superseded") else "error" not in answer
     last, points, latency = client.ask("green mug")
     assert last["points"] > 0
 
