@@ -11,6 +11,7 @@ import os
 from typing import Any, Union
 
 from ..errors import PairGSError, PathLike
+from .formats.common import read_bytes
 
 
 def parse_json(text: Union[str, bytes], path: PathLike, what: str = "") -> Any:
@@ -27,15 +28,7 @@ def parse_json(text: Union[str, bytes], path: PathLike, what: str = "") -> Any:
 def read_json(path: PathLike) -> Any:
     """The value of the JSON file at ``path`` (UTF-8)."""
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as handle:
-            data = handle.read()
-    except FileNotFoundError:
-        raise PairGSError("no such file", path) from None
-    except IsADirectoryError:
-        raise PairGSError("is a folder, not a JSON file", path) from None
-    except OSError as exc:
-        raise PairGSError(f"cannot read ({exc.strerror or exc})", path) from None
+    data = read_bytes(path)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from ..errors import PairGSError
+from . import require_weights
 from .levels import MaskSet
 
 OPENAI_MEAN = (0.48145466, 0.4578275, 0.40821073)
@@ -88,13 +89,7 @@ def clip_description(model: str, pretrained: str, checkpoint: Optional[str]) -> 
 
 def check_clip_checkpoint(model: str, pretrained: str, checkpoint: Optional[str]) -> str:
     """The checkpoint path, or a one-line error naming the flag and the official file."""
-    if not checkpoint:
-        raise PairGSError(f"--clip-checkpoint is required: {official_clip_file(model, pretrained)} "
-                          "(nothing is downloaded)")
-    if not os.path.isfile(checkpoint):
-        raise PairGSError(f"--clip-checkpoint: no such file (expected {official_clip_file(model, pretrained)}; "
-                          "nothing is downloaded)", checkpoint)
-    return checkpoint
+    return require_weights("--clip-checkpoint", checkpoint, official_clip_file(model, pretrained))
 
 
 class OpenCLIPImageEncoder:

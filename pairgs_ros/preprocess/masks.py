@@ -22,6 +22,7 @@ import torch
 
 from ..errors import PairGSError
 from ..params import Interval
+from . import require_weights
 from .levels import (
     MIN_REGION_AREA,
     LevelMasks,
@@ -58,14 +59,8 @@ def sam_checkpoint_name(model: str) -> str:
 
 def check_sam_checkpoint(model: str, checkpoint: Optional[str]) -> str:
     """The checkpoint path, or a one-line error naming the flag and the official file."""
-    official = sam_checkpoint_name(model)
-    if not checkpoint:
-        raise PairGSError(f"--sam-checkpoint is required: the SAM {model} weights ({official}, "
-                          "from the segment-anything release; nothing is downloaded)")
-    if not os.path.isfile(checkpoint):
-        raise PairGSError(f"--sam-checkpoint: no such file (the SAM {model} weights are {official}, "
-                          "from the segment-anything release; nothing is downloaded)", checkpoint)
-    return checkpoint
+    return require_weights("--sam-checkpoint", checkpoint,
+                           f"the SAM {model} weights {sam_checkpoint_name(model)} from the segment-anything release")
 
 
 def load_sam(model: str, checkpoint: str, device: torch.device) -> torch.nn.Module:

@@ -15,7 +15,7 @@ def toy_model(toy_scene_dir, tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def slow_scene(toy_scene_dir, tmp_path_factory):
-    """The toy scene with every view repeated 6 times under new names: a build that takes long
+    """The toy scene with every view repeated 24 times under new names: a build that takes long
     enough (even with numba's kernels cached) to be interrupted in the middle."""
     import json
     import shutil
@@ -26,7 +26,7 @@ def slow_scene(toy_scene_dir, tmp_path_factory):
     cameras = json.loads((slow / "cameras.json").read_text())
     features = slow / "language_features"
     repeated = []
-    for copy in range(6):
+    for copy in range(24):
         for camera in cameras:
             name = f"{camera['img_name']}_{copy}"
             repeated.append(dict(camera, id=len(repeated), img_name=name))

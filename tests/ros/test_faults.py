@@ -16,8 +16,10 @@ from pairgs_ros.ros.client import QueryClient
 def _wait_building(client, node, timeout=120):
     """Until the node reports a build stage (IN and later: numba kernels are running)."""
     assert client.spin_until(lambda: node.poll() is not None or (
-        client.status is not None and client.status.get("stage") in STAGES), timeout), client.status
+        client.status is not None and (client.status.get("stage") in STAGES or client.status.get("state") == "ready")),
+        timeout), client.status
     assert node.poll() is None, stop_node(node)
+    assert client.status.get("state") == "building", f"the build ended before the client saw it: {client.status}"
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
@@ -44,8 +46,8 @@ def test_signal_during_build_exits_fast_and_writes_nothing(slow_scene, tmp_path,
     assert not cache.exists() or os.listdir(cache) == []
 
 
-def test_kill_9_mid_build_then_restart_builds_and_answers(toy_scene_dir, tmp_path):
-    folder, _ = toy_scene_dir
+def test_kill_9_mid_build_then_restart_builds_and_answers(slow_scene, tmp_path):
+    folder = slow_scene
     cache = tmp_path / "cache"
     domain = new_domain()
     client = QueryClient(domain_id=domain)
