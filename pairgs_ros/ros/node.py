@@ -41,8 +41,8 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
@@ -70,6 +70,14 @@ STOP_GRACE_S = 1.5
 #: Transition labels -> the LifecycleNode method that runs them (all three shutdowns are "shutdown").
 _TRIGGERS = {"configure": "trigger_configure", "activate": "trigger_activate", "deactivate": "trigger_deactivate",
              "cleanup": "trigger_cleanup", "shutdown": "trigger_shutdown"}
+
+
+def _spin_quietly(executor) -> None:
+    """Spin until the context shuts down (Ctrl-C, SIGTERM, the end of main), which ends the spin."""
+    try:
+        executor.spin()
+    except (ExternalShutdownException, KeyboardInterrupt):
+        pass
 
 
 def _in_thread(function: Callable, name: str) -> Future:
@@ -178,12 +186,30 @@ class PairGSNode(LifecycleNodeMixin, Node):
         self.status.update()
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self._publish_diagnostics)
-        self.create_subscription(String, "~/query", self._on_query, 10,
-                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self._query_node, self._query_executor = self._query_listener()
         self.create_service(Trigger, "~/rebuild", self._on_rebuild)
         self.create_service(Trigger, "~/clear", self._on_clear)
         self._worker = threading.Thread(target=self._answer_loop, name="pairgs-answers", daemon=True)
         self._worker.start()
+
+    def _query_listener(self):
+        """~/query on a helper node ``<name>_queries`` with its own single-threaded executor and
+        thread. On the node's multi-threaded executor a query sent right after an answer waited
+        30–1000 ms for its callback (measured: p99 of query → target 0.8 s against 41 ms here;
+        rclpy's MultiThreadedExecutor, see ros2/rclpy#1452). The helper ignores the command line's
+        remappings (``__node`` would rename it too) and subscribes to this node's own name."""
+        node = rclpy.create_node(f"{self.get_name()}_queries", namespace=self.get_namespace(), context=self.context,
+                                 use_global_arguments=False, start_parameter_services=False)
+        node.create_subscription(String, f"{self.get_fully_qualified_name()}/query", self._on_query, 10)
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(node)
+        threading.Thread(target=_spin_quietly, args=(executor,), name="pairgs-queries", daemon=True).start()
+        return node, executor
+
+    def destroy_node(self):
+        self._query_executor.shutdown(timeout_sec=0.5)
+        self._query_node.destroy_node()
+        return super().destroy_node()
 
     # ------------------------------------------------------------------ lifecycle
 
