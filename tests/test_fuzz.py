@@ -570,14 +570,20 @@ def test_process_ctrl_c_mid_build_exits_130_and_leaves_nothing(fuzz_scene, tmp_p
                         folder / FEATURES / f"{camera['img_name']}_{copy}{suffix}")
     (folder / "cameras.json").write_text(json.dumps(repeated + cameras))
     cache = tmp_path / "cache"
+    # SIGINT as at a terminal even when the test runner was started in the background, where the
+    # shell leaves it ignored (and Python then installs no KeyboardInterrupt handler).
     child = subprocess.Popen([sys.executable, "-m", "pairgs_ros.cli", "build", str(folder), "--cache-dir", str(cache)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # Stage IN over the repeated views takes several seconds even on a fast machine; an interrupt
     # that lands earlier (during the imports) must end the same way.
     time.sleep(2.5)
     child.send_signal(signal.SIGINT)
     out, err = child.communicate(timeout=60)
-    assert child.returncode == 130 and out == b"", (out, err)
+    # 130, or killed by SIGINT itself (a shell reports 130 for both): CPython ends that way when
+    # the interrupt landed in code an extension module ran during the imports, even though
+    # pairgs caught it and said so.
+    assert child.returncode in (130, -signal.SIGINT) and out == b"", (out, err)
     messages = err
     _one_line(messages, "error", b"interrupted")
     assert not cache.exists() or os.listdir(cache) == []
