@@ -23,15 +23,10 @@ OPENCLIP_DEFAULT = "openclip:ViT-B-16/laion2b_s34b_b88k"
 
 
 def _offline() -> None:
+    """open_clip reaches for the Hugging Face hub for some models: never, here."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
     os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")
-    try:  # the weight-loading progress bar of recent transformers is noise in a node's log
-        from transformers.utils import logging as hf_logging
-
-        hf_logging.disable_progress_bar()
-    except ImportError:
-        pass
 
 
 class TextEncoder(ABC):

@@ -18,9 +18,11 @@ def node_env(domain):
     return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
-def start_node(domain, *ros_args, **popen):
-    """pairgs_node as a child process; stdout and stderr merged into one text pipe."""
-    return subprocess.Popen([sys.executable, "-m", "pairgs_ros.ros.node", "--ros-args", *ros_args],
+def start_node(domain, *ros_args, command=None, **popen):
+    """pairgs_node as a child process; stdout and stderr merged into one text pipe. ``command``
+    replaces ``python -m pairgs_ros.ros.node`` (the ROS arguments follow it)."""
+    command = command or [sys.executable, "-m", "pairgs_ros.ros.node"]
+    return subprocess.Popen([*command, "--ros-args", *ros_args],
                             env=node_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             **popen)
 

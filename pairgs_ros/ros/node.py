@@ -72,12 +72,16 @@ _TRIGGERS = {"configure": "trigger_configure", "activate": "trigger_activate", "
              "cleanup": "trigger_cleanup", "shutdown": "trigger_shutdown"}
 
 
-def _spin_quietly(executor) -> None:
-    """Spin until the context shuts down (Ctrl-C, SIGTERM, the end of main), which ends the spin."""
+def _spin_quietly(executor, context) -> None:
+    """Spin until the executor or the context shuts down (Ctrl-C, SIGTERM, the end of main);
+    what the middleware raises while it is being torn down is the end, not an error."""
     try:
         executor.spin()
     except (ExternalShutdownException, KeyboardInterrupt):
         pass
+    except Exception:
+        if context.ok():
+            raise
 
 
 def _in_thread(function: Callable, name: str) -> Future:
@@ -203,11 +207,14 @@ class PairGSNode(LifecycleNodeMixin, Node):
         node.create_subscription(String, f"{self.get_fully_qualified_name()}/query", self._on_query, 10)
         executor = SingleThreadedExecutor(context=self.context)
         executor.add_node(node)
-        threading.Thread(target=_spin_quietly, args=(executor,), name="pairgs-queries", daemon=True).start()
+        self._query_thread = threading.Thread(target=_spin_quietly, args=(executor, self.context),
+                                              name="pairgs-queries", daemon=True)
+        self._query_thread.start()
         return node, executor
 
     def destroy_node(self):
         self._query_executor.shutdown(timeout_sec=0.5)
+        self._query_thread.join(timeout=1.0)
         self._query_node.destroy_node()
         return super().destroy_node()
 
@@ -638,8 +645,8 @@ class PairGSNode(LifecycleNodeMixin, Node):
 
 
 def main(args=None) -> int:
-    # No cyclic collection while torch, transformers and the model load: each full collection
-    # over their objects takes 0.1-0.5 s; _load freezes them once loaded and collection resumes.
+    # No cyclic collection while the libraries and the model load: each full collection over
+    # their objects took 0.1-0.5 s; _load freezes them once loaded and collection resumes.
     gc.disable()
     rclpy.init(args=args)
     try:
