@@ -1,5 +1,6 @@
 """Helpers for tests that run pairgs_node in a child process (own ROS_DOMAIN_ID, localhost only)."""
 
+import contextlib
 import itertools
 import os
 import random
@@ -37,3 +38,20 @@ def stop_node(process, timeout=20):
         process.kill()
         output, _ = process.communicate()
     return output
+
+
+@contextlib.contextmanager
+def client_and_node(*ros_args, **start):
+    """(QueryClient, pairgs_node child process) on a domain of their own, the client created first
+    so that it sees every status; on leaving, both stop and the node's output holds no traceback."""
+    from pairgs_ros.ros.client import QueryClient
+
+    domain = new_domain()
+    client = QueryClient(domain_id=domain)
+    node = start_node(domain, *ros_args, **start)
+    try:
+        yield client, node
+    finally:
+        client.close()
+        output = stop_node(node)
+    assert "Traceback" not in output, output

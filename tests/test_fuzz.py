@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 from colmap_files import write_model
 from conftest import ROOT
-from node_process import new_domain, start_node, stop_node
+from node_process import client_and_node, new_domain, start_node
 
 from pairgs_ros.cache import SegmentationModel, cache_path, default_cache_dir
 from pairgs_ros.cli import main
@@ -615,20 +615,11 @@ def test_node_start_up_errors_exit_2_before_spinning(fuzz_scene, tmp_path, args,
 @pytest.fixture(scope="module")
 def ready_node(fuzz_scene, tmp_path_factory):
     """pairgs_node on the fuzz scene, ready from its cached model."""
-    from pairgs_ros.ros.client import QueryClient
-
     work = Work(fuzz_scene, tmp_path_factory.mktemp("node"), None)
     work.model()
-    domain = new_domain()
-    client = QueryClient(domain_id=domain)
-    node = start_node(domain, "-p", f"scene_dir:={work.scene}")
-    try:
+    with client_and_node("-p", f"scene_dir:={work.scene}") as (client, node):
         client.wait_ready(120)
         yield client, node
-    finally:
-        client.close()
-        output = stop_node(node)
-    assert "Traceback" not in output, output
 
 
 @pytest.mark.parametrize("query, message", [
@@ -646,19 +637,10 @@ def test_node_bad_queries_error_in_status(ready_node, query, message):
 
 
 def test_node_cache_dir_that_is_a_file_errors_in_status_and_stays_up(fuzz_scene, tmp_path):
-    from pairgs_ros.ros.client import QueryClient
-
     folder, _ = fuzz_scene
     (tmp_path / "a_file").write_text("x")
-    domain = new_domain()
-    client = QueryClient(domain_id=domain)
-    node = start_node(domain, "-p", f"scene_dir:={folder}", "-p", f"cache_dir:={tmp_path / 'a_file'}")
-    try:
+    with client_and_node("-p", f"scene_dir:={folder}", "-p", f"cache_dir:={tmp_path / 'a_file'}") as (client, node):
         status = client.wait_state(("error",), 60)
         assert "is a file, not a cache folder" in status["message"] and "\n" not in status["message"]
         last, points, _ = client.ask("red ball")
         assert "is a file, not a cache folder" in last["error"] and node.poll() is None
-    finally:
-        client.close()
-        output = stop_node(node)
-    assert "Traceback" not in output

@@ -186,27 +186,18 @@ def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip,
 def _node_answers(scene, clip, text, points, ros_args):
     """pairgs_node in a child process (the tiny OpenCLIP registered there first) answers ``text``
     on ``scene`` with ``points`` points, from the model the CLI built."""
-    from node_process import new_domain, start_node, stop_node
-
-    from pairgs_ros.ros.client import QueryClient
+    from node_process import client_and_node
 
     model, checkpoint = clip
     config = os.path.join(os.path.dirname(checkpoint), f"{model}.json")
-    domain = new_domain()
-    client = QueryClient(domain_id=domain)
     code = ("import sys, open_clip; open_clip.add_model_config(sys.argv[1]); "
             "from pairgs_ros.ros.node import main; sys.exit(main(sys.argv[1:]))")
-    node = start_node(domain, "-p", f"scene_dir:={scene}", "-p", f"clip_checkpoint:={checkpoint}", *ros_args,
-                      command=[sys.executable, "-c", code, config])
-    try:
+    with client_and_node("-p", f"scene_dir:={scene}", "-p", f"clip_checkpoint:={checkpoint}", *ros_args,
+                         command=[sys.executable, "-c", code, config]) as (client, _):
         ready = client.wait_ready(120)
         assert ready["cache_hit"] is True
         last, cloud, _ = client.ask(text, timeout=60)
         assert "error" not in last and last["points"] == points == len(cloud)
-    finally:
-        client.close()
-        output = stop_node(node)
-    assert "Traceback" not in output, output
 
 
 class CaptionByColour:

@@ -7,7 +7,7 @@ import signal
 import time
 
 import pytest
-from node_process import new_domain, start_node, stop_node
+from node_process import client_and_node, new_domain, start_node, stop_node
 
 from pairgs_ros.params import STAGES
 from pairgs_ros.ros.client import QueryClient
@@ -75,19 +75,12 @@ def test_unreadable_scene_found_while_configuring_keeps_the_node_up(tmp_path, to
     shutil.copytree(folder, broken, ignore=shutil.ignore_patterns(".pairgs_cache"))
     ply = broken / "point_cloud" / "iteration_0" / "point_cloud.ply"
     ply.write_bytes(ply.read_bytes()[:5000])
-    domain = new_domain()
-    client = QueryClient(domain_id=domain)
-    node = start_node(domain, "-p", f"scene_dir:={broken}")
-    try:
+    with client_and_node("-p", f"scene_dir:={broken}") as (client, node):
         status = client.wait_state(("error",), 120)
         assert "early end-of-file" in status["message"] and status["lifecycle"] == "unconfigured"
         assert client.lifecycle_state() == "unconfigured"
         last, points, _ = client.ask("red ball")
         assert "early end-of-file" in last["error"] and node.poll() is None
-    finally:
-        client.close()
-        output = stop_node(node)
-    assert "Traceback" not in output
 
 
 @pytest.mark.parametrize("args, message", [
