@@ -190,27 +190,27 @@ class PairGSNode(LifecycleNodeMixin, Node):
         self.status.update()
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self._publish_diagnostics)
-        self._query_node, self._query_executor = self._query_listener()
+        self._start_query_listener()
         self.create_service(Trigger, "~/rebuild", self._on_rebuild)
         self.create_service(Trigger, "~/clear", self._on_clear)
         self._worker = threading.Thread(target=self._answer_loop, name="pairgs-answers", daemon=True)
         self._worker.start()
 
-    def _query_listener(self):
+    def _start_query_listener(self) -> None:
         """~/query on a helper node ``<name>_queries`` with its own single-threaded executor and
         thread. On the node's multi-threaded executor a query sent right after an answer waited
         30–1000 ms for its callback (measured: p99 of query → target 0.8 s against 41 ms here;
         rclpy's MultiThreadedExecutor, see ros2/rclpy#1452). The helper ignores the command line's
         remappings (``__node`` would rename it too) and subscribes to this node's own name."""
-        node = rclpy.create_node(f"{self.get_name()}_queries", namespace=self.get_namespace(), context=self.context,
-                                 use_global_arguments=False, start_parameter_services=False)
-        node.create_subscription(String, f"{self.get_fully_qualified_name()}/query", self._on_query, 10)
-        executor = SingleThreadedExecutor(context=self.context)
-        executor.add_node(node)
-        self._query_thread = threading.Thread(target=_spin_quietly, args=(executor, self.context),
+        self._query_node = rclpy.create_node(f"{self.get_name()}_queries", namespace=self.get_namespace(),
+                                             context=self.context, use_global_arguments=False,
+                                             start_parameter_services=False)
+        self._query_node.create_subscription(String, f"{self.get_fully_qualified_name()}/query", self._on_query, 10)
+        self._query_executor = SingleThreadedExecutor(context=self.context)
+        self._query_executor.add_node(self._query_node)
+        self._query_thread = threading.Thread(target=_spin_quietly, args=(self._query_executor, self.context),
                                               name="pairgs-queries", daemon=True)
         self._query_thread.start()
-        return node, executor
 
     def destroy_node(self):
         self._query_executor.shutdown(timeout_sec=0.5)
