@@ -72,11 +72,12 @@ _TRIGGERS = {"configure": "trigger_configure", "activate": "trigger_activate", "
              "cleanup": "trigger_cleanup", "shutdown": "trigger_shutdown"}
 
 
-def _spin_quietly(executor, context) -> None:
-    """Spin until the executor or the context shuts down (Ctrl-C, SIGTERM, the end of main);
-    what the middleware raises while it is being torn down is the end, not an error."""
+def _spin_quietly(spin: Callable[[], None], context) -> None:
+    """Run ``spin`` until it returns or the context shuts down (Ctrl-C, SIGTERM, the end of main);
+    what rclpy raises while the context is being torn down (an executor building its wait set
+    on a context shut a moment ago) is the end, not an error."""
     try:
-        executor.spin()
+        spin()
     except (ExternalShutdownException, KeyboardInterrupt):
         pass
     except Exception:
@@ -208,7 +209,7 @@ class PairGSNode(LifecycleNodeMixin, Node):
         self._query_node.create_subscription(String, f"{self.get_fully_qualified_name()}/query", self._on_query, 10)
         self._query_executor = SingleThreadedExecutor(context=self.context)
         self._query_executor.add_node(self._query_node)
-        self._query_thread = threading.Thread(target=_spin_quietly, args=(self._query_executor, self.context),
+        self._query_thread = threading.Thread(target=_spin_quietly, args=(self._query_executor.spin, self.context),
                                               name="pairgs-queries", daemon=True)
         self._query_thread.start()
 
@@ -661,9 +662,7 @@ def main(args=None) -> int:
         node.autostart()
     try:
         # Ends on Ctrl-C or SIGTERM too: rclpy's signal handlers shut the context down.
-        executor.spin_until_future_complete(node.finished)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        _spin_quietly(lambda: executor.spin_until_future_complete(node.finished), node.context)
     finally:
         node.stop()
         executor.shutdown(timeout_sec=0.5)
