@@ -11,7 +11,8 @@ setup(
     version="0.1.0",
     description="PairGS open-vocabulary 3D Gaussian Splatting segmentation as a ROS 2 node",
     license="Apache-2.0",
-    packages=[PACKAGE] + [f"{PACKAGE}.{sub}" for sub in ("io", "io.formats", "raster", "preprocess", "ros", "bench")]
+    packages=[PACKAGE] + [f"{PACKAGE}.{sub}" for sub in ("io", "io.formats", "raster", "preprocess", "ros", "synthetic",
+                                                                  "eval", "bench")]
     + ["msg_adapters"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

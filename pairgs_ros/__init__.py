@@ -9,7 +9,8 @@ stays fast (no torch or numba until a name that needs them is touched)::
 
 Layout: ``io`` (files), ``raster`` (stage IN), ``graph``/``tree``/``refine``/``query`` (stages SP,
 PA, HC, SR, Q), ``pipeline`` and ``cache`` (wiring), ``ros`` (the node; the only package that
-imports rclpy) and ``bench`` (generated scenes, evaluation, benchmarks; never imported by the rest).
+imports rclpy); ``synthetic`` (generated scenes), ``eval`` (the quality benchmark) and ``bench``
+(the speed benchmarks) are tools around the library, never imported by it.
 """
 
 from importlib import import_module

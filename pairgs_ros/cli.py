@@ -44,7 +44,7 @@ def _cmd_convert(args: argparse.Namespace) -> int:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
-    from .bench.synth import SynthOptions, generate
+    from .synthetic.tabletop import SynthOptions, generate
 
     given = {"n_gaussians": args.size, "train_views": args.views, "eval_views": args.eval_views,
              "width": args.width, "height": args.height,
@@ -57,7 +57,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from .bench.evaluate import METHODS, default_suite_folder, evaluate, suite_scenes
+    from .eval.evaluate import METHODS, default_suite_folder, evaluate, suite_scenes
     from .encoders import make_encoder
 
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else list(METHODS)
@@ -80,7 +80,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from .bench.demo import run_demo
+    from .demo import run_demo
 
     return run_demo(args.out)
 

@@ -41,7 +41,7 @@ def minilm():
 @pytest.fixture(scope="session")
 def toy_scene_dir(tmp_path_factory, minilm):
     """A toy tabletop with language features (box and mug merged in every 4th view)."""
-    from pairgs_ros.bench.toy import make_toy_scene, write_toy_scene
+    from pairgs_ros.synthetic.toy import make_toy_scene, write_toy_scene
 
     folder = tmp_path_factory.mktemp("toy") / "scene"
     toy = make_toy_scene(n_gaussians=15000, n_views=20, width=160, height=120, seed=0)

@@ -15,7 +15,7 @@ from conftest import ROOT
 from raster_reference import assert_matches_reference, reference
 from scipy.spatial import cKDTree
 
-from pairgs_ros.bench.toy import make_toy_scene
+from pairgs_ros.synthetic.toy import make_toy_scene
 from pairgs_ros.graph import _affinity_kernel, _drop_self, affinity_torch, knn_edges, knn_torch
 from pairgs_ros.io.cameras import Camera, look_at
 from pairgs_ros.io.scene import GaussianScene

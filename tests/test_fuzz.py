@@ -43,7 +43,7 @@ DEEP = "[" * 100_000  # beyond any JSON parser's recursion limit
 @pytest.fixture(scope="module")
 def fuzz_scene(tmp_path_factory, minilm):
     """A small toy scene (3000 Gaussians, 8 views of 64×48) and the bytes of its built model."""
-    from pairgs_ros.bench.toy import make_toy_scene, write_toy_scene
+    from pairgs_ros.synthetic.toy import make_toy_scene, write_toy_scene
     from pairgs_ros.pipeline import build
 
     folder = tmp_path_factory.mktemp("fuzz") / "scene"

@@ -70,7 +70,7 @@ def _case_ply(n: int) -> Dict:
 
 
 def _toy(n: int, views: int, width: int, height: int):
-    from .toy import make_toy_scene
+    from ..synthetic.toy import make_toy_scene
 
     return make_toy_scene(n_gaussians=n, n_views=views, width=width, height=height, seed=0)
 
@@ -117,7 +117,7 @@ def _case_lifting(n: int, width: int, height: int, views: int, lift: str) -> Dic
 def _toy_scene_dir(n: int, views: int, width: int, height: int) -> str:
     """A generated toy scene with language features in a temporary folder (made before timing)."""
     from ..encoders import make_encoder
-    from .toy import write_toy_scene
+    from ..synthetic.toy import write_toy_scene
 
     folder = tempfile.mkdtemp(prefix="pairgs-bench-")
     write_toy_scene(_toy(n, views, width, height), folder, encoder=make_encoder("minilm"))
@@ -265,7 +265,7 @@ def real_scale(out: str, size: int, views: int, width: int, height: int, device:
     ``out/real_scale.json`` and ``.png``; returns what was written."""
     import shutil
 
-    from .synth import SynthOptions, generate
+    from ..synthetic.tabletop import SynthOptions, generate
 
     os.makedirs(out, exist_ok=True)
     where = machine()

@@ -207,7 +207,7 @@ class CaptionByColour:
     input_size, device = 32, torch.device("cpu")
 
     def __init__(self, encoder):
-        from pairgs_ros.bench.toy import TOY_CAPTIONS, TOY_OBJECTS
+        from pairgs_ros.synthetic.toy import TOY_CAPTIONS, TOY_OBJECTS
 
         names = list(dict.fromkeys(name for name, *_ in TOY_OBJECTS))
         self.colours = np.array([next(o[4] for o in TOY_OBJECTS if o[0] == name) for name in names])
@@ -224,7 +224,7 @@ class CaptionByColour:
 
 
 def test_scripted_true_masks_build_and_answer_a_query(tmp_path, minilm):
-    from pairgs_ros.bench.toy import make_toy_scene, toy_masks, write_toy_scene
+    from pairgs_ros.synthetic.toy import make_toy_scene, toy_masks, write_toy_scene
     from pairgs_ros.pipeline import build
     from pairgs_ros.query import QueryEngine
 

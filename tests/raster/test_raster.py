@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from raster_reference import assert_matches_reference, reference
 
-from pairgs_ros.bench.toy import make_toy_scene
+from pairgs_ros.synthetic.toy import make_toy_scene
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.io.cameras import Camera, look_at
 from pairgs_ros.io.scene import GaussianScene

@@ -16,7 +16,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from visualization_msgs.msg import Marker, MarkerArray
 
 from msg_adapters import pointcloud2_to_normals, pointcloud2_to_xyz
-from pairgs_ros.bench.toy import TOY_OBJECTS
+from pairgs_ros.synthetic.toy import TOY_OBJECTS
 from pairgs_ros.params import PairGSParams
 from pairgs_ros.ros.client import QueryClient
 from pairgs_ros.ros.parameters import NODE_PARAMETERS, PAIRGS_NODE_PARAMETERS

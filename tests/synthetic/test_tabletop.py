@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from pairgs_ros.bench.synth import SynthOptions, generate
+from pairgs_ros.synthetic.tabletop import SynthOptions, generate
 from pairgs_ros.cli import main
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.io.features import read_language_features

@@ -17,7 +17,7 @@ from typing import List, Tuple
 
 import numpy as np
 
-from ..errors import PairGSError
+from .errors import PairGSError
 
 #: (kind, query) asked by the demo
 DEMO_QUERIES: List[Tuple[str, object]] = [
@@ -34,8 +34,8 @@ def ensure_scene(folder: str, n_gaussians: int = 60000, n_views: int = 40, width
                  height: int = 240) -> bool:
     """Generate the toy tabletop with language features unless ``folder`` already has it;
     returns whether it was generated."""
-    from ..encoders import make_encoder
-    from .toy import make_toy_scene, write_toy_scene
+    from .encoders import make_encoder
+    from .synthetic.toy import make_toy_scene, write_toy_scene
 
     if os.path.isfile(os.path.join(folder, "language_features", "meta.json")):
         return False
@@ -52,11 +52,11 @@ def _query_text(query) -> str:
 def run_demo(out: str = "demo_out", timeout: float = 900.0) -> int:
     from scipy.spatial import cKDTree
 
-    from ..io.discovery import discover, read_cameras
-    from ..io.gaussians import read_gaussians
-    from ..io.scene import write_ply
-    from ..raster import write_overlay_png
-    from ..ros.client import QueryClient
+    from .io.discovery import discover, read_cameras
+    from .io.gaussians import read_gaussians
+    from .io.scene import write_ply
+    from .raster import write_overlay_png
+    from .ros.client import QueryClient
 
     scene_dir = os.path.join(out, "tabletop")
     ensure_scene(scene_dir)

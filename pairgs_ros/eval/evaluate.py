@@ -524,7 +524,7 @@ SUITES = {
 
 def suite_scenes(suite: str, folder: str, encoder: TextEncoder) -> List[str]:
     """Generate (or reuse) the suite's scenes under ``folder``."""
-    from .synth import SynthOptions, generate
+    from ..synthetic.tabletop import SynthOptions, generate
 
     if suite not in SUITES:
         raise PairGSError(f"unknown suite {suite!r}; choose one of {', '.join(SUITES)}")

@@ -1,8 +1,8 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pairgs_ros.bench.surface import normal_frames
-from pairgs_ros.bench.toy import TOY_OBJECTS, make_toy_scene
+from pairgs_ros.synthetic.surface import normal_frames
+from pairgs_ros.synthetic.toy import TOY_OBJECTS, make_toy_scene
 
 
 def test_normal_frames_put_z_on_the_normal():

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from pairgs_ros.bench.evaluate import (
+from pairgs_ros.eval.evaluate import (
     METHODS,
     evaluate,
     load_benchmark,
@@ -59,7 +59,7 @@ def test_bad_input(tmp_path, ci_scene, capsys):
 def test_lang_per_gaussian_picks_the_best_threshold_of_its_sweep():
     from types import SimpleNamespace
 
-    from pairgs_ros.bench.evaluate import _lang_per_gaussian
+    from pairgs_ros.eval.evaluate import _lang_per_gaussian
 
     # Gaussians 0..9 are the truth; their cosine with the query is 0.62, the rest's 0.41 (and
     # two distractors at 0.58): only thresholds in (0.58, 0.62] select exactly the truth.
