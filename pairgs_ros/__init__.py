@@ -24,7 +24,7 @@ _EXPORTS = {
     "read_gaussians": "io.gaussians", "detect_format": "io.gaussians",
     "Camera": "io.cameras", "read_cameras": "io.discovery", "discover": "io.discovery",
     "view_stats": "raster", "render": "raster", "gather_views": "raster",
-    "tree_dbscan": "tree", "ClusterTree": "tree",
+    "tree_dbscan": "tree", "ClusterTree": "cluster_tree",
     "PairGSParams": "params",
     "SegmentationModel": "cache",
     "build": "pipeline", "load_cached": "pipeline",

@@ -23,7 +23,7 @@ from .io.discovery import SceneFiles, camera_files
 from .io.gaussians import gaussian_files
 from .io.npz import read_npz
 from .params import PairGSParams
-from .tree import ClusterTree
+from .cluster_tree import ClusterTree
 
 MODEL_FORMAT = "pairgs-model/3"  # 3: per-Gaussian view weight and view centre
 #: Bumped whenever a change to the method changes the model built from the same inputs.

@@ -115,13 +115,13 @@ def _cmd_preprocess(args: argparse.Namespace) -> int:
 
 
 def _params(args: argparse.Namespace):
-    from .params import PairGSParams, shown
+    from .params import PairGSParams, short_repr
 
     values = {"variant": args.variant, "feature_level": args.level}
     for item in args.param or []:
         key, sep, raw = item.partition("=")
         if not sep:
-            raise PairGSError(f"--param {shown(item)}: expected NAME=VALUE")
+            raise PairGSError(f"--param {short_repr(item)}: expected NAME=VALUE")
         try:
             values[key] = json.loads(raw)
         except (json.JSONDecodeError, RecursionError):

@@ -26,7 +26,7 @@ INDEX_MODES = ("max", "center")
 CLUSTERINGS = ("tree", "dbscan", "hdbscan")
 
 
-def shown(value: Any, limit: int = 40) -> str:
+def short_repr(value: Any, limit: int = 40) -> str:
     """``repr(value)`` cut to ``limit`` characters: a message echoing a value stays one short line."""
     text = repr(value)
     return text if len(text) <= limit else text[:limit - 3] + "..."
@@ -44,7 +44,7 @@ class Interval:
     def check(self, name: str, value: Any) -> Any:
         problem = self.problem(value)
         if problem is not None:
-            raise PairGSError(f"parameter {name}={shown(self._normal(value))}: {problem}")
+            raise PairGSError(f"parameter {name}={short_repr(self._normal(value))}: {problem}")
         return self._normal(value)
 
     def problem(self, value: Any) -> Optional[str]:
@@ -89,7 +89,7 @@ class Options:
 
     def check(self, name: str, value: Any) -> str:
         if not isinstance(value, str) or value not in self.values:
-            raise PairGSError(f"parameter {name}={shown(value)}: choose one of {', '.join(self.values)}")
+            raise PairGSError(f"parameter {name}={short_repr(value)}: choose one of {', '.join(self.values)}")
         return value
 
 
@@ -99,7 +99,7 @@ class _Boolean:
 
     def check(self, name: str, value: Any) -> bool:
         if not isinstance(value, (bool, np.bool_)):
-            raise PairGSError(f"parameter {name}={shown(value)}: expected true or false")
+            raise PairGSError(f"parameter {name}={short_repr(value)}: expected true or false")
         return bool(value)
 
 
@@ -111,7 +111,7 @@ class Text:
 
     def check(self, name: str, value: Any) -> str:
         if not isinstance(value, str):
-            raise PairGSError(f"parameter {name}={shown(value)}: expected a string")
+            raise PairGSError(f"parameter {name}={short_repr(value)}: expected a string")
         return value
 
 
@@ -126,7 +126,7 @@ class FloatList:
         ok = (not isinstance(value, (str, bytes)) and hasattr(value, "__len__") and len(value) == self.length
               and all(isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v) for v in value))
         if not ok:
-            raise PairGSError(f"parameter {name}={shown(value)}: expected {self.length} finite numbers")
+            raise PairGSError(f"parameter {name}={short_repr(value)}: expected {self.length} finite numbers")
         return [float(v) for v in value]
 
 

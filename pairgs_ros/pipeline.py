@@ -185,7 +185,7 @@ class Lifted:
 def lift(inputs: SceneInputs, params: PairGSParams, device="auto", progress: bool = True) -> Lifted:
     """Stage IN alone."""
     started = time.perf_counter()
-    from .raster.stats import resolve_device
+    from .device import resolve_device
 
     stats, pca = _stage_in(inputs, params, resolve_device(device), progress)
     return Lifted(stats, pca, time.perf_counter() - started)
@@ -197,7 +197,7 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     """All stages on loaded inputs (no cache). ``lifted`` reuses a stage IN run with the same
     variant and feature level; its time is reported as IN. Setting ``cancel`` stops the run
     with BuildCancelled at the next view, level or stage."""
-    from .raster.stats import resolve_device
+    from .device import resolve_device
     from .refine import refine
 
     device = resolve_device(device)

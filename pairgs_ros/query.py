@@ -18,7 +18,7 @@ import numpy as np
 
 from .encoders import TextEncoder, check_encoder
 from .errors import PairGSError
-from .tree import ClusterTree
+from .cluster_tree import ClusterTree
 
 if TYPE_CHECKING:
     from .cache import SegmentationModel

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from .errors import PairGSError, check_cancel
 from .raster.numba_backend import deal
-from .tree import ClusterTree
+from .cluster_tree import ClusterTree
 
 
 @dataclass(frozen=True)

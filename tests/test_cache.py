@@ -11,7 +11,7 @@ from pairgs_ros.errors import PairGSError
 from pairgs_ros.io.discovery import discover
 from pairgs_ros.params import PairGSParams
 from pairgs_ros.pipeline import build
-from pairgs_ros.tree import ClusterTree
+from pairgs_ros.cluster_tree import ClusterTree
 
 
 def _model():

@@ -4,7 +4,7 @@ import pytest
 from pairgs_ros.encoders import MINILM, check_encoder, make_encoder
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.query import check_query, score_nodes, select
-from pairgs_ros.tree import ClusterTree
+from pairgs_ros.cluster_tree import ClusterTree
 
 
 def _tree():

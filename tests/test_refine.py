@@ -3,7 +3,7 @@ import pytest
 
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.refine import refine
-from pairgs_ros.tree import ClusterTree
+from pairgs_ros.cluster_tree import ClusterTree
 
 
 def _reference(tree, m_iv, weight, id_maps, masks, tables, opacity, tau):

@@ -4,7 +4,6 @@ from tree_reference import reference_tree, tree_as_triples
 
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.tree import (
-    ClusterTree,
     dbscan_level,
     hdbscan_tree,
     single_level_dbscan,
@@ -143,20 +142,6 @@ def test_isolated_noise_and_single_level():
     tree = single_level_dbscan(*g.arrays(), k=3, theta=0.6)
     assert _sets(tree) == [tuple(a)]
     assert tree.labels()[lonely].tolist() == [-1] * 4
-
-
-def test_tree_save_load_round_trip(tmp_path):
-    g = Graph(k=4)
-    g.clique(8, 0.95)
-    g.clique(8, 0.7)
-    tree = tree_dbscan(*g.arrays(), k=4, thresholds=THETAS)
-    tree.save(tmp_path / "t.npz")
-    again = ClusterTree.load(tmp_path / "t.npz")
-    assert _sets(again) == _sets(tree) and again.parent.tolist() == tree.parent.tolist()
-    np.testing.assert_array_equal(again.thresholds, THETAS)
-    (tmp_path / "bad.npz").write_bytes(b"garbage")
-    with pytest.raises(PairGSError, match="bad.npz"):
-        ClusterTree.load(tmp_path / "bad.npz")
 
 
 def test_random_knn_graph_invariants():

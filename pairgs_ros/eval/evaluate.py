@@ -239,7 +239,7 @@ def _point_cluster(scene, encoder, features, seconds, clusters: int = 128, seed:
     from sklearn.cluster import MiniBatchKMeans
 
     from ..cache import SegmentationModel
-    from ..tree import ClusterTree
+    from ..cluster_tree import ClusterTree
 
     started = time.perf_counter()
     gaussians = scene.inputs.scene

@@ -185,7 +185,7 @@ def preprocess(scene: PathLike, options: PreprocessOptions = PreprocessOptions()
     """
     from tqdm import tqdm
 
-    from ..raster.stats import resolve_device
+    from ..device import resolve_device
 
     files = discover(scene)
     device = resolve_device(options.device)

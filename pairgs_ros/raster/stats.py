@@ -9,6 +9,7 @@ import numba
 import numpy as np
 import torch
 
+from ..device import resolve_device
 from ..errors import PairGSError
 from ..io.cameras import Camera
 from ..io.scene import GaussianScene
@@ -26,19 +27,6 @@ from .conventions import (
 )
 
 BACKENDS = ("auto", "numba", "torch")
-
-
-def resolve_device(device: Union[str, torch.device] = "auto") -> torch.device:
-    """``auto`` is CUDA when available, else the CPU."""
-    if str(device) == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(device)
-    except (RuntimeError, TypeError) as exc:
-        raise PairGSError(f"unknown device {device!r} ({exc})") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise PairGSError("device 'cuda' requested but torch sees no CUDA device")
-    return device
 
 
 def prepare(scene: Union[GaussianScene, PreparedScene], device="auto") -> PreparedScene:
