@@ -5,6 +5,12 @@ rename) under ``<cache_dir>/model-<variant>-<tag>.npz``. The tag hashes the para
 scene's identity (its folder), so that scenes sharing one cache folder keep their own models.
 Inside, ``key`` hashes the inputs' contents, the parameters and :data:`ALGORITHM_VERSION`: a model
 whose inputs, parameters or algorithm changed is stale and is rebuilt.
+
+The inputs' content hashes are kept beside the models (``inputs-<scene tag>.json``) with each
+file's stat, so that a restart reads a splat file only to parse it, not a second time to hash
+it: a file is hashed again when its size, inode, mtime or ctime changed (any write changes the
+ctime, which no program can set back), or when it changed too shortly before it was hashed for
+its timestamps to tell a later write apart (see :data:`RACY_S`).
 """
 
 from __future__ import annotations
@@ -12,13 +18,14 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import time
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
 from .errors import PairGSError, PathLike
-from .io.atomic import atomic_path
+from .io.atomic import atomic_path, atomic_write_text
 from .io.discovery import SceneFiles, camera_files
 from .io.gaussians import gaussian_files
 from .io.npz import read_npz
@@ -28,6 +35,11 @@ from .cluster_tree import ClusterTree
 MODEL_FORMAT = "pairgs-model/3"  # 3: per-Gaussian view weight and view centre
 #: Bumped whenever a change to the method changes the model built from the same inputs.
 ALGORITHM_VERSION = "2"
+HASHES_FORMAT = "pairgs-input-hashes/1"
+#: A kept hash is trusted only for a file last changed at least this long before it was hashed:
+#: file timestamps advance in ticks (up to 2 s on FAT, a few ms elsewhere), and a same-size
+#: write within the tick of the hash would leave the stat unchanged (git's "racy" files).
+RACY_S = 2.0
 
 
 @dataclass
@@ -103,14 +115,58 @@ def input_files(files: SceneFiles) -> List[str]:
     return out
 
 
-def hash_files(paths: Sequence[str]) -> str:
-    """sha256 over the files' names (without their folder) and contents."""
+def _file_sha256(path: str) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 23), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _stat_key(path: str) -> List[int]:
+    st = os.stat(path)
+    return [st.st_size, st.st_ino, st.st_dev, st.st_mtime_ns, st.st_ctime_ns]
+
+
+def _read_hashes(path: Optional[str]) -> Dict[str, dict]:
+    """The kept hashes by absolute path; empty when there are none or the file is unreadable
+    (they are only a shortcut: every file is then hashed anew)."""
+    if path is None:
+        return {}
+    try:
+        with open(path, "r", encoding="utf-8") as handle:
+            kept = json.load(handle)
+        return kept["files"] if kept.get("format") == HASHES_FORMAT and isinstance(kept["files"], dict) else {}
+    except (OSError, ValueError, RecursionError, AttributeError, KeyError, TypeError):
+        return {}
+
+
+def hash_files(paths: Sequence[str], kept_hashes: Optional[str] = None) -> str:
+    """sha256 over the files' names (without their folder) and the sha256 of their contents.
+
+    With ``kept_hashes`` (a JSON file), a file whose stat is as kept there is not read again
+    (see the module's docstring), and the hashes of the files read are kept there; a folder
+    where it cannot be written only costs that shortcut.
+    """
+    kept = _read_hashes(kept_hashes)
+    changed = False
     digest = hashlib.sha256()
     for path in paths:
-        digest.update(os.path.basename(path).encode() + b"\0")
-        with open(path, "rb") as handle:
-            for block in iter(lambda: handle.read(1 << 23), b""):
-                digest.update(block)
+        name = os.path.abspath(path)
+        stat_key = _stat_key(path)
+        entry = kept.get(name)
+        trusted = (isinstance(entry, dict) and entry.get("stat") == stat_key and isinstance(entry.get("sha256"), str)
+                   and entry.get("hashed_ns", 0) - max(stat_key[3:]) >= RACY_S * 1e9)
+        if not trusted:
+            hashed_ns = time.time_ns()  # before reading: a write during the read reads as racy
+            kept[name] = entry = {"stat": stat_key, "hashed_ns": hashed_ns, "sha256": _file_sha256(path)}
+            changed = True
+        digest.update(os.path.basename(path).encode() + b"\0" + entry["sha256"].encode() + b"\0")
+    if changed and kept_hashes is not None:
+        try:
+            atomic_write_text(kept_hashes, json.dumps({"format": HASHES_FORMAT, "files": kept}))
+        except OSError:
+            pass  # a read-only cache folder: the next start hashes the files again
     return digest.hexdigest()
 
 
@@ -118,10 +174,11 @@ def _params_json(params: PairGSParams) -> str:
     return json.dumps(params.to_dict(), sort_keys=True)
 
 
-def cache_key(files: SceneFiles, params: PairGSParams) -> str:
-    """Hash of the format, the algorithm version, the input files' contents and the parameters."""
+def cache_key(files: SceneFiles, params: PairGSParams, kept_hashes: Optional[str] = None) -> str:
+    """Hash of the format, the algorithm version, the input files' contents and the parameters;
+    ``kept_hashes`` as in :func:`hash_files` (:func:`hashes_path` is where the pipeline keeps them)."""
     digest = hashlib.sha256()
-    for part in (MODEL_FORMAT, ALGORITHM_VERSION, hash_files(input_files(files)), _params_json(params)):
+    for part in (MODEL_FORMAT, ALGORITHM_VERSION, hash_files(input_files(files), kept_hashes), _params_json(params)):
         digest.update(part.encode() + b"\0")
     return digest.hexdigest()
 
@@ -141,10 +198,20 @@ def default_cache_dir(files: SceneFiles) -> str:
     return os.path.join(base, "pairgs_ros", hashlib.sha256(os.path.abspath(root).encode()).hexdigest()[:16])
 
 
+def _scene_tag(files: SceneFiles) -> str:
+    return hashlib.sha256(scene_identity(files).encode()).hexdigest()[:16]
+
+
 def cache_path(cache_dir: str, files: SceneFiles, params: PairGSParams) -> str:
     """Where the model of this scene and these parameters lives in ``cache_dir``."""
     tag = hashlib.sha256(f"{scene_identity(files)}\0{_params_json(params)}".encode()).hexdigest()[:16]
     return os.path.join(cache_dir, f"model-{params.variant}-{tag}.npz")
+
+
+def hashes_path(cache_dir: str, files: SceneFiles) -> str:
+    """Where the content hashes of this scene's inputs are kept in ``cache_dir`` (one file for
+    all parameters: they share the inputs)."""
+    return os.path.join(cache_dir, f"inputs-{_scene_tag(files)}.json")
 
 
 def check_cache_dir(cache_dir: str, write: bool = True) -> None:

@@ -6,7 +6,9 @@ and one feature per node), loading it from the model cache when it is there and 
 ``docs/method.md``'s; each lives in its own module (raster, graph, tree, refine).
 
 The stage modules (torch, numba kernels) are imported when a build runs, not when a cached model
-is loaded: a node restarting from its cache needs none of them.
+is loaded: a node restarting from its cache imports neither torch nor numba
+(``tests/test_imports.py`` holds it to that). A cache hit reads no input file whose content hash
+is kept beside the models and unchanged (see :mod:`.cache`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from .cache import (
     cache_path,
     check_cache_dir,
     default_cache_dir,
+    hashes_path,
 )
 from .errors import PairGSError, PathLike, check_cancel
 from .io.discovery import SceneFiles, discover, read_cameras
@@ -73,6 +76,12 @@ def load_inputs(files: SceneFiles, feature_level: int = 0, gaussians: Optional[G
     """Read a scene's Gaussians (unless given), cameras and features at ``feature_level``, and the
     mask maps of ``part_level`` when given (PairGS with part evidence)."""
     check_files(files)
+    return _read_inputs(files, feature_level, gaussians, part_level)
+
+
+def _read_inputs(files: SceneFiles, feature_level: int, gaussians: Optional[GaussianScene],
+                 part_level: Optional[int]) -> SceneInputs:
+    """:func:`load_inputs` on files :func:`check_files` passed."""
     scene = gaussians if gaussians is not None else read_gaussians(files.gaussians)
     if len(scene) == 0:
         raise PairGSError("holds 0 Gaussians: nothing to segment", files.gaussians)
@@ -255,7 +264,7 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
     ``files`` overrides discovery (explicit PLY / cameras / features paths); ``gaussians`` is the
     scene's PLY when the caller has read it already (it is then not read again); ``on_stage(name)``
     is called as each stage starts (``cache`` while the inputs are hashed, ``load`` while they
-    are read); setting ``cancel`` stops the build (BuildCancelled) and writes nothing;
+    are read); setting ``cancel`` stops the build (BuildCancelled) and writes no model;
     ``refresh`` builds anew even when a current model is cached, and replaces it.
     """
     params = params or PairGSParams()
@@ -266,7 +275,7 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
         check_cache_dir(cache_dir)  # before the build, not after it
     if on_stage is not None:
         on_stage("cache")
-    key = cache_key(files, params)
+    key = cache_key(files, params, hashes_path(cache_dir, files) if use_cache else None)
     path = cache_path(cache_dir, files, params)
     if use_cache and os.path.isdir(path):
         raise PairGSError("a folder is where the model file belongs; remove it or use another cache folder", path)
@@ -281,8 +290,8 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
             warnings.warn(f"{path}: unreadable model cache, rebuilding it: {exc.message}", stacklevel=2)
     if on_stage is not None:
         on_stage("load")
-    inputs = load_inputs(files, params.feature_level, gaussians=gaussians,
-                         part_level=params.part_feature_level if params.part_levels else None)
+    inputs = _read_inputs(files, params.feature_level, gaussians,
+                          params.part_feature_level if params.part_levels else None)
     model = run_pipeline(inputs, params, device=device, progress=progress, on_stage=on_stage, cancel=cancel)
     check_usable(model, files.root or files.gaussians)
     model.key = key
@@ -311,7 +320,7 @@ def load_cached(scene: Optional[PathLike], params: Optional[PairGSParams] = None
     except PairGSError as exc:
         raise PairGSError(f"unreadable model cache (run 'pairgs build' to rebuild it): {exc.message}",
                           path) from None
-    if model.key != cache_key(files, params):
+    if model.key != cache_key(files, params, hashes_path(cache_dir, files)):
         raise PairGSError("the cached model is stale (inputs changed); run 'pairgs build' again", path)
     model.info["cache"] = path
     return model

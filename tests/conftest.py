@@ -47,3 +47,17 @@ def toy_scene_dir(tmp_path_factory, minilm):
     toy = make_toy_scene(n_gaussians=15000, n_views=20, width=160, height=120, seed=0)
     write_toy_scene(toy, folder, encoder=minilm)
     return folder, toy
+
+
+@pytest.fixture
+def copy_toy_scene(toy_scene_dir, tmp_path):
+    """``copy_toy_scene(name="scene")``: a new copy of the toy scene at ``tmp_path / name``
+    without its model cache, for tests that change the scene or build it anew."""
+    import shutil
+
+    def copy(name: str = "scene"):
+        target = tmp_path / name
+        shutil.copytree(toy_scene_dir[0], target, ignore=shutil.ignore_patterns(".pairgs_cache"))
+        return target
+
+    return copy

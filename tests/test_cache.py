@@ -1,12 +1,11 @@
+import json
 import os
-import shutil
-import zipfile
 
 import numpy as np
 import pytest
 
 from pairgs_ros import cache
-from pairgs_ros.cache import SegmentationModel, cache_path, check_cache_dir
+from pairgs_ros.cache import SegmentationModel, cache_path, check_cache_dir, hash_files, hashes_path
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.io.discovery import discover
 from pairgs_ros.params import PairGSParams
@@ -31,14 +30,20 @@ def test_save_load_round_trip(tmp_path):
     np.testing.assert_array_equal(again.gaussian_weight, np.arange(4))
 
 
-@pytest.mark.parametrize("damage", ["truncate", "flip", "garbage", "empty", "other npz"])
-def test_any_unreadable_file_is_one_pairgs_error(tmp_path, damage):
+@pytest.mark.parametrize("damage, reason", [
+    ("truncate", "not a readable .npz file (BadZipFile"),  # an interrupted copy
+    ("flip", "Bad CRC-32 for file 'model_meta.npy'"),  # one flipped bit inside a stored array
+    ("garbage", "not a readable .npz file (BadZipFile"),
+    ("empty", "not a readable .npz file (BadZipFile"),
+    ("other npz", "not a model file (KeyError)"),
+])
+def test_any_unreadable_file_is_one_pairgs_error_saying_why(tmp_path, damage, reason):
     path = tmp_path / "m.npz"
     _model().save(path)
     data = path.read_bytes()
-    if damage == "truncate":  # an interrupted copy
+    if damage == "truncate":
         path.write_bytes(data[: len(data) // 2])
-    elif damage == "flip":  # one flipped bit inside a stored array: a CRC error
+    elif damage == "flip":
         at = data.index(b"model_meta") + 200
         path.write_bytes(data[:at] + bytes([data[at] ^ 0x10]) + data[at + 1:])
     elif damage == "garbage":
@@ -50,28 +55,17 @@ def test_any_unreadable_file_is_one_pairgs_error(tmp_path, damage):
     with pytest.raises(PairGSError) as caught:
         SegmentationModel.load(path)
     assert str(path) in str(caught.value) and "\n" not in str(caught.value)
-    assert "pickle" not in str(caught.value)
+    assert reason in str(caught.value) and "pickle" not in str(caught.value)
 
 
-def test_flip_really_breaks_the_crc(tmp_path):
-    path = tmp_path / "m.npz"
-    _model().save(path)
-    data = path.read_bytes()
-    at = data.index(b"model_meta") + 200
-    path.write_bytes(data[:at] + bytes([data[at] ^ 0x10]) + data[at + 1:])
-    with zipfile.ZipFile(path) as archive:
-        assert archive.testzip() is not None
-
-
-def test_two_scenes_share_a_cache_folder(toy_scene_dir, tmp_path):
-    folder, _ = toy_scene_dir
-    first, second = tmp_path / "first", tmp_path / "second"
-    for copy in (first, second):
-        shutil.copytree(folder, copy, ignore=shutil.ignore_patterns(".pairgs_cache"))
+def test_two_scenes_share_a_cache_folder(copy_toy_scene, tmp_path):
+    first, second = copy_toy_scene("first"), copy_toy_scene("second")
     shared = str(tmp_path / "cache")
     models = [build(scene, cache_dir=shared, progress=False) for scene in (first, second)]
     assert models[0].info["cache"] != models[1].info["cache"]
-    assert sorted(os.listdir(shared)) == sorted(os.path.basename(m.info["cache"]) for m in models)
+    models_there = sorted(name for name in os.listdir(shared) if name.endswith(".npz"))
+    assert models_there == sorted(os.path.basename(m.info["cache"]) for m in models)
+    assert hashes_path(shared, discover(first)) != hashes_path(shared, discover(second))
     for scene, model in zip((first, second), models):  # both still cached: loaded, not rebuilt
         again = build(scene, cache_dir=shared, progress=False)
         assert again.info["cache"] == model.info["cache"] and again.timings == model.timings
@@ -110,3 +104,77 @@ def test_cache_dir_must_be_writable_before_any_work(tmp_path):
     finally:
         readonly.chmod(0o755)
     check_cache_dir(str(tmp_path / "new" / "deeper"))  # creatable: fine
+
+
+class _Reads:
+    """Counts the files hash_files reads."""
+
+    def __init__(self, monkeypatch):
+        self.paths = []
+        real = cache._file_sha256
+        monkeypatch.setattr(cache, "_file_sha256", lambda path: self.paths.append(os.path.basename(path)) or real(path))
+
+
+def _next_tick(path):
+    """Return once a file written now gets a later ctime than ``path``'s (timestamps advance in
+    ticks, so a write right after another may carry the same one)."""
+    probe = path.with_name(path.name + ".probe")
+    while True:
+        probe.write_bytes(b"")
+        if os.stat(probe).st_ctime_ns > os.stat(path).st_ctime_ns:
+            return
+
+
+def test_kept_hashes_spare_reading_unchanged_files(tmp_path, monkeypatch):
+    monkeypatch.setattr(cache, "RACY_S", 0.0)  # files written by the test are not older than that
+    a, b, kept = tmp_path / "a.ply", tmp_path / "b.json", str(tmp_path / "cache" / "inputs.json")
+    a.write_bytes(b"x" * 1000)
+    b.write_text("{}")
+    reads = _Reads(monkeypatch)
+    plain = hash_files([str(a), str(b)])
+    assert hash_files([str(a), str(b)], kept) == plain and reads.paths == ["a.ply", "b.json"] * 2
+    assert hash_files([str(a), str(b)], kept) == plain and len(reads.paths) == 4  # nothing read again
+    _next_tick(b)
+    b.write_text("[]")  # same size, new content
+    assert hash_files([str(a), str(b)], kept) != plain and reads.paths[4:] == ["b.json"]
+
+
+def test_an_edit_that_restores_size_and_mtime_is_still_caught(tmp_path, monkeypatch):
+    monkeypatch.setattr(cache, "RACY_S", 0.0)
+    a, kept = tmp_path / "a.ply", str(tmp_path / "inputs.json")
+    a.write_bytes(b"x" * 1000)
+    before = hash_files([str(a)], kept)
+    stat = os.stat(a)
+    _next_tick(a)
+    with open(a, "r+b") as handle:  # in place: the same inode and size
+        handle.seek(500)
+        handle.write(b"y")
+    os.utime(a, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    assert (os.stat(a).st_mtime_ns, os.stat(a).st_size, os.stat(a).st_ino) == (stat.st_mtime_ns, 1000, stat.st_ino)
+    assert hash_files([str(a)], kept) != before  # the ctime moved
+
+
+def test_a_file_changed_just_before_its_hash_is_hashed_again(tmp_path, monkeypatch):
+    # A write in the tick of the hash could leave its stat as it was.
+    a, kept = tmp_path / "a.ply", str(tmp_path / "inputs.json")
+    a.write_bytes(b"x" * 1000)
+    reads = _Reads(monkeypatch)
+    hash_files([str(a)], kept)
+    hash_files([str(a)], kept)
+    assert reads.paths == ["a.ply", "a.ply"]
+
+
+@pytest.mark.parametrize("content", ["garbage", '{"format": "pairgs-input-hashes/1", "files": []}',
+                                     '{"format": "pairgs-input-hashes/1", "files": {"x": 3}}', "[1]"])
+def test_damaged_kept_hashes_are_hashed_anew(tmp_path, content):
+    a, kept = tmp_path / "a.ply", tmp_path / "inputs.json"
+    a.write_bytes(b"x" * 1000)
+    kept.write_text(content.replace('"x"', json.dumps(str(a))))
+    assert hash_files([str(a)], str(kept)) == hash_files([str(a)])
+
+
+def test_kept_hashes_that_cannot_be_written_only_cost_the_shortcut(tmp_path):
+    a, not_a_folder = tmp_path / "a.ply", tmp_path / "file"
+    a.write_bytes(b"x" * 1000)
+    not_a_folder.write_text("")  # unwritable even for root, unlike a read-only folder
+    assert hash_files([str(a)], str(not_a_folder / "inputs.json")) == hash_files([str(a)])

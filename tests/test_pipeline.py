@@ -1,5 +1,4 @@
 import os
-import shutil
 
 import numpy as np
 import pytest
@@ -71,7 +70,9 @@ def test_plural_query_finds_both_balls(built, minilm):
 
 def test_plural_query_returns_non_nested_nodes(built, minilm):
     model, _, _, _ = built
-    result = QueryEngine(model, minilm).query("objects on the table", mode="plural", margin=0.2)
+    # "objects on the table" would pick the root alone, leaving no pair to check.
+    result = QueryEngine(model, minilm).query("red balls", mode="plural", margin=0.2)
+    assert len(result.nodes) >= 2
     for i, a in enumerate(result.nodes):
         for b in result.nodes[i + 1:]:
             assert not model.tree.nested(a, b)
@@ -108,10 +109,8 @@ def test_cache_hit_miss_stale_and_corrupt(built):
     assert rebuilt.key == model.key and SegmentationModel.load(path).key == model.key
 
 
-def test_stale_cache_is_rebuilt(toy_scene_dir, tmp_path):
-    folder, _ = toy_scene_dir
-    copy = tmp_path / "scene"
-    shutil.copytree(folder, copy, ignore=shutil.ignore_patterns(".pairgs_cache"))
+def test_stale_cache_is_rebuilt(copy_toy_scene):
+    copy = copy_toy_scene()
     first = build(copy, progress=False)
     assert first.info["cache"].startswith(str(copy / ".pairgs_cache"))
     cameras = (copy / "cameras.json").read_text()
@@ -121,6 +120,28 @@ def test_stale_cache_is_rebuilt(toy_scene_dir, tmp_path):
     with pytest.warns(UserWarning, match="stale cache"):
         second = build(copy, progress=False)
     assert second.key != first.key
+
+
+def test_a_cache_hit_reads_the_splat_file_only_when_it_changed(copy_toy_scene, monkeypatch):
+    from pairgs_ros import cache
+
+    copy = copy_toy_scene()
+    monkeypatch.setattr(cache, "RACY_S", 0.0)  # the copy is younger than the guard against same-tick writes
+    first = build(copy, progress=False)
+    read = []
+    real = cache._file_sha256
+    monkeypatch.setattr(cache, "_file_sha256", lambda path: read.append(path) or real(path))
+    assert build(copy, progress=False).timings == first.timings and load_cached(copy).key == first.key
+    assert read == []
+    ply = copy / "point_cloud" / "iteration_0" / "point_cloud.ply"
+    stat = os.stat(ply)
+    with open(ply, "r+b") as handle:  # one value changed in place: same size, mtime set back
+        handle.seek(-4, os.SEEK_END)
+        handle.write(bytes(4))
+    os.utime(ply, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    with pytest.raises(PairGSError, match="stale"):
+        load_cached(copy)
+    assert read == [str(ply)]
 
 
 @pytest.mark.parametrize("params", [

@@ -97,8 +97,8 @@ def test_normals_are_shortest_axes_facing_the_views():
     np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", normals, axis)), 1, atol=1e-6)
     facing = np.einsum("ij,ij->i", normals, view_centres - means)
     assert (facing[:-1] > 0).all()
-    np.testing.assert_allclose(normals[-1], axis[-1] * np.sign(axis[-1] @ normals[-1]), atol=1e-6)
-    assert np.sign(axis[-1] @ normals[-1]) > 0  # unseen: kept as stored
+    # Unseen (its views' side would flip it): the stored quaternion's axis, sign and all.
+    np.testing.assert_allclose(normals[-1], axis[-1], atol=1e-6)
 
 
 def test_principal_pose_of_a_rotated_box():
