@@ -33,8 +33,9 @@ setup(
         "preprocess": ["segment-anything", "open_clip_torch", "torchvision"],
         # `colcon test` runs pytest when the package declares it here.
         "test": ["pytest", "pyyaml"],
-        # transformers: the reference the numpy MiniLM is tested against
-        "dev": ["pytest", "pyyaml", "colcon-common-extensions", "transformers"],
+        # transformers: the reference the numpy MiniLM is tested against; import-linter: the
+        # import rules in setup.cfg (tests/test_imports.py)
+        "dev": ["pytest", "pyyaml", "colcon-common-extensions", "transformers", "import-linter"],
     },
     zip_safe=True,
     entry_points={"console_scripts": ["pairgs = pairgs_ros.cli:main", "pairgs_node = pairgs_ros.ros.node:console_main"]},
