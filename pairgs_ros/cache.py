@@ -37,8 +37,8 @@ MODEL_FORMAT = "pairgs-model/3"  # 3: per-Gaussian view weight and view centre
 ALGORITHM_VERSION = "2"
 HASHES_FORMAT = "pairgs-input-hashes/1"
 #: A kept hash is trusted only for a file last changed at least this long before it was hashed:
-#: file timestamps advance in ticks (up to 2 s on FAT, a few ms elsewhere), and a same-size
-#: write within the tick of the hash would leave the stat unchanged (git's "racy" files).
+#: file timestamps advance in ticks (FAT's are 2 s long), and a same-size write in the tick of
+#: the hash would leave the stat unchanged (git's "racy" files).
 RACY_S = 2.0
 
 

@@ -26,6 +26,16 @@ def random_scene(n=200, seed=0, degree=0, normals=False):
         sh=rng.normal(0, 0.5, size=(n, k, 3)), normals=rng.normal(size=(n, 3)) if normals else None)
 
 
+def cube_scene(n, seed, spread=1.0, scale=(0.02, 0.25)):
+    """A random scene from linear parameters: centres uniform in [−spread, spread]³, scales
+    uniform in ``scale``, opacities in [0.05, 1], random rotations and colours."""
+    from pairgs_ros.io.scene import GaussianScene
+
+    rng = np.random.default_rng(seed)
+    return GaussianScene.from_arrays(rng.uniform(-spread, spread, (n, 3)), rng.normal(size=(n, 4)),
+                                     rng.uniform(*scale, (n, 3)), rng.uniform(0.05, 1, n), rng.uniform(0, 1, (n, 3)))
+
+
 def _unit(q):
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 

@@ -11,14 +11,13 @@ import subprocess
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT
+from conftest import ROOT, cube_scene
 from raster_reference import assert_matches_reference, reference
 from scipy.spatial import cKDTree
 
 from pairgs_ros.synthetic.toy import make_toy_scene
 from pairgs_ros.graph import _affinity_kernel, _drop_self, affinity_torch, knn_edges, knn_torch
 from pairgs_ros.io.cameras import Camera, look_at
-from pairgs_ros.io.scene import GaussianScene
 from pairgs_ros.raster import prepare, view_stats
 from pairgs_ros.raster.stats import composite
 
@@ -27,16 +26,10 @@ DEVICES = ["cpu", pytest.param("cuda", marks=[pytest.mark.cuda,
                                               pytest.mark.skipif(not torch.cuda.is_available(), reason=NO_CUDA)])]
 
 
-def _random_scene(n, seed, spread=1.0, scale=(0.02, 0.25)):
-    rng = np.random.default_rng(seed)
-    return GaussianScene.from_arrays(rng.uniform(-spread, spread, (n, 3)), rng.normal(size=(n, 4)),
-                                     rng.uniform(*scale, (n, 3)), rng.uniform(0.05, 1, n), rng.uniform(0, 1, (n, 3)))
-
-
 @pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("seed, spread", [(0, 1.0), (1, 0.5)])
 def test_torch_rasterizer_matches_reference(device, seed, spread):
-    scene = _random_scene(200, seed, spread=spread)
+    scene = cube_scene(200, seed, spread=spread)
     camera = Camera(look_at((0, -3, 1), (0, 0, 0)), 40.0, 40.0, 20.0, 15.0, 40, 30, "cam")
     stats = view_stats(scene, camera, backend="torch", with_rgb=True, device=device)
     ref = reference(scene, camera)

@@ -2,6 +2,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import cube_scene
 from raster_reference import assert_matches_reference, reference
 
 from pairgs_ros.synthetic.toy import make_toy_scene
@@ -23,12 +24,6 @@ from pairgs_ros.raster.conventions import CompositeResult, project, project_cpu
 from pairgs_ros.raster.stats import composite
 
 BACKENDS = ["numba", "torch"]
-
-
-def _random_scene(n, seed, spread=1.0, scale=(0.02, 0.25)):
-    rng = np.random.default_rng(seed)
-    return GaussianScene.from_arrays(rng.uniform(-spread, spread, (n, 3)), rng.normal(size=(n, 4)),
-                                     rng.uniform(*scale, (n, 3)), rng.uniform(0.05, 1, n), rng.uniform(0, 1, (n, 3)))
 
 
 def _camera(width=40, height=30, fx=40.0, fy=40.0, eye=(0, -3, 1), cx=None, cy=None, name="cam"):
@@ -57,15 +52,15 @@ def _structured_scene():
 def test_matches_brute_force_reference(backend, case):
     camera = _camera()
     if case == "random":
-        scene = _random_scene(150, seed=0)
+        scene = cube_scene(150, seed=0)
     elif case == "dense":
-        scene = _random_scene(300, seed=1, spread=0.5, scale=(0.05, 0.3))
+        scene = cube_scene(300, seed=1, spread=0.5, scale=(0.05, 0.3))
     elif case == "structured":
         scene = _structured_scene()
     elif case == "non_square":
-        scene, camera = _random_scene(150, seed=2), _camera(width=36, height=28, fx=30.0, fy=52.0)
+        scene, camera = cube_scene(150, seed=2), _camera(width=36, height=28, fx=30.0, fy=52.0)
     else:
-        scene, camera = _random_scene(150, seed=3), _camera(cx=17.3, cy=11.1)
+        scene, camera = cube_scene(150, seed=3), _camera(cx=17.3, cy=11.1)
     stats = view_stats(scene, camera, backend=backend, with_rgb=True, device="cpu")
     ref = reference(scene, camera)
     assert_matches_reference(stats, ref)
@@ -112,7 +107,7 @@ def test_backends_return_one_result():
 
 
 def test_projections_agree():
-    scene, camera = _random_scene(500, seed=4), _camera(fx=35, fy=45)
+    scene, camera = cube_scene(500, seed=4), _camera(fx=35, fy=45)
     prepared = prepare(scene, "cpu")
     t, c = project(prepared, camera), project_cpu(prepared, camera)
     live = t.radius.numpy() > 0
@@ -162,7 +157,7 @@ def test_edge_cases(backend):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_empty_view_and_one_pixel(backend):
-    scene = _random_scene(50, seed=5)
+    scene = cube_scene(50, seed=5)
     away = Camera(look_at((0, -3, 0), (0, -6, 0)), 40.0, 40.0, 20.0, 15.0, 40, 30, "away")
     stats = view_stats(scene, away, backend=backend, device="cpu")
     assert not stats.weight.any() and (stats.id_map == -1).all() and not stats.alpha.any()
@@ -192,7 +187,7 @@ def test_reconcile_masks():
 
 
 def test_bad_inputs():
-    scene = _random_scene(10, seed=6)
+    scene = cube_scene(10, seed=6)
     with pytest.raises(PairGSError, match=r"mask map of view 'cam' has shape \(3, 4\)"):
         view_stats(scene, _camera(), mask_ids=np.zeros((3, 4), int), device="cpu")
     with pytest.raises(PairGSError, match="unknown raster backend"):
