@@ -6,11 +6,11 @@ scene's identity (its folder), so that scenes sharing one cache folder keep thei
 Inside, ``key`` hashes the inputs' contents, the parameters and :data:`ALGORITHM_VERSION`: a model
 whose inputs, parameters or algorithm changed is stale and is rebuilt.
 
-The inputs' content hashes are kept beside the models (``inputs-<scene tag>.json``) with each
-file's stat, so that a restart reads a splat file only to parse it, not a second time to hash
-it: a file is hashed again when its size, inode, mtime or ctime changed (any write changes the
-ctime, which no program can set back), or when it changed too shortly before it was hashed for
-its timestamps to tell a later write apart (see :data:`RACY_S`).
+A model also keeps each input file's content hash with the stat it was taken at, so that a
+restart reads a splat file only to parse it, not a second time to hash it: a file is hashed
+again when its size, inode, mtime or ctime changed (any write changes the ctime, which no
+program can set back), or when it changed too shortly before it was hashed for its timestamps
+to tell a later write apart (see :data:`RACY_S`).
 """
 
 from __future__ import annotations
@@ -20,22 +20,21 @@ import json
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
+from .cluster_tree import ClusterTree
 from .errors import PairGSError, PathLike
-from .io.atomic import atomic_path, atomic_write_text
+from .io.atomic import atomic_path
 from .io.discovery import SceneFiles, camera_files
 from .io.gaussians import gaussian_files
 from .io.npz import read_npz
 from .params import PairGSParams
-from .cluster_tree import ClusterTree
 
-MODEL_FORMAT = "pairgs-model/3"  # 3: per-Gaussian view weight and view centre
+MODEL_FORMAT = "pairgs-model/4"  # 3: per-Gaussian view weight and view centre; 4: input hashes
 #: Bumped whenever a change to the method changes the model built from the same inputs.
 ALGORITHM_VERSION = "2"
-HASHES_FORMAT = "pairgs-input-hashes/1"
 #: A kept hash is trusted only for a file last changed at least this long before it was hashed:
 #: file timestamps advance in ticks (FAT's are 2 s long), and a same-size write in the tick of
 #: the hash would leave the stat unchanged (git's "racy" files).
@@ -61,6 +60,8 @@ class SegmentationModel:
         The ω-weighted mean centre of the cameras that saw each Gaussian (zeros where none did):
         the side a Gaussian was seen from, which orients its normal.
     key : the cache key of the inputs and parameters
+    input_hashes : {absolute path: {"stat", "hashed_ns", "sha256"}} of the input files, as
+        :func:`file_hashes` returns them
     """
 
     tree: ClusterTree
@@ -73,10 +74,11 @@ class SegmentationModel:
     timings: Dict[str, float] = field(default_factory=dict)
     info: Dict = field(default_factory=dict)
     key: str = ""
+    input_hashes: Dict[str, dict] = field(default_factory=dict)
 
     def save(self, path: PathLike) -> None:
         meta = {"format": MODEL_FORMAT, "encoder": self.encoder, "params": self.params.to_dict(),
-                "timings": self.timings, "info": self.info, "key": self.key}
+                "timings": self.timings, "info": self.info, "key": self.key, "inputs": self.input_hashes}
         with atomic_path(path) as tmp:
             np.savez(tmp, model_meta=np.array(json.dumps(meta)), node_features=self.node_features,
                      node_valid=self.node_valid, gaussian_weight=self.gaussian_weight,
@@ -95,7 +97,7 @@ class SegmentationModel:
             model = cls(tree=tree, node_features=arrays["node_features"], node_valid=arrays["node_valid"],
                         encoder=meta["encoder"], params=PairGSParams.from_dict(meta["params"]),
                         gaussian_weight=arrays["gaussian_weight"], view_centres=arrays["view_centres"],
-                        timings=meta["timings"], info=meta["info"], key=meta["key"])
+                        timings=meta["timings"], info=meta["info"], key=meta["key"], input_hashes=meta["inputs"])
         except PairGSError as exc:
             raise exc.with_path(path) from None
         except (KeyError, ValueError, TypeError, AttributeError, RecursionError) as exc:
@@ -128,57 +130,39 @@ def _stat_key(path: str) -> List[int]:
     return [st.st_size, st.st_ino, st.st_dev, st.st_mtime_ns, st.st_ctime_ns]
 
 
-def _read_hashes(path: Optional[str]) -> Dict[str, dict]:
-    """The kept hashes by absolute path; empty when there are none or the file is unreadable
-    (they are only a shortcut: every file is then hashed anew)."""
-    if path is None:
-        return {}
-    try:
-        with open(path, "r", encoding="utf-8") as handle:
-            kept = json.load(handle)
-        return kept["files"] if kept.get("format") == HASHES_FORMAT and isinstance(kept["files"], dict) else {}
-    except (OSError, ValueError, RecursionError, AttributeError, KeyError, TypeError):
-        return {}
+def _trusted(entry, stat_key: List[int]) -> bool:
+    """Whether a kept ``entry`` still holds the hash of a file now of ``stat_key``."""
+    return (isinstance(entry, dict) and entry.get("stat") == stat_key and isinstance(entry.get("sha256"), str)
+            and isinstance(entry.get("hashed_ns"), int) and entry["hashed_ns"] - max(stat_key[3:]) >= RACY_S * 1e9)
 
 
-def hash_files(paths: Sequence[str], kept_hashes: Optional[str] = None) -> str:
-    """sha256 over the files' names (without their folder) and the sha256 of their contents.
-
-    With ``kept_hashes`` (a JSON file), a file whose stat is as kept there is not read again
-    (see the module's docstring), and the hashes of the files read are kept there; a folder
-    where it cannot be written only costs that shortcut.
-    """
-    kept = _read_hashes(kept_hashes)
-    changed = False
-    digest = hashlib.sha256()
+def file_hashes(paths: Sequence[str], kept: Optional[Mapping[str, dict]] = None) -> Dict[str, dict]:
+    """Per file, by absolute path in the order given: its content's ``sha256`` with the ``stat``
+    (size, inode, device, mtime, ctime) and the time ``hashed_ns`` it was taken at. A file whose
+    entry in ``kept`` (an earlier result) still holds is not read again; see the module's docstring."""
+    kept = kept if isinstance(kept, Mapping) else {}
+    hashes = {}
     for path in paths:
         name = os.path.abspath(path)
         stat_key = _stat_key(path)
-        entry = kept.get(name)
-        trusted = (isinstance(entry, dict) and entry.get("stat") == stat_key and isinstance(entry.get("sha256"), str)
-                   and entry.get("hashed_ns", 0) - max(stat_key[3:]) >= RACY_S * 1e9)
-        if not trusted:
-            hashed_ns = time.time_ns()  # before reading: a write during the read reads as racy
-            kept[name] = entry = {"stat": stat_key, "hashed_ns": hashed_ns, "sha256": _file_sha256(path)}
-            changed = True
-        digest.update(os.path.basename(path).encode() + b"\0" + entry["sha256"].encode() + b"\0")
-    if changed and kept_hashes is not None:
-        try:
-            atomic_write_text(kept_hashes, json.dumps({"format": HASHES_FORMAT, "files": kept}))
-        except OSError:
-            pass  # a read-only cache folder: the next start hashes the files again
-    return digest.hexdigest()
+        if _trusted(kept.get(name), stat_key):
+            hashes[name] = kept[name]
+        else:
+            hashed_ns = time.time_ns()  # before reading: a write during the read then reads as racy
+            hashes[name] = {"stat": stat_key, "hashed_ns": hashed_ns, "sha256": _file_sha256(path)}
+    return hashes
 
 
 def _params_json(params: PairGSParams) -> str:
     return json.dumps(params.to_dict(), sort_keys=True)
 
 
-def cache_key(files: SceneFiles, params: PairGSParams, kept_hashes: Optional[str] = None) -> str:
-    """Hash of the format, the algorithm version, the input files' contents and the parameters;
-    ``kept_hashes`` as in :func:`hash_files` (:func:`hashes_path` is where the pipeline keeps them)."""
+def cache_key(params: PairGSParams, hashes: Mapping[str, dict]) -> str:
+    """Hash of the format, the algorithm version, the input files' names (without their folder)
+    and contents (``hashes`` as :func:`file_hashes` returns them) and the parameters."""
     digest = hashlib.sha256()
-    for part in (MODEL_FORMAT, ALGORITHM_VERSION, hash_files(input_files(files), kept_hashes), _params_json(params)):
+    for part in (MODEL_FORMAT, ALGORITHM_VERSION, *(f"{os.path.basename(path)}\0{entry['sha256']}"
+                                                   for path, entry in hashes.items()), _params_json(params)):
         digest.update(part.encode() + b"\0")
     return digest.hexdigest()
 
@@ -198,20 +182,10 @@ def default_cache_dir(files: SceneFiles) -> str:
     return os.path.join(base, "pairgs_ros", hashlib.sha256(os.path.abspath(root).encode()).hexdigest()[:16])
 
 
-def _scene_tag(files: SceneFiles) -> str:
-    return hashlib.sha256(scene_identity(files).encode()).hexdigest()[:16]
-
-
 def cache_path(cache_dir: str, files: SceneFiles, params: PairGSParams) -> str:
     """Where the model of this scene and these parameters lives in ``cache_dir``."""
     tag = hashlib.sha256(f"{scene_identity(files)}\0{_params_json(params)}".encode()).hexdigest()[:16]
     return os.path.join(cache_dir, f"model-{params.variant}-{tag}.npz")
-
-
-def hashes_path(cache_dir: str, files: SceneFiles) -> str:
-    """Where the content hashes of this scene's inputs are kept in ``cache_dir`` (one file for
-    all parameters: they share the inputs)."""
-    return os.path.join(cache_dir, f"inputs-{_scene_tag(files)}.json")
 
 
 def check_cache_dir(cache_dir: str, write: bool = True) -> None:

@@ -7,8 +7,8 @@ and one feature per node), loading it from the model cache when it is there and 
 
 The stage modules (torch, numba kernels) are imported when a build runs, not when a cached model
 is loaded: a node restarting from its cache imports neither torch nor numba
-(``tests/test_imports.py`` holds it to that). A cache hit reads no input file whose content hash
-is kept beside the models and unchanged (see :mod:`.cache`).
+(``tests/test_imports.py`` holds it to that). A cache hit reads no input file that is unchanged
+since the model kept its content hash (see :mod:`.cache`).
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ from .cache import (
     cache_path,
     check_cache_dir,
     default_cache_dir,
-    hashes_path,
+    file_hashes,
+    input_files,
 )
 from .errors import PairGSError, PathLike, check_cancel
 from .io.discovery import SceneFiles, discover, read_cameras
@@ -263,8 +264,8 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
 
     ``files`` overrides discovery (explicit PLY / cameras / features paths); ``gaussians`` is the
     scene's PLY when the caller has read it already (it is then not read again); ``on_stage(name)``
-    is called as each stage starts (``cache`` while the inputs are hashed, ``load`` while they
-    are read); setting ``cancel`` stops the build (BuildCancelled) and writes no model;
+    is called as each stage starts (``cache`` while the cached model is looked up, ``load`` while
+    the inputs are read); setting ``cancel`` stops the build (BuildCancelled) and writes no model;
     ``refresh`` builds anew even when a current model is cached, and replaces it.
     """
     params = params or PairGSParams()
@@ -275,26 +276,29 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
         check_cache_dir(cache_dir)  # before the build, not after it
     if on_stage is not None:
         on_stage("cache")
-    key = cache_key(files, params, hashes_path(cache_dir, files) if use_cache else None)
     path = cache_path(cache_dir, files, params)
     if use_cache and os.path.isdir(path):
         raise PairGSError("a folder is where the model file belongs; remove it or use another cache folder", path)
+    cached = None
     if use_cache and not refresh and os.path.exists(path):
         try:
             cached = SegmentationModel.load(path)
-            if cached.key == key:
-                cached.info["cache"] = path
-                return cached
-            warnings.warn(f"{path}: stale cache (inputs, parameters or algorithm changed); rebuilding", stacklevel=2)
         except PairGSError as exc:
             warnings.warn(f"{path}: unreadable model cache, rebuilding it: {exc.message}", stacklevel=2)
+    hashes = file_hashes(input_files(files), cached.input_hashes if cached is not None else None)
+    key = cache_key(params, hashes)
+    if cached is not None:
+        if cached.key == key:
+            cached.info["cache"] = path
+            return cached
+        warnings.warn(f"{path}: stale cache (inputs, parameters or algorithm changed); rebuilding", stacklevel=2)
     if on_stage is not None:
         on_stage("load")
     inputs = _read_inputs(files, params.feature_level, gaussians,
                           params.part_feature_level if params.part_levels else None)
     model = run_pipeline(inputs, params, device=device, progress=progress, on_stage=on_stage, cancel=cancel)
     check_usable(model, files.root or files.gaussians)
-    model.key = key
+    model.key, model.input_hashes = key, hashes
     if use_cache:
         model.save(path)
         model.info["cache"] = path
@@ -320,7 +324,7 @@ def load_cached(scene: Optional[PathLike], params: Optional[PairGSParams] = None
     except PairGSError as exc:
         raise PairGSError(f"unreadable model cache (run 'pairgs build' to rebuild it): {exc.message}",
                           path) from None
-    if model.key != cache_key(files, params, hashes_path(cache_dir, files)):
+    if model.key != cache_key(params, file_hashes(input_files(files), model.input_hashes)):
         raise PairGSError("the cached model is stale (inputs changed); run 'pairgs build' again", path)
     model.info["cache"] = path
     return model

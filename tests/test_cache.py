@@ -1,11 +1,10 @@
-import json
 import os
 
 import numpy as np
 import pytest
 
 from pairgs_ros import cache
-from pairgs_ros.cache import SegmentationModel, cache_path, check_cache_dir, hash_files, hashes_path
+from pairgs_ros.cache import SegmentationModel, cache_path, check_cache_dir, file_hashes
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.io.discovery import discover
 from pairgs_ros.params import PairGSParams
@@ -19,13 +18,15 @@ def _model():
     return SegmentationModel(tree=tree, node_features=np.eye(2, 3, dtype=np.float32), node_valid=np.ones(2, bool),
                              encoder="minilm:all-MiniLM-L6-v2", params=PairGSParams(),
                              gaussian_weight=np.arange(4, dtype=np.float32),
-                             view_centres=np.ones((4, 3), np.float32), key="abc")
+                             view_centres=np.ones((4, 3), np.float32), key="abc",
+                             input_hashes={"/scene/a.ply": {"stat": [1, 2, 3, 4, 5], "hashed_ns": 6, "sha256": "f"}})
 
 
 def test_save_load_round_trip(tmp_path):
     _model().save(tmp_path / "m.npz")
     again = SegmentationModel.load(tmp_path / "m.npz")
     assert again.key == "abc" and again.params == PairGSParams() and again.tree.parent.tolist() == [-1, 0]
+    assert again.input_hashes == _model().input_hashes
     np.testing.assert_array_equal(again.node_features, np.eye(2, 3))
     np.testing.assert_array_equal(again.gaussian_weight, np.arange(4))
 
@@ -63,9 +64,7 @@ def test_two_scenes_share_a_cache_folder(copy_toy_scene, tmp_path):
     shared = str(tmp_path / "cache")
     models = [build(scene, cache_dir=shared, progress=False) for scene in (first, second)]
     assert models[0].info["cache"] != models[1].info["cache"]
-    models_there = sorted(name for name in os.listdir(shared) if name.endswith(".npz"))
-    assert models_there == sorted(os.path.basename(m.info["cache"]) for m in models)
-    assert hashes_path(shared, discover(first)) != hashes_path(shared, discover(second))
+    assert sorted(os.listdir(shared)) == sorted(os.path.basename(m.info["cache"]) for m in models)
     for scene, model in zip((first, second), models):  # both still cached: loaded, not rebuilt
         again = build(scene, cache_dir=shared, progress=False)
         assert again.info["cache"] == model.info["cache"] and again.timings == model.timings
@@ -107,7 +106,7 @@ def test_cache_dir_must_be_writable_before_any_work(tmp_path):
 
 
 class _Reads:
-    """Counts the files hash_files reads."""
+    """Counts the files file_hashes reads."""
 
     def __init__(self, monkeypatch):
         self.paths = []
@@ -125,25 +124,32 @@ def _next_tick(path):
             return
 
 
+def _sha256s(hashes):
+    return [entry["sha256"] for entry in hashes.values()]
+
+
 def test_kept_hashes_spare_reading_unchanged_files(tmp_path, monkeypatch):
     monkeypatch.setattr(cache, "RACY_S", 0.0)  # files written by the test are not older than that
-    a, b, kept = tmp_path / "a.ply", tmp_path / "b.json", str(tmp_path / "cache" / "inputs.json")
+    a, b = tmp_path / "a.ply", tmp_path / "b.json"
     a.write_bytes(b"x" * 1000)
     b.write_text("{}")
     reads = _Reads(monkeypatch)
-    plain = hash_files([str(a), str(b)])
-    assert hash_files([str(a), str(b)], kept) == plain and reads.paths == ["a.ply", "b.json"] * 2
-    assert hash_files([str(a), str(b)], kept) == plain and len(reads.paths) == 4  # nothing read again
+    first = file_hashes([str(a), str(b)])
+    assert list(first) == [str(a), str(b)] and reads.paths == ["a.ply", "b.json"]
+    again = file_hashes([str(a), str(b)], first)
+    assert again == first and len(reads.paths) == 2  # nothing read again
     _next_tick(b)
     b.write_text("[]")  # same size, new content
-    assert hash_files([str(a), str(b)], kept) != plain and reads.paths[4:] == ["b.json"]
+    changed = file_hashes([str(a), str(b)], again)
+    assert reads.paths[2:] == ["b.json"] and _sha256s(changed)[0] == _sha256s(first)[0] != _sha256s(changed)[1]
+    assert cache.cache_key(PairGSParams(), changed) != cache.cache_key(PairGSParams(), first)
 
 
 def test_an_edit_that_restores_size_and_mtime_is_still_caught(tmp_path, monkeypatch):
     monkeypatch.setattr(cache, "RACY_S", 0.0)
-    a, kept = tmp_path / "a.ply", str(tmp_path / "inputs.json")
+    a = tmp_path / "a.ply"
     a.write_bytes(b"x" * 1000)
-    before = hash_files([str(a)], kept)
+    before = file_hashes([str(a)])
     stat = os.stat(a)
     _next_tick(a)
     with open(a, "r+b") as handle:  # in place: the same inode and size
@@ -151,30 +157,26 @@ def test_an_edit_that_restores_size_and_mtime_is_still_caught(tmp_path, monkeypa
         handle.write(b"y")
     os.utime(a, ns=(stat.st_atime_ns, stat.st_mtime_ns))
     assert (os.stat(a).st_mtime_ns, os.stat(a).st_size, os.stat(a).st_ino) == (stat.st_mtime_ns, 1000, stat.st_ino)
-    assert hash_files([str(a)], kept) != before  # the ctime moved
+    assert _sha256s(file_hashes([str(a)], before)) != _sha256s(before)  # the ctime moved
 
 
 def test_a_file_changed_just_before_its_hash_is_hashed_again(tmp_path, monkeypatch):
     # A write in the tick of the hash could leave its stat as it was.
-    a, kept = tmp_path / "a.ply", str(tmp_path / "inputs.json")
+    a = tmp_path / "a.ply"
     a.write_bytes(b"x" * 1000)
     reads = _Reads(monkeypatch)
-    hash_files([str(a)], kept)
-    hash_files([str(a)], kept)
+    file_hashes([str(a)], file_hashes([str(a)]))
     assert reads.paths == ["a.ply", "a.ply"]
 
 
-@pytest.mark.parametrize("content", ["garbage", '{"format": "pairgs-input-hashes/1", "files": []}',
-                                     '{"format": "pairgs-input-hashes/1", "files": {"x": 3}}', "[1]"])
-def test_damaged_kept_hashes_are_hashed_anew(tmp_path, content):
-    a, kept = tmp_path / "a.ply", tmp_path / "inputs.json"
+@pytest.mark.parametrize("damage", [[1], {"a": 3}, {"a": {"stat": "x"}}, {"a": {"sha256": 5}},
+                                    {"a": {"hashed_ns": "0"}}])
+def test_damaged_kept_hashes_are_hashed_anew(tmp_path, monkeypatch, damage):
+    monkeypatch.setattr(cache, "RACY_S", 0.0)
+    a = tmp_path / "a.ply"
     a.write_bytes(b"x" * 1000)
-    kept.write_text(content.replace('"x"', json.dumps(str(a))))
-    assert hash_files([str(a)], str(kept)) == hash_files([str(a)])
-
-
-def test_kept_hashes_that_cannot_be_written_only_cost_the_shortcut(tmp_path):
-    a, not_a_folder = tmp_path / "a.ply", tmp_path / "file"
-    a.write_bytes(b"x" * 1000)
-    not_a_folder.write_text("")  # unwritable even for root, unlike a read-only folder
-    assert hash_files([str(a)], str(not_a_folder / "inputs.json")) == hash_files([str(a)])
+    good = file_hashes([str(a)])
+    if isinstance(damage, dict):  # a wrong hash that only a damaged entry's trust would return
+        damage = {str(a): value if not isinstance(value, dict) else {**good[str(a)], "sha256": "0" * 64, **value}
+                  for value in damage.values()}
+    assert _sha256s(file_hashes([str(a)], damage)) == _sha256s(good)
