@@ -91,14 +91,6 @@ def _cmd_lifecycle(args: argparse.Namespace) -> int:
     return lifecycle_command(args.action, node=args.node, timeout=args.timeout)
 
 
-def _target_options(args: argparse.Namespace):
-    from .target import TargetOptions
-
-    return TargetOptions(target_min_opacity=args.target_min_opacity, target_drop_unseen=not args.keep_unseen,
-                         target_outlier_k=args.outlier_k, target_outlier_std=args.outlier_std,
-                         target_voxel=args.voxel, target_max_points=args.max_points)
-
-
 def _cmd_preprocess(args: argparse.Namespace) -> int:
     from .preprocess.masks import SamSettings
     from .preprocess.run import PreprocessOptions, format_report, preprocess
@@ -160,56 +152,58 @@ def _picture_camera(camera, max_width: int = 1024):
     return camera.scaled(max_width, max(1, round(camera.height * max_width / camera.width)))
 
 
-def _cmd_query(args: argparse.Namespace) -> int:
-    from .encoders import make_encoder
-    from .io.discovery import discover
-    from .io.gaussians import read_gaussians
-    from .io.scene import write_ply
-    from .pipeline import load_cached
-    from .query import QueryEngine, parse_request
-    from .raster import write_overlay_png
-    from .target import make_target, oriented_normals
+def _answer_settings(args: argparse.Namespace):
+    from .answer import AnswerSettings
+    from .target import TargetOptions
 
-    request = parse_request(args.text, mode=args.mode, min_score=args.min_score)
-    options = _target_options(args)
-    text = request.text
-    model = load_cached(args.scene, _params(args), cache_dir=args.cache_dir)
-    encoder = make_encoder(args.encoder or model.encoder or "openclip", checkpoint=args.clip_checkpoint)
-    result = QueryEngine(model, encoder).query(text, mode=request.mode, min_score=request.min_score,
-                                              relevancy=args.relevancy, margin=args.margin,
-                                              reject_absent=not args.keep_absent)
-    report = result.to_dict()
-    if args.out or args.png:
-        scene = read_gaussians(discover(args.scene).gaussians)
-        target = make_target(result.indices, scene.means, scene.opacities, options, model.gaussian_weight)
-        report["target"] = {"points": int(len(target.target)), "dropped": target.dropped}
-        if args.out:  # with normals: each Gaussian's shortest axis, facing the views that saw it
-            normals = oriented_normals(scene.quats, scene.log_scales, scene.means, model.view_centres,
-                                       model.gaussian_weight)
-            chosen = scene.subset(target.target)
-            write_ply(dataclasses.replace(chosen, normals=normals[target.target]), args.out)
-        if args.png:
-            camera = _picture_camera(_find_camera(args.scene, args.view))
-            write_overlay_png(args.png, scene, camera, target.target)
-        if not len(target.target):
-            why = result.reason if not len(result.indices) else \
-                f"the target options dropped all {len(result.indices)} selected Gaussians"
-            written = " and ".join(f"{path} ({what})" for path, what in
-                                   ((args.out, "0 Gaussians"), (args.png, "nothing tinted")) if path)
-            warnings.warn(f"empty target for {text!r} ({why}); wrote {written}")
+    target = TargetOptions(target_min_opacity=args.target_min_opacity, target_drop_unseen=not args.keep_unseen,
+                           target_outlier_k=args.outlier_k, target_outlier_std=args.outlier_std,
+                           target_voxel=args.voxel, target_max_points=args.max_points)
+    return AnswerSettings(query_mode=args.mode, margin=args.margin, min_score=args.min_score,
+                          relevancy=args.relevancy, reject_absent=not args.keep_absent, target=target)
+
+
+def _cmd_query(args: argparse.Namespace) -> int:
+    from .answer import load_scene
+    from .query import parse_request
+
+    settings = _answer_settings(args)
+    request = parse_request(args.text, mode=settings.query_mode, min_score=settings.min_score)  # before loading
+    loaded = load_scene(args.scene, _params(args), text_encoder=args.encoder or "auto",
+                        clip_checkpoint=args.clip_checkpoint, cache_dir=args.cache_dir, build=False)
+    answer = loaded.answer(request, settings)
+    _write_answer(args, loaded, answer)
     if args.json:
-        print(json.dumps(report))
+        print(json.dumps(answer.to_dict()))
         return 0
-    if "target" in report:
-        print(f"target: {report['target']['points']} Gaussians after the target options "
-              f"(dropped: {report['target']['dropped'] or 'none'})")
+    result, text = answer.result, request.text
+    print(f"target: {len(answer.split.target)} Gaussians after the target options, of {len(result.indices)} "
+          f"selected (dropped: {answer.split.dropped or 'none'})")
     if not result.match:
         print(f"{text!r}: nothing selected ({result.reason})")
     for node, level, score in zip(result.nodes, result.levels, result.scores):
-        print(f"{text!r}: node {node} (level {level}, score {score:.3f}, {model.tree.size(node)} Gaussians)")
+        print(f"{text!r}: node {node} (level {level}, score {score:.3f}, {loaded.model.tree.size(node)} Gaussians)")
     print("top alternatives: " + ", ".join(f"node {c.node} L{c.level} {c.score:.3f} ({c.size})"
                                            for c in result.alternatives))
     return 0
+
+
+def _write_answer(args: argparse.Namespace, loaded, answer) -> None:
+    """--out: the target Gaussians as a PLY, with their normals; --png: the target tinted over a render."""
+    from .io.scene import write_ply
+
+    target = answer.split.target
+    if args.out:
+        write_ply(dataclasses.replace(loaded.scene.subset(target), normals=loaded.normals[target]), args.out)
+    if args.png:
+        from .raster import write_overlay_png
+
+        write_overlay_png(args.png, loaded.scene, _picture_camera(_find_camera(args.scene, args.view)), target)
+    reason = answer.empty_reason
+    written = " and ".join(f"{path} ({what})" for path, what in
+                           ((args.out, "0 Gaussians"), (args.png, "nothing tinted")) if path)
+    if reason is not None and written:
+        warnings.warn(f"empty target for {answer.request.text!r} ({reason}); wrote {written}")
 
 
 def _cmd_tree(args: argparse.Namespace) -> int:

@@ -20,7 +20,7 @@ import numpy as np
 from .errors import PairGSError
 
 #: (kind, query) asked by the demo
-DEMO_QUERIES: List[Tuple[str, object]] = [
+DEMO_QUERIES: List[Tuple[str, str]] = [
     ("object", "red ball"),
     ("part", "mug handle"),
     ("plural", "red balls"),
@@ -45,15 +45,9 @@ def ensure_scene(folder: str, n_gaussians: int = 60000, n_views: int = 40, width
     return True
 
 
-def _query_text(query) -> str:
-    return query if isinstance(query, str) else query["text"]
-
-
 def run_demo(out: str = "demo_out", timeout: float = 900.0) -> int:
-    from scipy.spatial import cKDTree
-
+    from .answer import load_scene
     from .io.discovery import discover, read_cameras
-    from .io.gaussians import read_gaussians
     from .io.scene import write_ply
     from .raster import write_overlay_png
     from .ros.client import QueryClient
@@ -82,26 +76,34 @@ def run_demo(out: str = "demo_out", timeout: float = 900.0) -> int:
         stages = [stage for state, stage in client.states if state == "building" and stage]
         print(f"node ready after {ready_s:.1f} s ({status['gaussians']} Gaussians, {status['nodes']} tree nodes; "
               f"stages seen: {', '.join(dict.fromkeys(stages)) or 'none'})", flush=True)
-        scene = read_gaussians(discover(scene_dir).gaussians)
+        # The files come from the same answer path as the node's clouds, on the model it built
+        # (the node runs with its default settings, which are AnswerSettings' defaults).
+        loaded = load_scene(scene_dir, build=False)
         cameras = read_cameras(discover(scene_dir).cameras)
-        lookup = cKDTree(scene.means)
         rows = []
         for number, (kind, query) in enumerate(DEMO_QUERIES):
             last, points, latency = client.ask(query)
-            if "error" in last or not last.get("match", True):  # an error, or nothing in the scene matches
-                rows.append((kind, _query_text(query), 0, last.get("match_score") or float("nan"), "none",
-                             1000 * latency if latency else float("nan")))
+            latency_ms = 1000 * latency if latency else float("nan")
+            if "error" in last:
+                raise PairGSError(f"the node answered {query!r} with an error: {last['error']}")
+            answer = loaded.answer(query)
+            if not np.array_equal(points, answer.target_points):
+                raise PairGSError(f"the node's target for {query!r} ({len(points)} points) differs "
+                                  f"from the library's answer ({len(answer.target_points)} points)")
+            levels = ",".join(str(level) for level in last["levels"]) if last["match"] else "none"
+            rows.append((kind, query, len(points), last.get("match_score") or float("nan"), levels,
+                         latency_ms))
+            if not last["match"]:  # nothing in the scene matches: no files
                 continue
-            stem = os.path.join(out, f"target_{number}_{_query_text(query).replace(' ', '_')}")
-            _, index = lookup.query(points, k=1)  # the demo publishes in scene coordinates
-            write_ply(scene.subset(np.unique(index)), stem + ".ply")
-            write_overlay_png(stem + ".png", scene, cameras[number % len(cameras)], np.unique(index))
-            rows.append((kind, _query_text(query), len(points), last["match_score"],
-                         ",".join(str(level) for level in last["levels"]), 1000 * latency))
+            stem = os.path.join(out, f"target_{number}_{query.replace(' ', '_')}")
+            target = answer.split.target
+            write_ply(loaded.scene.subset(target), stem + ".ply")
+            write_overlay_png(stem + ".png", loaded.scene, cameras[number % len(cameras)], target)
         print(f"\n{'kind':<11} {'query':<22} {'points':>7} {'score':>6} {'level':>6} {'latency':>10}")
         for kind, text, count, score, level, latency in rows:
             print(f"{kind:<11} {text:<22} {count:>7d} {score:>6.3f} {level:>6} {latency:>7.1f} ms")
-        print(f"\ntargets written to {out}/target_*.ply and overlays to {out}/target_*.png")
+        print(f"\ntargets written to {out}/target_*.ply and overlays to {out}/target_*.png "
+              "(the same Gaussians as the node's clouds)")
     finally:
         client.close()
         node.send_signal(signal.SIGINT)

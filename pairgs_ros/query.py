@@ -12,7 +12,7 @@ import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable, List, Optional, Tuple
+from typing import TYPE_CHECKING, Callable, List, Optional, Tuple, Union
 
 import numpy as np
 
@@ -24,6 +24,8 @@ if TYPE_CHECKING:
     from .cache import SegmentationModel
 
 MODES = ("auto", "best", "plural")
+#: what a request's mode resolves to (``auto`` reads the query text)
+SELECTION_MODES = ("best", "plural")
 #: LangSplat's canonical negatives for the relevancy score.
 CANONICAL_NEGATIVES = ("object", "things", "stuff", "texture")
 MAX_QUERY_BYTES = 4096
@@ -35,11 +37,27 @@ REQUEST_FIELDS = ("text", "mode", "min_score")
 
 @dataclass(frozen=True)
 class QueryRequest:
-    """One query: whitespace-normalised ``text``, ``mode`` in MODES, ``min_score`` or None."""
+    """One query, checked when made: ``text`` (whitespace-normalised), ``mode`` in MODES and
+    ``min_score`` (a finite number or None). PairGSError with a one-line reason otherwise.
+
+    Making a request is the one place a query is checked: everything downstream takes it as is.
+    """
 
     text: str
     mode: str = "auto"
     min_score: Optional[float] = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "text", check_query(self.text))
+        object.__setattr__(self, "mode", check_mode(self.mode))
+        object.__setattr__(self, "min_score", check_min_score(self.min_score))
+
+    @property
+    def selection_mode(self) -> str:
+        """``best`` or ``plural``: ``auto`` reads the text (see :func:`is_plural_phrase`)."""
+        if self.mode != "auto":
+            return self.mode
+        return "plural" if is_plural_phrase(self.text) else "best"
 
 
 def check_query(text) -> str:
@@ -80,8 +98,9 @@ def parse_request(raw, mode: str = "auto", min_score: Optional[float] = None) ->
     with a one-line reason for anything else (not text, too long, invalid JSON, unknown field,
     wrong type, NaN).
     """
-    text = check_query(raw)  # type, encoding and length of the whole request
-    if text.startswith("{"):
+    text = raw
+    if isinstance(raw, str) and raw.lstrip().startswith("{"):
+        check_query(raw)  # encoding and length of the whole request; the text inside is checked below
         try:
             request = json.loads(raw, parse_constant=_reject_constant)
         except RecursionError:
@@ -93,11 +112,10 @@ def parse_request(raw, mode: str = "auto", min_score: Optional[float] = None) ->
         unknown = sorted(set(request) - set(REQUEST_FIELDS))
         if unknown:
             raise PairGSError(f"unknown JSON query field(s): {', '.join(unknown)}")
-        text = check_query(request["text"])
+        text = request["text"]
         mode = request.get("mode", mode)
-        if "min_score" in request:
-            min_score = check_min_score(request["min_score"])
-    return QueryRequest(text=text, mode=check_mode(mode), min_score=check_min_score(min_score))
+        min_score = request.get("min_score", min_score)
+    return QueryRequest(text=text, mode=mode, min_score=min_score)
 
 
 def _reject_constant(name: str):
@@ -139,14 +157,6 @@ def is_plural_phrase(text: str) -> bool:
 
     lemmas = getLemma(noun, upos="NOUN")
     return bool(lemmas) and noun not in lemmas
-
-
-def resolve_mode(mode: str, text: str) -> str:
-    """``best`` or ``plural``: ``auto`` reads the query text (see :func:`is_plural_phrase`)."""
-    check_mode(mode)
-    if mode != "auto":
-        return mode
-    return "plural" if is_plural_phrase(text) else "best"
 
 
 # --------------------------------------------------------------------------- selection
@@ -243,10 +253,11 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
     are not nested in one another (each promoted alike) are cut at the largest drop between
     consecutive scores — the things a plural names stand apart from the rest of the scene, not
     within a fixed distance of the best one — and every one within ``margin`` of the best is kept;
-    ``accept(node)`` False leaves a further node out. ``auto``: plural for a plural noun phrase
-    (:func:`is_plural_phrase`), else best.
+    ``accept(node)`` False leaves a further node out. A request's ``auto`` mode is resolved
+    before (:attr:`QueryRequest.selection_mode`).
     """
-    mode = resolve_mode(mode, text)
+    if mode not in SELECTION_MODES:
+        raise PairGSError(f"unknown selection mode {mode!r}; choose one of {', '.join(SELECTION_MODES)}")
     order = np.argsort(-scores, kind="stable")
     order = order[np.isfinite(scores[order])]
     alternatives = [Candidate(int(n), int(tree.level[n]), float(scores[n]), tree.size(int(n))) for n in order[:top]]
@@ -302,18 +313,27 @@ class QueryEngine:
         self.encoder = encoder
         self._negatives = None
 
-    def query(self, text: str, mode: str = "auto", min_score: Optional[float] = None, relevancy: bool = False,
-              margin: float = 0.05, reject_absent: bool = True) -> QueryResult:
-        """Select the node(s) ``text`` names; ``reject_absent`` answers nothing when the best of
-        them fails the encoder's ``absent_rule`` (the object is not in the scene)."""
-        text = check_query(text)
-        embedding = self.encoder.encode([text])[0]
+    def query(self, request: Union[QueryRequest, str], mode: Optional[str] = None, min_score: Optional[float] = None,
+              relevancy: bool = False, margin: float = 0.05, reject_absent: bool = True) -> QueryResult:
+        """Select the node(s) a request names; ``reject_absent`` answers nothing when the best of
+        them fails the encoder's ``absent_rule`` (the object is not in the scene).
+
+        ``request`` is a :class:`QueryRequest`, or its text with ``mode`` (default ``auto``) and
+        ``min_score`` beside it (made into a request, which checks them).
+        """
+        if not isinstance(request, QueryRequest):
+            request = QueryRequest(request, mode or "auto", min_score)
+        elif mode is not None or min_score is not None:
+            raise PairGSError("mode and min_score belong in the QueryRequest when one is given")
+        embedding = self.encoder.encode([request.text])[0]
         scores = score_nodes(self.model.node_features, self.model.node_valid, embedding,
                              self.negatives if relevancy else None)
+
         def check(node: int) -> Tuple[float, Optional[str]]:
             return absent_check(self.model.node_features[node], embedding, self.negatives, self.encoder.absent_rule)
 
-        result = select(self.model.tree, scores, text, mode=mode, margin=margin, min_score=min_score,
+        result = select(self.model.tree, scores, request.text, mode=request.selection_mode, margin=margin,
+                        min_score=request.min_score,
                         accept=(lambda node: check(node)[1] is None) if reject_absent else None)
         if result.nodes:
             value, reason = check(result.nodes[0])

@@ -83,13 +83,13 @@ def test_build_query_tree_commands(toy_scene_dir, tmp_path, capsys):
     assert result["points"] > 0 and len(result["alternatives"]) == 5
     selected = read_ply(tmp_path / "t.ply")
     balls = [label for label, name in enumerate(toy.names) if name == "red ball"]
-    assert len(selected) == result["target"]["points"] and result["target"]["points"] <= result["points"]
+    assert len(selected) == result["points"] and 0 < result["points"] <= result["selected"]
     np.testing.assert_allclose(np.linalg.norm(selected.normals, axis=1), 1, atol=1e-5)  # oriented normals
     assert np.mean(np.isin(selected.means.view([("", "f4")] * 3), toy.scene.means[np.isin(toy.labels, balls)].view(
         [("", "f4")] * 3))) > 0.9
     assert np.asarray(Image.open(tmp_path / "o.png")).shape == (120, 160, 3)
     assert main(args + ["--max-points", "50", "--voxel", "0.002", "--outlier-k", "8"]) == 0
-    cleaned = json.loads(capsys.readouterr().out)["target"]
+    cleaned = json.loads(capsys.readouterr().out)
     assert cleaned["points"] == len(read_ply(tmp_path / "t.ply")) == 50
     assert set(cleaned["dropped"]) == {"unseen", "outliers", "voxel", "max_points"}
     assert main(args + ["--voxel", "-1"]) == 2

@@ -3,7 +3,7 @@ import pytest
 
 from pairgs_ros.encoders import MINILM, check_encoder, make_encoder
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.query import check_query, score_nodes, select
+from pairgs_ros.query import QueryRequest, check_query, parse_request, score_nodes, select
 from pairgs_ros.tree import ClusterTree
 
 
@@ -35,8 +35,35 @@ def test_min_score_and_bad_mode():
     tree = _tree()
     empty = select(tree, np.array([0.1, 0.2, 0.15, 0.05]), "x", min_score=0.5)
     assert empty.nodes == [] and len(empty.indices) == 0 and len(empty.alternatives) == 4
-    with pytest.raises(PairGSError, match="unknown query mode"):
-        select(tree, np.zeros(4), "x", mode="all")
+    with pytest.raises(PairGSError, match="unknown selection mode 'auto'"):  # a request resolves auto first
+        select(tree, np.zeros(4), "x", mode="auto")
+    with pytest.raises(PairGSError, match="unknown query mode 'all'"):
+        QueryRequest("x", mode="all")
+
+
+@pytest.mark.parametrize("raw, expected", [
+    ("  red   mug ", QueryRequest("red mug")),
+    ('{"text": "red balls", "mode": "best", "min_score": 0.2}', QueryRequest("red balls", "best", 0.2)),
+    ('{"text": "cups"}', QueryRequest("cups", "plural", 0.5)),  # the defaults given to parse_request
+])
+def test_parse_request_makes_one_checked_request(raw, expected):
+    default_mode = "plural" if "cups" in raw else "auto"
+    default_min = 0.5 if "cups" in raw else None
+    assert parse_request(raw, mode=default_mode, min_score=default_min) == expected
+
+
+@pytest.mark.parametrize("request_, mode", [(QueryRequest("red balls"), "plural"), (QueryRequest("red ball"), "best"),
+                                            (QueryRequest("red balls", "best"), "best")])
+def test_selection_mode_resolves_auto_from_the_text(request_, mode):
+    assert request_.selection_mode == mode
+
+
+@pytest.mark.parametrize("fields, message", [({"text": "  "}, "query is empty"),
+                                             ({"text": "x", "min_score": float("nan")}, "finite number"),
+                                             ({"text": "x", "min_score": True}, "finite number")])
+def test_query_request_checks_its_fields(fields, message):
+    with pytest.raises(PairGSError, match=message):
+        QueryRequest(**fields)
 
 
 def test_scores_and_relevancy():

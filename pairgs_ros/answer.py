@@ -1,0 +1,242 @@
+"""The answer path: from a loaded scene and a request to what a robot receives.
+
+One object, :class:`LoadedScene` (the Gaussians, the model, the text encoder, the normals), and
+one method, :meth:`LoadedScene.answer`, that every caller uses — ``pairgs query``, the node and
+the demo — so that they all hand out the same clouds for the same request::
+
+    loaded = load_scene("scene/", PairGSParams(), text_encoder="minilm")
+    answer = loaded.answer("red mug", AnswerSettings(target=TargetOptions(target_voxel=0.005)))
+    answer.target_points            # (K, 3) float32, in the frame of settings.sim3
+
+A request is checked once, where it is made (:class:`~pairgs_ros.query.QueryRequest`); the
+selection (stage Q), the target options (:mod:`pairgs_ros.target`) and the pose follow.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any, Callable, Dict, Optional, Union
+
+import numpy as np
+
+from .errors import BuildCancelled, PathLike
+from .io.discovery import SceneFiles, discover
+from .io.features import read_meta
+from .io.gaussians import read_gaussians
+from .io.scene import GaussianScene
+from .params import STAGES, PairGSParams
+from .query import QueryEngine, QueryRequest, QueryResult, parse_request
+from .target import TargetOptions, TargetPose, TargetSplit, make_target, oriented_normals, principal_pose
+from .transform import Sim3
+
+__all__ = ["AnswerSettings", "Answer", "LoadedScene", "load_scene", "in_thread"]
+
+
+@dataclass(frozen=True)
+class AnswerSettings:
+    """What a request is answered with, besides the request itself.
+
+    Attributes
+    ----------
+    sim3 : scene -> output frame (the points, normals and pose are in that frame)
+    query_mode, min_score : the defaults of a request that names neither
+    margin : plural mode: nodes within this of the best are always selected
+    relevancy : score by LangSplat relevancy against canonical negatives instead of cosine
+    reject_absent : answer nothing when the best node fails the encoder's absent-object rule
+    target : how the selection becomes the published target
+    """
+
+    sim3: Sim3 = field(default_factory=Sim3)
+    query_mode: str = "auto"
+    margin: float = 0.05
+    min_score: Optional[float] = None
+    relevancy: bool = False
+    reject_absent: bool = True
+    target: TargetOptions = field(default_factory=TargetOptions)
+
+
+class Answer:
+    """What one request gets; every array is in the output frame.
+
+    Attributes
+    ----------
+    request : the checked request
+    result : the tree nodes selected (stage Q)
+    split : target and background indices after the target options
+    pose : the target's centroid and principal axes (None for an empty target)
+    target_points : (K, 3) float32
+    background_points : (B, 3) float32
+    """
+
+    def __init__(self, loaded: "LoadedScene", request: QueryRequest, result: QueryResult, split: TargetSplit,
+                 points: np.ndarray, sim3: Sim3):
+        self.request, self.result, self.split = request, result, split
+        self.target_points = points[split.target]
+        self.background_points = points[split.background]
+        self.pose: Optional[TargetPose] = principal_pose(self.target_points)
+        self._loaded, self._sim3 = loaded, sim3
+
+    def target_normals(self) -> np.ndarray:
+        """(K, 3) float32 unit normals of the target, rotated into the frame."""
+        rotation = self._sim3.matrix / self._sim3.scale
+        return (self._loaded.normals[self.split.target] @ rotation.T).astype(np.float32)
+
+    def target_colors(self) -> np.ndarray:
+        """(K, 3) float32 rgb in [0, 1] of the target (the SH DC colour)."""
+        return np.asarray(self._loaded.scene.colors[self.split.target], np.float32)
+
+    @property
+    def empty_reason(self) -> Optional[str]:
+        """Why the target is empty (None when it is not): nothing matched, or the target options
+        dropped every selected Gaussian."""
+        if len(self.split.target):
+            return None
+        if not len(self.result.indices):
+            return self.result.reason or "nothing selected"
+        return f"the target options dropped all {len(self.result.indices)} selected Gaussians"
+
+    def to_dict(self) -> Dict[str, Any]:
+        """JSON-ready: the selection (:meth:`QueryResult.to_dict`) with ``selected`` (Gaussians
+        selected), ``points`` (Gaussians in the target), ``dropped`` (per target option),
+        ``score`` (the best node's, None without a node) and ``pose``."""
+        pose = self.pose
+        return {**self.result.to_dict(), "selected": int(len(self.result.indices)),
+                "points": int(len(self.split.target)), "dropped": self.split.dropped,
+                "score": self.result.score if self.result.nodes else None,
+                "pose": None if pose is None else {"position": pose.centroid.tolist(),
+                                                   "orientation": pose.quaternion.tolist()}}
+
+
+class LoadedScene:
+    """A scene ready to answer requests (see the module docstring).
+
+    Attributes
+    ----------
+    scene : the Gaussians
+    model : the segmentation model (cluster tree and node features)
+    engine : the query engine (the model with its text encoder)
+    normals : (N, 3) float32 oriented normals in scene coordinates
+    cache_hit : whether the model came from the cache
+    seconds : wall time of loading (and building)
+    """
+
+    def __init__(self, scene: GaussianScene, model, engine: QueryEngine, cache_hit: bool = False,
+                 seconds: float = 0.0):
+        self.scene, self.model, self.engine = scene, model, engine
+        self.cache_hit, self.seconds = cache_hit, seconds
+        self.normals = oriented_normals(scene.quats, scene.log_scales, scene.means, model.view_centres,
+                                        model.gaussian_weight)
+        self._frame: tuple = (None, None)  # (sim3, points): one tuple, replaced whole (answers run in threads)
+
+    def frame_points(self, sim3: Sim3) -> np.ndarray:
+        """(N, 3) float32 centres in the frame of ``sim3``, computed once per sim(3)."""
+        cached_sim3, points = self._frame
+        if cached_sim3 != sim3:
+            points = sim3.apply(self.scene.means)
+            self._frame = (sim3, points)
+        return points
+
+    def answer(self, request: Union[str, QueryRequest], settings: AnswerSettings = AnswerSettings()) -> Answer:
+        """Answer ``request``: plain text or JSON ``{"text", "mode", "min_score"}`` (parsed with the
+        settings' defaults), or a QueryRequest. PairGSError (one line) for a bad request."""
+        if not isinstance(request, QueryRequest):
+            request = parse_request(request, mode=settings.query_mode, min_score=settings.min_score)
+        result = self.engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
+                                   reject_absent=settings.reject_absent)
+        points = self.frame_points(settings.sim3)
+        split = make_target(result.indices, points, self.scene.opacities, settings.target,
+                            self.model.gaussian_weight)
+        return Answer(self, request, result, split, points, settings.sim3)
+
+    def summary(self) -> Dict[str, Any]:
+        """What was loaded: Gaussians, tree nodes, cache hit, seconds, per-stage timings."""
+        return {"gaussians": len(self.scene), "nodes": len(self.model.tree), "cache_hit": self.cache_hit,
+                "build_s": round(self.seconds, 3), "timings": self.model.timings}
+
+
+def in_thread(function: Callable[[], Any], name: str) -> Future:
+    """Run ``function`` in a daemon thread; its result or exception in the returned future.
+
+    Daemon, unlike concurrent.futures' workers, which the interpreter joins at exit: a build
+    or an encoder import must never hold up a process that has been told to stop.
+    """
+    future: Future = Future()
+
+    def run():
+        try:
+            future.set_result(function())
+        except BaseException as exc:  # handed to whoever reads the future
+            future.set_exception(exc)
+
+    threading.Thread(target=run, name=name, daemon=True).start()
+    return future
+
+
+def _query_encoder(name: str, checkpoint: Optional[str]):
+    """The text encoder, set up for one short query at a time.
+
+    OpenCLIP runs on one torch thread: a query is a single short sequence, and with more
+    threads torch's workers wait on each other whenever the machine is busy (docs/ros.md,
+    latency). The build's CPU stages do not use torch. MiniLM runs in numpy and limits its own
+    BLAS threads; it does not import torch at all.
+    """
+    from .encoders import make_encoder
+
+    if name.startswith("openclip"):
+        import torch
+
+        torch.set_num_threads(1)
+    encoder = make_encoder(name, checkpoint=checkpoint)
+    encoder.encode(["warm up"])  # the first forward pass is slow; not the first query's
+    return encoder
+
+
+def load_scene(scene_dir: Optional[PathLike] = None, params: Optional[PairGSParams] = None, *,
+               files: Optional[SceneFiles] = None, text_encoder: str = "auto", clip_checkpoint: Optional[str] = None,
+               cache_dir: Optional[str] = None, build: bool = True, device="auto", progress: bool = False,
+               on_stage: Optional[Callable[[str], None]] = None, cancel: Optional[threading.Event] = None,
+               refresh: bool = False) -> LoadedScene:
+    """Read a scene's Gaussians, build its model (or load it from the cache) and its text encoder.
+
+    ``build`` False takes the cached model only (PairGSError when there is none or it is stale).
+    ``text_encoder`` ``auto`` is the encoder the scene's features name (their ``meta.json``),
+    loaded in parallel with the model; when it fails, the build stops and its error is raised.
+    ``on_stage(name)`` is called as each stage starts (``cache``, ``load``, ``IN`` … ``SR``,
+    ``encoder``); setting ``cancel`` stops a build with BuildCancelled and writes nothing;
+    ``refresh`` rebuilds even when a current model is cached.
+    """
+    from .pipeline import build as build_model, check_files, load_cached
+
+    started = time.perf_counter()
+    params = params or PairGSParams()
+    files = files or discover(scene_dir)
+    check_files(files)
+    name = text_encoder if text_encoder != "auto" else (read_meta(files.features).get("encoder") or "openclip")
+    cancel = cancel if cancel is not None else threading.Event()
+    encoder = in_thread(lambda: _query_encoder(name, clip_checkpoint), "pairgs-encoder")
+    encoder.add_done_callback(lambda f: f.exception() is not None and cancel.set())
+    stages = []
+
+    def stage(name: str) -> None:
+        stages.append(name)
+        if on_stage is not None:
+            on_stage(name)
+
+    try:
+        scene = read_gaussians(files.gaussians)
+        if build:
+            model = build_model(files.root, params, device=device, cache_dir=cache_dir, progress=progress,
+                                files=files, on_stage=stage, gaussians=scene, cancel=cancel, refresh=refresh)
+        else:
+            model = load_cached(files.root, params, cache_dir=cache_dir, files=files)
+    except BuildCancelled:
+        if encoder.done() and encoder.exception() is not None:
+            raise encoder.exception() from None
+        raise
+    stage("encoder")
+    engine = QueryEngine(model, encoder.result())
+    return LoadedScene(scene, model, engine, cache_hit=not any(name in STAGES for name in stages),
+                       seconds=time.perf_counter() - started)

@@ -1,0 +1,89 @@
+import json
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from pairgs_ros.answer import AnswerSettings, in_thread, load_scene
+from pairgs_ros.errors import PairGSError
+from pairgs_ros.query import QueryRequest
+from pairgs_ros.target import TargetOptions
+from pairgs_ros.transform import Sim3
+
+
+@pytest.fixture(scope="module")
+def loaded(toy_scene_dir, tmp_path_factory):
+    folder, toy = toy_scene_dir
+    cache = str(tmp_path_factory.mktemp("answer_cache"))
+    with pytest.raises(PairGSError, match="run 'pairgs build' first"):
+        load_scene(folder, cache_dir=cache, build=False)
+    built = load_scene(folder, cache_dir=cache)
+    assert not built.cache_hit
+    return load_scene(folder, cache_dir=cache, build=False), toy
+
+
+def test_a_cached_scene_loads_with_the_encoder_its_features_name(loaded):
+    scene, toy = loaded
+    assert scene.cache_hit and scene.engine.encoder.name.startswith("minilm")
+    assert len(scene.scene) == len(toy.scene) and scene.normals.shape == (len(toy.scene), 3)
+    assert scene.summary()["gaussians"] == len(toy.scene) and scene.summary()["cache_hit"] is True
+
+
+def test_answer_selects_the_object_and_reports_it(loaded):
+    scene, toy = loaded
+    answer = scene.answer("red ball")
+    balls = np.isin(toy.labels, [label for label, name in enumerate(toy.names) if name == "red ball"])
+    assert answer.request == QueryRequest("red ball") and answer.result.mode == "best"
+    assert np.mean(balls[answer.split.target]) > 0.9
+    np.testing.assert_array_equal(answer.target_points, scene.scene.means[answer.split.target].astype(np.float32))
+    report = json.loads(json.dumps(answer.to_dict()))
+    assert report["points"] == len(answer.target_points) <= report["selected"] == len(answer.result.indices)
+    assert report["score"] == answer.result.scores[0] and report["pose"]["position"] == pytest.approx(
+        answer.target_points.mean(axis=0), abs=1e-5)
+    assert len(answer.background_points) == len(toy.scene) - report["selected"]
+
+
+def test_the_sim3_moves_points_normals_and_pose_together(loaded):
+    scene, _ = loaded
+    rotation = Rotation.from_euler("xyz", [20, -35, 70], degrees=True)
+    sim3 = Sim3(2.5, rotation.as_quat(), [0.3, -1.0, 2.0])
+    plain, moved = scene.answer("green mug"), scene.answer("green mug", AnswerSettings(sim3=sim3))
+    np.testing.assert_array_equal(plain.split.target, moved.split.target)
+    np.testing.assert_allclose(moved.target_points, sim3.apply(plain.target_points), atol=1e-5)
+    np.testing.assert_allclose(moved.target_normals(), rotation.apply(plain.target_normals()), atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(moved.target_normals(), axis=1), 1, atol=1e-5)
+    np.testing.assert_allclose(moved.pose.centroid, sim3.apply(plain.pose.centroid[None])[0], atol=1e-4)
+    assert moved.target_colors().shape == (len(moved.target_points), 3)
+
+
+def test_settings_are_the_defaults_a_json_request_overrides(loaded):
+    scene, _ = loaded
+    plural = AnswerSettings(query_mode="plural")
+    assert scene.answer("red ball", plural).result.mode == "plural"
+    assert scene.answer('{"text": "red ball", "mode": "best"}', plural).result.mode == "best"
+    assert scene.answer("red ball", AnswerSettings(min_score=0.999)).result.nodes == []
+    with pytest.raises(PairGSError, match="unknown JSON query field"):
+        scene.answer('{"text": "red ball", "colour": "red"}')
+
+
+@pytest.mark.parametrize("text, settings, reason", [
+    ("a banana", AnswerSettings(), "no match"),
+    ("red ball", AnswerSettings(target=TargetOptions(target_min_opacity=1.0)), "the target options dropped all"),
+])
+def test_an_empty_target_says_why(loaded, text, settings, reason):
+    answer = loaded[0].answer(text, settings)
+    assert len(answer.target_points) == 0 and answer.pose is None and reason in answer.empty_reason
+    assert answer.to_dict()["points"] == 0 and answer.to_dict()["pose"] is None
+
+
+def test_a_failing_encoder_is_the_error(toy_scene_dir, tmp_path):
+    folder, _ = toy_scene_dir
+    with pytest.raises(PairGSError, match="nothing is downloaded|no such file|does not exist"):
+        load_scene(folder, cache_dir=str(tmp_path), text_encoder="openclip",
+                   clip_checkpoint=str(tmp_path / "missing.bin"))
+
+
+def test_in_thread_hands_over_results_and_exceptions():
+    assert in_thread(lambda: 42, "answer-test").result(timeout=5) == 42
+    failed = in_thread(lambda: 1 / 0, "answer-test")
+    with pytest.raises(ZeroDivisionError):
+        failed.result(timeout=5)
