@@ -239,11 +239,15 @@ def _cmd_tree(args: argparse.Namespace) -> int:
 
 
 def _add_model_options(parser: argparse.ArgumentParser) -> None:
+    from .io.features import LEVEL_NAMES
+    from .params import VARIANTS
+
+    levels = range(len(LEVEL_NAMES))
     parser.add_argument("scene", help="scene folder (point_cloud/, cameras.json or sparse/0, language_features/)")
-    parser.add_argument("--variant", choices=["full", "fast"], default="full",
+    parser.add_argument("--variant", choices=VARIANTS, default=VARIANTS[0],
                         help="full: contribution-weighted lifting (PairGS); fast: centre-based (PairGS-Fast)")
-    parser.add_argument("--level", type=int, choices=range(4), default=0, metavar="{0,1,2,3}",
-                        help="SAM level of the masks: 0..3 = default/s/m/l")
+    parser.add_argument("--level", type=int, choices=levels, default=0, metavar="{" + ",".join(map(str, levels)) + "}",
+                        help=f"SAM level of the masks: 0..{levels[-1]} = {'/'.join(LEVEL_NAMES)}")
     parser.add_argument("--param", action="append", metavar="NAME=VALUE",
                         help="any other PairGS parameter, e.g. k=10, rho_min=0.5, edge_mode=mutual")
     parser.add_argument("--cache-dir", help="where models are cached (default: SCENE/.pairgs_cache)")
@@ -274,7 +278,8 @@ def _number(constraint):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .params import Interval
+    from .params import DEVICES, Interval
+    from .query import MODES
 
     parser = _Parser(
         prog="pairgs", description="PairGS: open-vocabulary segmentation of 3D Gaussian Splatting scenes.")
@@ -319,20 +324,20 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--stability-thresh", type=float, default=0.85, help="keep masks at least this stable")
     pre.add_argument("--max-side", type=int, default=1080,
                      help="images taller than this are scaled to this height (LangSplat: 1080)")
-    pre.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    pre.add_argument("--device", default="auto", choices=DEVICES)
     pre.add_argument("--overwrite", action="store_true", help="redo every image (default: skip views already done)")
     pre.set_defaults(run=_cmd_preprocess)
 
     build = sub.add_parser("build", help="build (or load from cache) the PairGS cluster tree of a scene")
     _add_model_options(build)
-    build.add_argument("--device", default="auto", help="auto (CUDA when available), cpu or cuda")
+    build.add_argument("--device", default="auto", help="auto (CUDA when available), cpu, cuda or cuda:N")
     build.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     build.set_defaults(run=_cmd_build)
 
     query = sub.add_parser("query", help="select the Gaussians a text names (needs a built model)")
     _add_model_options(query)
     query.add_argument("text", help="the query, e.g. 'red mug'")
-    query.add_argument("--mode", choices=["auto", "best", "plural"], default="auto",
+    query.add_argument("--mode", choices=MODES, default="auto",
                        help="auto (default): plural for a plural noun phrase such as 'red balls'")
     query.add_argument("--min-score", type=_number(Interval("float")), help="select nothing below this score")
     query.add_argument("--margin", type=_number(Interval("float", 0, 2)), default=0.05,

@@ -24,6 +24,8 @@ VARIANTS = ("full", "fast")
 EDGE_MODES = ("directed", "undirected", "mutual")
 INDEX_MODES = ("max", "center")
 CLUSTERINGS = ("tree", "dbscan", "hdbscan")
+#: where a build runs: auto is CUDA when available
+DEVICES = ("auto", "cpu", "cuda")
 
 
 def shown(value: Any, limit: int = 40) -> str:
