@@ -25,9 +25,9 @@ import numba
 import numpy as np
 from tqdm import tqdm
 
+from .cluster_tree import ClusterTree
 from .errors import PairGSError, check_cancel
 from .raster.numba_backend import deal
-from .cluster_tree import ClusterTree
 
 
 @dataclass(frozen=True)

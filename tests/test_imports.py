@@ -64,16 +64,20 @@ def test_a_cached_restart_imports_neither_numba_nor_torch(toy_scene_dir, tmp_pat
 
     folder, _ = toy_scene_dir
     build(folder, cache_dir=str(tmp_path), progress=False)
+    # The library's pieces, then the answer path that the node, `pairgs query` and the demo use.
     restart = ("import json, sys\n"
                "from pairgs_ros.encoders import make_encoder\n"
                "from pairgs_ros.pipeline import load_cached\n"
                "from pairgs_ros.query import QueryEngine\n"
                "model = load_cached(sys.argv[1], cache_dir=sys.argv[2])\n"
                "result = QueryEngine(model, make_encoder('minilm')).query('red ball')\n"
+               "from pairgs_ros.answer import load_scene\n"
+               "scene = load_scene(sys.argv[1], text_encoder='minilm', cache_dir=sys.argv[2], build=False)\n"
+               "answer = scene.answer('red ball')\n"
                "loaded = [name for name in ('numba', 'torch') if name in sys.modules]\n"
-               "print(json.dumps({'nodes': result.nodes, 'loaded': loaded}))\n")
+               "print(json.dumps({'nodes': result.nodes, 'points': len(answer.target_points), 'loaded': loaded}))\n")
     result = subprocess.run([sys.executable, "-c", restart, str(folder), str(tmp_path)], capture_output=True, text=True,
                             env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=300)
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout.splitlines()[-1])
-    assert report["nodes"] and report["loaded"] == []
+    assert report["nodes"] and report["points"] > 0 and report["loaded"] == []
