@@ -44,7 +44,8 @@ def _cmd_convert(args: argparse.Namespace) -> int:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
-    from .synthetic.tabletop import SynthOptions, generate
+    from .synthetic.options import SynthOptions
+    from .synthetic.tabletop import generate
 
     given = {"n_gaussians": args.size, "train_views": args.views, "eval_views": args.eval_views,
              "width": args.width, "height": args.height,

@@ -265,7 +265,8 @@ def real_scale(out: str, size: int, views: int, width: int, height: int, device:
     ``out/real_scale.json`` and ``.png``; returns what was written."""
     import shutil
 
-    from ..synthetic.tabletop import SynthOptions, generate
+    from ..synthetic.options import SynthOptions
+    from ..synthetic.tabletop import generate
 
     os.makedirs(out, exist_ok=True)
     where = machine()

@@ -524,7 +524,8 @@ SUITES = {
 
 def suite_scenes(suite: str, folder: str, encoder: TextEncoder) -> List[str]:
     """Generate (or reuse) the suite's scenes under ``folder``."""
-    from ..synthetic.tabletop import SynthOptions, generate
+    from ..synthetic.options import SynthOptions
+    from ..synthetic.tabletop import generate
 
     if suite not in SUITES:
         raise PairGSError(f"unknown suite {suite!r}; choose one of {', '.join(SUITES)}")

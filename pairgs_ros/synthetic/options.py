@@ -1,0 +1,75 @@
+"""The knobs of ``pairgs synth`` (:class:`SynthOptions`): scene size, views, and every rate of
+the SAM and CLIP emulation, read from a JSON file or given as arguments."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from typing import Tuple
+
+from ..errors import PairGSError, PathLike
+from .layout import OBJECT_NAMES
+
+
+@dataclass(frozen=True)
+class SynthOptions:
+    """Generator knobs (defaults: the benchmark's). A change of a default of the emulation
+    (the rates and noise below) needs a written reason in docs/eval/emulation.md."""
+
+    n_gaussians: int = 200_000
+    train_views: int = 100
+    eval_views: int = 8
+    width: int = 320
+    height: int = 240
+    noise_fraction: float = 0.03
+    part_split_rate: float = 0.3     # views where an object's parts get masks of their own
+    merge_rate: float = 0.2          # views where touching objects share one mask
+    jitter_px: int = 2               # boundary jitter, up to this many pixels
+    small_px: int = 60               # masks smaller than this ...
+    miss_rate: float = 0.5           # ... are missed at this rate
+    no_mask_rate: float = 0.02       # share of pixels left without a mask (in blobs)
+    feature_noise: float = 0.08      # view-dependent noise on mask features
+    objects: Tuple[str, ...] = ()    # objects to place (their parts come along); empty: all
+
+    @classmethod
+    def from_json(cls, path: PathLike, **overrides) -> "SynthOptions":
+        """Options from a JSON object of field values (``pairgs synth --options``); unknown fields
+        and values of the wrong type are errors naming them. ``overrides`` win over the file."""
+        try:
+            with open(path, encoding="utf-8") as handle:
+                values = json.load(handle)
+        except FileNotFoundError:
+            raise PairGSError("no such file", path) from None
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+            raise PairGSError(f"not valid JSON ({type(exc).__name__})", path) from None
+        if not isinstance(values, dict):
+            raise PairGSError("expected a JSON object of SynthOptions fields", path)
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - set(fields))
+        if unknown:
+            raise PairGSError(f"unknown option(s) {', '.join(unknown)}; known: {', '.join(fields)}", path)
+        for name, value in values.items():
+            default = getattr(cls, name) if name != "objects" else ()
+            if name == "objects":
+                if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+                    raise PairGSError("option objects must be a list of names", path)
+                values[name] = tuple(value)
+            elif isinstance(default, bool) or not isinstance(value, (int, float)) or isinstance(value, bool) \
+                    or (isinstance(default, int) and not isinstance(value, int)):
+                raise PairGSError(f"option {name}={value!r}: expected {type(default).__name__}", path)
+        return cls(**{**values, **overrides})
+
+    def __post_init__(self):
+        unknown = sorted(set(self.objects) - set(OBJECT_NAMES))
+        if unknown:
+            raise PairGSError(f"unknown object name(s) {', '.join(unknown)}; known: {', '.join(OBJECT_NAMES)}")
+        if not 10_000 <= self.n_gaussians <= 5_000_000:
+            raise PairGSError(f"size {self.n_gaussians} Gaussians is out of range 10000..5000000")
+        if not (1 <= self.train_views <= 1000 and 0 <= self.eval_views <= 100):
+            raise PairGSError("views out of range: train 1..1000, eval 0..100")
+        if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
+            raise PairGSError("image size out of range 16..4096")
+        for name in ("noise_fraction", "part_split_rate", "merge_rate", "miss_rate", "no_mask_rate"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise PairGSError(f"{name} must lie in [0, 1]")
