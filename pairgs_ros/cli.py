@@ -58,7 +58,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from .eval.evaluate import METHODS, default_suite_folder, evaluate, suite_scenes
+    from .eval.evaluate import METHODS, evaluate
+    from .eval.suites import default_suite_folder, suite_scenes
     from .encoders import make_encoder
 
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else list(METHODS)

@@ -1,0 +1,30 @@
+from pairgs_ros.eval.report import write_report
+from pairgs_ros.eval.scoring import MethodResult
+
+
+def _query(text, iou3d, oracle, rank=0):
+    return {"scene": "s", "text": text, "kind": "object", "iou3d": iou3d, "ious": [iou3d], "rejected": False,
+            "oracle_iou3d": oracle, "oracle_rank": rank}
+
+
+def test_the_oracle_verdict_says_whether_the_tree_or_the_selection_missed(tmp_path):
+    pairgs = MethodResult([_query("mug", 0.80, 0.85), _query("strap", 0.05, 0.3, rank=40),
+                           _query("duck head", 0.4, 0.7, rank=4), {"scene": "s", "text": "a spoon", "kind": "absent",
+                                                                   "iou3d": 0.0, "ious": [], "rejected": True}],
+                          seconds=[2.0], feature_dim=384)
+    baseline = MethodResult([dict(_query("mug", 0.6, 0.0)), dict(_query("strap", 0.1, 0.0))], seconds=[1.0],
+                            feature_dim=384, extra={"scenes": [{"scene": "s", "threshold": 0.5}]})
+    report = {"methods": {"pairgs": pairgs.summary(), "lang-per-gaussian": baseline.summary()}, "scenes": ["/x/s"],
+              "absent_rule": ["cosine", 0.46]}
+    write_report(report, str(tmp_path))
+    text = (tmp_path / "report.md").read_text()
+    rows = {}  # the first row naming each method or query
+    for line in text.splitlines():
+        if line.endswith("|"):
+            rows.setdefault(line.split(" | ")[0].lstrip("| "), line)
+    assert rows["mug"].endswith("| found |")
+    assert rows["strap"].endswith("| tree lacks the node |") and "| 40 |" in rows["strap"]
+    assert rows["duck head"].endswith("| selection misses it |")
+    assert "cosine ≥ 0.46" in text and "thresholds chosen by the sweep per scene: 0.5" in text
+    assert rows["pairgs"].startswith("| pairgs | 0.417") and "| 1.00 |" in rows["pairgs"]  # the spoon rejected
+    assert (tmp_path / "miou.png").stat().st_size > 1000

@@ -1,0 +1,29 @@
+import numpy as np
+
+from pairgs_ros.eval.benchmark import load_benchmark
+from pairgs_ros.eval.scoring import bootstrap_miou, score_selection
+from pairgs_ros.raster import prepare
+
+
+def test_scoring_the_truth_and_nothing(ci_scene):
+    scene = load_benchmark(ci_scene)
+    prepared = prepare(scene.inputs.scene, "cpu")
+    query = next(q for q in scene.queries if q["kind"] == "object" and q["text"] == "mug")
+    truth = np.nonzero(scene.truth(query))[0]
+    perfect = score_selection(scene, query, truth, prepared)
+    assert perfect["iou3d"] == 1.0 and perfect["ious"] and min(perfect["ious"]) > 0.6
+    empty = score_selection(scene, query, np.zeros(0, np.int64), prepared)
+    assert empty["iou3d"] == 0.0 and max(empty["ious"]) == 0.0
+
+
+def test_bootstrap_interval_pools_view_ious_and_ignores_absent_queries():
+    per_query = [{"kind": "object", "ious": [0.2, 0.4]}, {"kind": "part", "ious": [0.9]},
+                 {"kind": "object", "ious": [0.5, 0.7, 0.6]}, {"kind": "absent", "ious": [0.0, 0.0]}]
+    low, high = bootstrap_miou(per_query)
+    pooled = (0.2 + 0.4 + 0.9 + 0.5 + 0.7 + 0.6) / 6
+    assert 0.3 <= low < pooled < high <= 0.9  # between the all-first and the all-part resamples
+    assert bootstrap_miou(per_query) == (low, high)  # deterministic for a seed
+    assert bootstrap_miou(per_query, per_query) == (0.0, 0.0)  # a method against itself
+    better = [dict(q, ious=[iou + 0.1 for iou in q["ious"]]) for q in per_query]
+    np.testing.assert_allclose(bootstrap_miou(better, per_query), (0.1, 0.1))
+    assert bootstrap_miou([{"kind": "absent", "ious": []}]) == (0.0, 0.0)
