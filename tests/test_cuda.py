@@ -143,7 +143,7 @@ def test_device_check_dry_run():
 def test_compare_table_puts_cpu_figures_beside_the_device_ones(tmp_path):
     import json
 
-    from pairgs_ros.bench.perf import compare_table
+    from pairgs_ros.bench.real_scale import compare_table
 
     stages = {"IN": 10.0, "SP": 2.0, "PA": 1.0, "HC": 1.0, "SR": 1.0}
 

@@ -112,7 +112,7 @@ def main(argv=None) -> int:
     from ..io.discovery import discover
     from ..io.gaussians import read_gaussians
     from ..preprocess.views import render_views
-    from .perf import machine
+    from .runner import machine
 
     os.makedirs(args.out, exist_ok=True)
     results = {"machine": machine(), "torch_threads": torch.get_num_threads(), "runs": []}

@@ -32,10 +32,9 @@ def test_bad_input(tmp_path, ci_scene, capsys):
 
 
 def test_quality_regression_on_a_mid_size_scene(tmp_path_factory, minilm):
-    # The `regression` suite's scene (100k Gaussians, 60 views, seed 5) is deterministic. Measured
-    # when this test was written: pairgs mIoU 0.619, lang-per-gaussian (full dimension) 0.550,
-    # pairgs absent rejection 0.90 and present false rejection 0.045; the bounds leave room for
-    # floating-point differences between machines, not for a method that got worse.
+    # The `regression` suite's scene is deterministic; its figures are in docs/eval/suites.md. The
+    # bounds leave room for floating-point differences between machines, not for a method that got
+    # worse.
     scenes = suite_scenes("regression", str(tmp_path_factory.mktemp("regression")), minilm)
     report = evaluate(scenes, tmp_path_factory.mktemp("out"), methods=["pairgs", "lang-per-gaussian"],
                       encoder=minilm, progress=False, gallery=False)
