@@ -1,88 +1,23 @@
-"""Bad input of every kind seen so far, through the CLI (in process and as a real process) and the
-node: each ends in its exit code or status, exactly one message line (``error:`` / ``warning:``)
-and no traceback; inputs that used to be silently wrong now say so.
-
-Kinds tested elsewhere and not repeated here: damaged splat files of each format
-(tests/io/test_formats.py, test_scene.py), bad COLMAP / cameras.json fields (tests/io/test_cameras.py),
-bad transforms.json fields (tests/io/test_nerfstudio.py), mismatched feature files
-(tests/io/test_features.py), bad queries to a running node (tests/ros/test_node.py) and bad node
-configurations, signals and kill -9 (tests/ros/test_faults.py).
-"""
+"""The table of bad input through the CLI: each case's command, exit code, message and the
+damage it does to its sandbox first (run by test_bad_cli_input.py)."""
 
 import dataclasses
 import json
 import os
 import shutil
-import signal
-import subprocess
-import sys
-import time
 import zipfile
-from functools import cached_property
 from pathlib import Path
 from typing import Callable, List, NamedTuple, Optional
 
 import numpy as np
-import pytest
 from colmap_files import write_model
-from conftest import ROOT
-from node_process import client_and_node, new_domain, start_node
 
 from pairgs_ros.cache import SegmentationModel, cache_path, default_cache_dir
-from pairgs_ros.cli import main
-from pairgs_ros.errors import PairGSError
 from pairgs_ros.io.discovery import discover
 from pairgs_ros.io.scene import read_ply, write_ply
 from pairgs_ros.params import PairGSParams
 
-PLY = "point_cloud/iteration_0/point_cloud.ply"
-FEATURES = "language_features"
-DEEP = "[" * 100_000  # beyond any JSON parser's recursion limit
-
-
-@pytest.fixture(scope="module")
-def fuzz_scene(tmp_path_factory, minilm):
-    """A small toy scene (3000 Gaussians, 8 views of 64×48) and the bytes of its built model."""
-    from pairgs_ros.synthetic.toy import make_toy_scene, write_toy_scene
-    from pairgs_ros.pipeline import build
-
-    folder = tmp_path_factory.mktemp("fuzz") / "scene"
-    write_toy_scene(make_toy_scene(n_gaussians=3000, n_views=8, width=64, height=48, seed=0), folder, encoder=minilm)
-    model = build(folder, PairGSParams(), cache_dir=str(tmp_path_factory.mktemp("fuzz_cache")), progress=False)
-    return folder, Path(model.info["cache"]).read_bytes()
-
-
-class Work:
-    """One case's sandbox: a fresh copy of the fuzz scene (made on first use) and its model."""
-
-    def __init__(self, fuzz_scene, tmp_path: Path, monkeypatch):
-        self.source, self.model_bytes = fuzz_scene
-        self.tmp, self.monkeypatch = tmp_path, monkeypatch
-
-    @cached_property
-    def scene(self) -> Path:
-        shutil.copytree(self.source, self.tmp / "scene", ignore=shutil.ignore_patterns(".pairgs_cache"))
-        return self.tmp / "scene"
-
-    def model(self) -> Path:
-        """The built model, where this copy's default cache folder expects it."""
-        files = discover(self.scene)
-        path = Path(cache_path(default_cache_dir(files), files, PairGSParams()))
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(self.model_bytes)
-        return path
-
-    def views(self, suffix: str) -> List[Path]:
-        return sorted((self.scene / FEATURES).glob(f"*{suffix}"))
-
-    def cameras(self) -> list:
-        return json.loads((self.scene / "cameras.json").read_text())
-
-    def write(self, relative: str, text: str) -> Path:
-        path = self.scene / relative
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-        return path
+from fuzz.sandbox import DEEP, FEATURES, PLY, Work
 
 
 class Case(NamedTuple):
@@ -96,7 +31,6 @@ class Case(NamedTuple):
 
     def command(self, work: "Work") -> List[str]:
         return [arg.replace("{scene}", str(work.scene)).replace("{tmp}", str(work.tmp)) for arg in self.argv]
-
 
 # --------------------------------------------------------------------------- damage helpers
 
@@ -462,185 +396,3 @@ CASES = [
     Case("interrupted-while-saving", ["build", "{scene}", "--cache-dir", "{tmp}/cache"], 130, "error", "interrupted",
          _interrupt_while_saving, _no_temp_files),
 ]
-
-
-@pytest.mark.parametrize("case", CASES, ids=[case.id for case in CASES])
-def test_bad_input_through_the_cli(case, fuzz_scene, tmp_path, monkeypatch, capsys):
-    work = Work(fuzz_scene, tmp_path, monkeypatch)
-    if case.prepare is not None:
-        case.prepare(work)
-    rc = main(case.command(work))
-    out, err = capsys.readouterr()
-    assert "Traceback" not in out + err
-    assert rc == case.rc, err
-    lines = err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"{case.kind}: ") and case.text in lines[0], err
-    assert len(lines[0]) < 400, "the message echoes too much"
-    assert "allow_pickle" not in err  # numpy's keyword means nothing to a user
-    assert not any(line.startswith(("error:", "warning:")) for line in out.splitlines())
-    if case.check is not None:
-        case.check(work, out)
-
-
-def test_the_table_covers_forty_kinds():
-    assert len({case.id for case in CASES}) == len(CASES) >= 40
-
-
-def test_no_flipped_bit_in_a_model_file_goes_unnoticed(fuzz_scene, tmp_path):
-    """Any one flipped bit either leaves the model exactly as saved (a byte no reader uses) or
-    is one PairGSError: never a model with other numbers."""
-    _, data = fuzz_scene
-    path = tmp_path / "model.npz"
-    path.write_bytes(data)
-    original = SegmentationModel.load(path)
-    rng = np.random.default_rng(0)
-    errors = 0
-    for offset in rng.choice(len(data), 150, replace=False):
-        path.write_bytes(data[:offset] + bytes([data[offset] ^ (1 << int(rng.integers(8)))]) + data[offset + 1:])
-        try:
-            model = SegmentationModel.load(path)
-        except PairGSError as exc:
-            assert "\n" not in str(exc)
-            errors += 1
-            continue
-        assert model.key == original.key and model.info == original.info
-        for name in ("node_features", "node_valid", "gaussian_weight", "view_centres"):
-            np.testing.assert_array_equal(getattr(model, name), getattr(original, name))
-        np.testing.assert_array_equal(model.tree.member_index, original.tree.member_index)
-    assert errors > 100  # almost every byte is data: most flips are caught, not ignored
-
-
-def test_output_files_honour_the_umask(fuzz_scene, tmp_path, monkeypatch, capsys):
-    work = Work(fuzz_scene, tmp_path, monkeypatch)
-    work.model()
-    old = os.umask(0o027)
-    try:
-        assert main(["query", str(work.scene), "red ball", "--out", str(tmp_path / "t.ply"),
-                     "--png", str(tmp_path / "t.png")]) == 0
-        assert main(["build", str(work.scene), "--cache-dir", str(tmp_path / "cache")]) == 0
-    finally:
-        os.umask(old)
-    capsys.readouterr()
-    written = [tmp_path / "t.ply", tmp_path / "t.png", *(tmp_path / "cache").iterdir()]
-    assert [oct(p.stat().st_mode & 0o777) for p in written] == [oct(0o640)] * 3
-
-
-# --------------------------------------------------------------------------- real processes
-
-
-def _cli(*args, **kwargs):
-    return subprocess.run([sys.executable, "-m", "pairgs_ros.cli", *args], capture_output=True, cwd=ROOT,
-                          timeout=120, **kwargs)
-
-
-def _one_line(stderr: bytes, kind: str, text: bytes) -> None:
-    lines = stderr.splitlines()
-    assert len(lines) == 1 and lines[0].startswith(kind.encode() + b": ") and text in lines[0], stderr
-    assert b"Traceback" not in stderr
-
-
-def test_process_usage_error():
-    result = _cli("query")
-    assert result.returncode == 2 and result.stdout == b""
-    _one_line(result.stderr, "error", b"the following arguments are required: scene, text")
-
-
-@pytest.mark.parametrize("where", ["query", "scene path"])
-def test_process_non_utf8_arguments(fuzz_scene, tmp_path, where):
-    folder, _ = fuzz_scene
-    args = [os.fsencode(folder), b"red \xff ball"] if where == "query" else [os.fsencode(tmp_path) + b"/\xff", b"red"]
-    result = _cli("query", *args)
-    assert result.returncode == 2 and result.stdout == b""
-    expected = b"not valid UTF-8" if where == "query" else b"\\udcff: scene folder does not exist"
-    _one_line(result.stderr, "error", expected)
-
-
-def test_process_ctrl_c_mid_build_exits_130_and_leaves_nothing(fuzz_scene, tmp_path):
-    """SIGINT to `pairgs build` of a scene whose views are repeated (a build of several seconds)."""
-    source, _ = fuzz_scene
-    folder = tmp_path / "slow"
-    shutil.copytree(source, folder, ignore=shutil.ignore_patterns(".pairgs_cache"))
-    cameras = json.loads((folder / "cameras.json").read_text())
-    repeated = []
-    for copy in range(600):  # a stage IN of several seconds: the interrupt lands inside it
-        for camera in cameras:
-            repeated.append(dict(camera, id=len(repeated), img_name=f"{camera['img_name']}_{copy}"))
-            for suffix in ("_f.npy", "_s.npy"):
-                os.link(folder / FEATURES / f"{camera['img_name']}{suffix}",
-                        folder / FEATURES / f"{camera['img_name']}_{copy}{suffix}")
-    (folder / "cameras.json").write_text(json.dumps(repeated + cameras))
-    cache = tmp_path / "cache"
-    # SIGINT as at a terminal even when the test runner was started in the background, where the
-    # shell leaves it ignored (and Python then installs no KeyboardInterrupt handler).
-    child = subprocess.Popen([sys.executable, "-m", "pairgs_ros.cli", "build", str(folder), "--cache-dir", str(cache)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT,
-                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    # Stage IN over the repeated views takes several seconds even on a fast machine; an interrupt
-    # that lands earlier (during the imports) must end the same way.
-    time.sleep(2.5)
-    child.send_signal(signal.SIGINT)
-    out, err = child.communicate(timeout=60)
-    # 130, or killed by SIGINT itself (a shell reports 130 for both): CPython ends that way when
-    # the interrupt landed in code an extension module ran during the imports, even though
-    # pairgs caught it and said so.
-    assert child.returncode in (130, -signal.SIGINT) and out == b"", (out, err)
-    messages = err
-    _one_line(messages, "error", b"interrupted")
-    assert not cache.exists() or os.listdir(cache) == []
-
-
-# --------------------------------------------------------------------------- the node
-
-
-def _node_output_lines(output: str) -> List[str]:
-    return [line for line in output.splitlines() if "error" in line.lower() or "warn" in line.lower()]
-
-
-@pytest.mark.parametrize("args, message", [
-    (["-p", "scene_dir:={file}"], "is a file, not a scene folder"),
-    (["-p", "scene_dir:={folder}", "-p", "k:=ten"], "parameter k='ten': expected an integer"),
-    (["-p", "scene_dir:={folder}", "-p", "rho_min:=2.0"], "parameter rho_min=2.0: expected a number in [0, 1]"),
-    (["-p", "scene_dir:={folder}", "-p", "min_score:=nan"], "parameter min_score=nan: expected a finite number"),
-], ids=["scene-dir-is-a-file", "k-word", "rho-min-out-of-range", "min-score-nan"])
-def test_node_start_up_errors_exit_2_before_spinning(fuzz_scene, tmp_path, args, message):
-    folder, _ = fuzz_scene
-    (tmp_path / "a_file").write_text("x")
-    node = start_node(new_domain(), *[a.format(folder=folder, file=tmp_path / "a_file") for a in args])
-    output, _ = node.communicate(timeout=60)
-    assert node.returncode == 2 and "Traceback" not in output, output
-    lines = _node_output_lines(output)
-    assert len(lines) == 1 and message in lines[0], output
-
-
-@pytest.fixture(scope="module")
-def ready_node(fuzz_scene, tmp_path_factory):
-    """pairgs_node on the fuzz scene, ready from its cached model."""
-    work = Work(fuzz_scene, tmp_path_factory.mktemp("node"), None)
-    work.model()
-    with client_and_node("-p", f"scene_dir:={work.scene}") as (client, node):
-        client.wait_ready(120)
-        yield client, node
-
-
-@pytest.mark.parametrize("query, message", [
-    ({"text": "red ball", "min_score": True}, "min_score must be a finite number, got True"),
-    ('{"text": "red ball", "min_score": NaN}', "holds NaN"),
-    ('{"text": "a", "mode": ' + "[" * 2000, "nested too deeply"),
-    ({"text": "a", "colour": "red"}, "unknown JSON query field(s): colour"),
-    ({"text": 5}, '"text" string'),
-], ids=["json-true-min-score", "json-nan", "json-deep", "json-unknown-field", "json-text-not-a-string"])
-def test_node_bad_queries_error_in_status(ready_node, query, message):
-    client, node = ready_node
-    last, points, _ = client.ask(query)
-    assert message in last["error"] and "\n" not in last["error"] and len(points) == 0
-    assert node.poll() is None and client.status["state"] == "ready"
-
-
-def test_node_cache_dir_that_is_a_file_errors_in_status_and_stays_up(fuzz_scene, tmp_path):
-    folder, _ = fuzz_scene
-    (tmp_path / "a_file").write_text("x")
-    with client_and_node("-p", f"scene_dir:={folder}", "-p", f"cache_dir:={tmp_path / 'a_file'}") as (client, node):
-        status = client.wait_state(("error",), 60)
-        assert "is a file, not a cache folder" in status["message"] and "\n" not in status["message"]
-        last, points, _ = client.ask("red ball")
-        assert "is a file, not a cache folder" in last["error"] and node.poll() is None
