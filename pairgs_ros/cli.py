@@ -44,7 +44,8 @@ def _cmd_convert(args: argparse.Namespace) -> int:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
-    from .synthetic.tabletop import SynthOptions, generate
+    from .synthetic.options import SynthOptions
+    from .synthetic.tabletop import generate
 
     given = {"n_gaussians": args.size, "train_views": args.views, "eval_views": args.eval_views,
              "width": args.width, "height": args.height,
@@ -57,7 +58,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from .eval.evaluate import METHODS, default_suite_folder, evaluate, suite_scenes
+    from .eval.evaluate import METHODS, evaluate
+    from .eval.suites import default_suite_folder, suite_scenes
     from .encoders import make_encoder
 
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else list(METHODS)
