@@ -59,7 +59,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     from .eval.evaluate import METHODS, evaluate
-    from .eval.suites import default_suite_folder, suite_scenes
+    from .eval.suites import SUITES, default_suite_folder, suite_scenes
     from .encoders import make_encoder
 
     methods = [m.strip() for m in args.methods.split(",")] if args.methods else list(METHODS)
@@ -68,7 +68,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if args.suite:
         scenes += suite_scenes(args.suite, args.scene_dir or default_suite_folder(), encoder)
     if not scenes:
-        raise PairGSError("give scene folders or --suite ci|regression|dev|fresh")
+        raise PairGSError(f"give scene folders or --suite {'|'.join(SUITES)}")
     report = evaluate(scenes, args.out, methods=methods, encoder=encoder)
     print(f"{'method':<22} {'mIoU':>6} {'95% CI':>13} {'mAcc@.5':>8} {'3D IoU':>7} {'absent':>7} {'false':>6} "
           f"{'seconds':>8}")
@@ -280,6 +280,7 @@ def _number(constraint):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .eval.suites import SUITES
     from .params import DEVICES, Interval
     from .query import MODES
 
@@ -387,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_argument("scenes", nargs="*", help="scene folders made by pairgs synth")
     evaluation.add_argument("--out", required=True, help="folder for results.json, report.md and the PNGs")
     evaluation.add_argument("--methods", help="comma-separated subset of the methods (default: all)")
-    evaluation.add_argument("--suite", choices=["ci", "regression", "dev", "fresh"], help="also generate (or reuse) a suite's scenes")
+    evaluation.add_argument("--suite", choices=SUITES, help="also generate (or reuse) a suite's scenes")
     evaluation.add_argument("--scene-dir", help="where suite scenes are generated (default: a temp folder)")
     evaluation.set_defaults(run=_cmd_eval)
 
