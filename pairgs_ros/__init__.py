@@ -8,9 +8,10 @@ stays fast (no torch or numba until a name that needs them is touched)::
     result = QueryEngine(model, make_encoder(model.encoder)).query("red mug")
 
 Layout: ``io`` (files), ``raster`` (stage IN), ``graph``/``tree``/``refine``/``query`` (stages SP,
-PA, HC, SR, Q), ``pipeline`` and ``cache`` (wiring), ``ros`` (the node; the only package that
-imports rclpy); ``synthetic`` (generated scenes), ``eval`` (the quality benchmark) and ``bench``
-(the speed benchmarks) are tools around the library, never imported by it.
+PA, HC, SR, Q; ``cluster_tree`` the tree they share), ``pipeline`` and ``cache`` (wiring), ``ros``
+(the node; the only package that imports rclpy); ``synthetic`` (generated scenes), ``eval`` (the
+quality benchmark) and ``bench`` (the speed benchmarks) are tools around the library, never
+imported by it. ``setup.cfg`` states these rules as import-linter contracts.
 """
 
 from importlib import import_module
