@@ -22,7 +22,7 @@ _EXPORTS = {
     "PairGSError": "errors",
     "GaussianScene": "io.scene", "read_ply": "io.scene", "write_ply": "io.scene",
     "read_gaussians": "io.gaussians", "detect_format": "io.gaussians",
-    "Camera": "io.cameras", "read_cameras": "io.discovery", "discover": "io.discovery",
+    "Camera": "io.cameras.camera", "read_cameras": "io.cameras.reader", "discover": "io.discovery",
     "view_stats": "raster", "render": "raster", "gather_views": "raster",
     "tree_dbscan": "tree", "ClusterTree": "tree",
     "PairGSParams": "params",

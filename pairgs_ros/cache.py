@@ -19,7 +19,8 @@ import numpy as np
 
 from .errors import PairGSError, PathLike
 from .io.atomic import atomic_path
-from .io.discovery import SceneFiles, camera_files
+from .io.cameras.reader import camera_files
+from .io.discovery import SceneFiles
 from .io.gaussians import gaussian_files
 from .io.npz import read_npz
 from .params import PairGSParams

@@ -31,15 +31,16 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
-    from .io.gaussians import FORMAT_NAMES, detect_format, read_gaussians
+    from .io.formats.registry import splat_format
+    from .io.gaussians import detect_format, read_gaussians
     from .io.scene import write_ply
 
     if not args.out.endswith(".ply"):
         raise PairGSError("the output is an INRIA PLY: give a .ply file name", args.out)
     kind = detect_format(args.input)
-    scene = read_gaussians(args.input, spz_axes=args.spz_axes)
+    scene = read_gaussians(args.input, kind, spz_axes=args.spz_axes)
     write_ply(scene, args.out)
-    print(f"wrote {args.out}: {len(scene)} Gaussians, SH degree {scene.sh_degree}, from {FORMAT_NAMES[kind]}")
+    print(f"wrote {args.out}: {len(scene)} Gaussians, SH degree {scene.sh_degree}, from {splat_format(kind).label}")
     return 0
 
 
@@ -142,7 +143,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
 
 def _find_camera(scene: str, name: str):
-    from .io.discovery import discover, read_cameras
+    from .io.cameras.reader import read_cameras
+    from .io.discovery import discover
     from .io.features import image_stem
 
     cameras = read_cameras(discover(scene).cameras)
@@ -280,6 +282,7 @@ def _number(constraint):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .io.formats.registry import describe_inputs
     from .params import Interval
 
     parser = _Parser(
@@ -288,15 +291,14 @@ def build_parser() -> argparse.ArgumentParser:
     inspect = sub.add_parser("inspect", help="summarise a splat file, cameras.json, COLMAP model or scene folder",
                              description="Print counts, SH degree, bounding box, opacity/scale statistics, "
                                          "cameras, feature levels and masks per view.")
-    inspect.add_argument("path", help="a splat file (.ply, .compressed.ply, .sog, .spz, .splat) or SOG "
-                                      "folder, a cameras.json or transforms.json, a COLMAP cameras.bin/.txt "
-                                      "or model folder, or a scene folder")
+    inspect.add_argument("path", help=f"{describe_inputs()}; a cameras.json or transforms.json, a COLMAP "
+                                      "cameras.bin/.txt or model folder, or a scene folder")
     inspect.add_argument("--json", action="store_true", help="print one JSON object")
     inspect.set_defaults(run=_cmd_inspect)
     convert = sub.add_parser("convert", help="write any readable splat file as an INRIA 3DGS PLY",
-                             description="Read a .ply, .compressed.ply, .sog (or SOG folder / meta.json), "
-                                         ".spz or .splat and write it as an INRIA PLY (SH degree kept).")
-    convert.add_argument("input", help="the splat file or SOG folder")
+                             description=f"Read {describe_inputs()} and write it as an INRIA PLY (SH degree "
+                                         "kept).")
+    convert.add_argument("input", help=f"the splat: {describe_inputs()}")
     convert.add_argument("out", help="the PLY to write (atomically)")
     convert.add_argument("--spz-axes", metavar="AXES",
                          help="axes a .spz was written in: RUB (the format's default) or RDF (the "

@@ -52,7 +52,8 @@ def _query_text(query) -> str:
 def run_demo(out: str = "demo_out", timeout: float = 900.0) -> int:
     from scipy.spatial import cKDTree
 
-    from .io.discovery import discover, read_cameras
+    from .io.cameras.reader import read_cameras
+    from .io.discovery import discover
     from .io.gaussians import read_gaussians
     from .io.scene import write_ply
     from .raster import write_overlay_png

@@ -28,7 +28,8 @@ from .cache import (
     default_cache_dir,
 )
 from .errors import PairGSError, PathLike, check_cancel
-from .io.discovery import SceneFiles, discover, read_cameras
+from .io.cameras.reader import read_cameras
+from .io.discovery import SceneFiles, discover
 from .io.features import FeatureLevel, check_levels, read_language_features
 from .io.gaussians import read_gaussians
 from .io.scene import GaussianScene

@@ -17,7 +17,8 @@ from scipy.spatial import cKDTree
 
 from pairgs_ros.synthetic.toy import make_toy_scene
 from pairgs_ros.graph import _affinity_kernel, _drop_self, affinity_torch, knn_edges, knn_torch
-from pairgs_ros.io.cameras import Camera, look_at
+from pairgs_ros.io.cameras.camera import Camera
+from pairgs_ros.io.cameras.rigs import look_at
 from pairgs_ros.io.scene import GaussianScene
 from pairgs_ros.raster import prepare, view_stats
 from pairgs_ros.raster.stats import composite

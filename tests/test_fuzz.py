@@ -291,7 +291,7 @@ def _timings_once(w: Work, out: str) -> None:
 def _empty_outputs(w: Work, out: str) -> None:
     from PIL import Image
 
-    from pairgs_ros.io.discovery import read_cameras
+    from pairgs_ros.io.cameras.reader import read_cameras
     from pairgs_ros.raster import overlay, render
 
     assert "target: 0 Gaussians" in out and "nothing selected" in out

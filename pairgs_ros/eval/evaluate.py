@@ -34,7 +34,7 @@ import numpy as np
 from ..encoders import TextEncoder, make_encoder
 from ..errors import PairGSError, PathLike
 from ..io.atomic import atomic_path, atomic_write_text
-from ..io.cameras import read_cameras_json
+from ..io.cameras.cameras_json import read_cameras_json
 from ..io.discovery import discover
 from ..io.jsonfile import read_json
 from ..params import PairGSParams

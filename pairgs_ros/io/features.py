@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import PairGSError, PathLike
 from .atomic import atomic_path, atomic_write_text
-from .cameras import Camera
+from .cameras.camera import Camera
 from .jsonfile import read_json
 
 LEVEL_NAMES = ("default", "s", "m", "l")

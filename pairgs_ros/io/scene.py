@@ -235,14 +235,18 @@ def scene_from_parameters(path: PathLike, means, quats, log_scales, opacity_logi
                          opacity_logits=logits, sh=sh, normals=normals)
 
 
-def _not_inria(ply, default: str) -> str:
-    """The error for a PLY without the INRIA properties: what it is instead, when known."""
-    from .formats.detect import FORMAT_NAMES, ply_format
+def _not_inria(path: str, default: str) -> str:
+    """The error for a PLY without the INRIA properties: what it is instead, when another
+    format of the registry reads it."""
+    from .formats import registry
 
-    layout = ply_format({element.name: [p.name for p in element.properties] for element in ply.elements})
-    if layout in (None, "ply", "nerfstudio-ply"):
+    try:
+        kind = registry.find_format(path)
+    except PairGSError:
         return default
-    return f"is a {FORMAT_NAMES[layout]}, not an INRIA 3DGS PLY: read it with read_gaussians"
+    if kind is None or kind in ("ply", "nerfstudio-ply"):  # the registry's layouts read_ply reads
+        return default
+    return f"is a {registry.splat_format(kind).label}, not an INRIA 3DGS PLY: read it with read_gaussians"
 
 
 def read_ply_data(path: PathLike):
@@ -273,14 +277,14 @@ def read_ply(path: PathLike) -> GaussianScene:
     ply = read_ply_data(path)
     element_names = [element.name for element in ply.elements]
     if "vertex" not in element_names:
-        raise PairGSError(_not_inria(ply, "no 'vertex' element"), path)
+        raise PairGSError(_not_inria(path, "no 'vertex' element"), path)
     vertex = ply["vertex"]
     names = [prop.name for prop in vertex.properties]
     rgb = "f_dc_0" not in names and all(c in names for c in _RGB)
     colour = _RGB if rgb else _DC
     missing = [name for name in _REQUIRED + colour if name not in names]
     if missing:
-        raise PairGSError(_not_inria(ply, f"missing required vertex properties: {', '.join(missing)}"), path)
+        raise PairGSError(_not_inria(path, f"missing required vertex properties: {', '.join(missing)}"), path)
     rest = sorted((name for name in names if name.startswith("f_rest_")), key=lambda s: int(s[7:]))
     if rest != [f"f_rest_{i}" for i in range(len(rest))] or len(rest) % 3:
         raise PairGSError(f"f_rest_* properties are not f_rest_0..f_rest_{{3K-1}} ({len(rest)} found)", path)

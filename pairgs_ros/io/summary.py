@@ -10,12 +10,13 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from ..errors import PairGSError, PathLike
-from .cameras import Camera, read_colmap_intrinsics
-from .discovery import discover, is_colmap_model, read_cameras
+from .cameras.camera import Camera
+from .cameras.colmap import is_colmap_model, read_colmap_intrinsics
+from .cameras.reader import camera_format, read_cameras
+from .discovery import discover
 from .features import LEVEL_NAMES, read_language_features
-from .formats.detect import FORMAT_NAMES, is_sog_meta
-from .formats.nerfstudio import is_transforms_json
-from .gaussians import detect_format, read_gaussians
+from .formats import registry
+from .gaussians import read_gaussians
 from .scene import GaussianScene
 
 
@@ -36,11 +37,10 @@ def summarize_scene(scene: GaussianScene) -> Dict:
             "opacity": _stats(scene.opacities), "max_scale": _stats(scene.scales.max(axis=1))}
 
 
-def summarize_gaussians(path: str) -> Dict:
-    """Summary of a splat file or SOG folder: its format, then :func:`summarize_scene`."""
-    kind = detect_format(path)
-    return {"kind": "gaussians", "path": path, "format": kind, "format_name": FORMAT_NAMES[kind],
-            **summarize_scene(read_gaussians(path))}
+def summarize_gaussians(path: str, kind: str) -> Dict:
+    """Summary of a splat file or SOG folder of format ``kind``: that, then :func:`summarize_scene`."""
+    return {"kind": "gaussians", "path": path, "format": kind, "format_name": registry.splat_format(kind).label,
+            **summarize_scene(read_gaussians(path, kind))}
 
 
 def summarize_cameras(cameras: Sequence[Camera]) -> Dict:
@@ -83,26 +83,28 @@ def summarize_path(path: PathLike) -> Dict:
     path = os.fspath(path)
     if not os.path.exists(path):
         raise PairGSError("no such file or folder", path)
+    name = os.path.basename(path)
+    if os.path.isfile(path) and name.endswith(("cameras.bin", "cameras.txt")):
+        return {"kind": "colmap cameras", "path": path, **summarize_intrinsics(path)}
+    # a folder or a .json may be a splat (a SOG) or not; any other file is one. Each is sniffed
+    # once and its format passed on to the reader.
+    splat = registry.find_format(path) if os.path.isdir(path) or name.endswith(".json") \
+        else registry.detect_format(path)
+    if splat is not None:
+        return summarize_gaussians(path, splat)
     if os.path.isfile(path):
-        name = os.path.basename(path)
-        if name.endswith(".json") and not is_sog_meta(path):
-            kind = "transforms.json" if is_transforms_json(path) else "cameras.json"
-            return {"kind": kind, "path": path, **summarize_cameras(read_cameras(path))}
-        if name in ("cameras.bin", "cameras.txt") or name.endswith(("cameras.bin", "cameras.txt")):
-            return {"kind": "colmap cameras", "path": path, **summarize_intrinsics(path)}
-        return summarize_gaussians(path)
-    if is_sog_meta(os.path.join(path, "meta.json")):
-        return summarize_gaussians(path)
+        kind = camera_format(path)
+        return {"kind": kind, "path": path, **summarize_cameras(read_cameras(path, kind))}
     if is_colmap_model(path) and not os.path.isdir(os.path.join(path, "point_cloud")):
-        return {"kind": "colmap model", "path": path, **summarize_cameras(read_cameras(path))}
+        return {"kind": "colmap model", "path": path, **summarize_cameras(read_cameras(path, "colmap"))}
     files = discover(path)
     if files.gaussians is None and files.cameras is None and files.features is None:
         raise PairGSError("no splat file, cameras.json, sparse/, transforms.json or language_features/ "
                           "found", path)
     summary: Dict = {"kind": "scene", "path": path, "files": files.__dict__}
     if files.gaussians:
-        summary["format"] = detect_format(files.gaussians)
-        summary.update(summarize_scene(read_gaussians(files.gaussians)))
+        summary["format"] = registry.detect_format(files.gaussians)
+        summary.update(summarize_scene(read_gaussians(files.gaussians, summary["format"])))
     cameras: List[Camera] = []
     if files.cameras:
         cameras = read_cameras(files.cameras)

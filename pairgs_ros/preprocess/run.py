@@ -19,7 +19,8 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from ..errors import PairGSError, PathLike
-from ..io.discovery import discover, read_cameras
+from ..io.cameras.reader import read_cameras
+from ..io.discovery import discover
 from ..io.features import LEVEL_NAMES, META_FILE, image_stem, read_meta, write_meta, write_view
 from ..params import Interval
 from .clip import (

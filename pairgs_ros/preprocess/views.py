@@ -21,8 +21,11 @@ from typing import Dict, List, Sequence, Tuple
 import numpy as np
 
 from ..errors import PairGSError
-from ..io.cameras import Camera, orbit_cameras, write_cameras_json
-from ..io.discovery import SceneFiles, read_cameras
+from ..io.cameras.camera import Camera
+from ..io.cameras.cameras_json import write_cameras_json
+from ..io.cameras.reader import read_cameras
+from ..io.cameras.rigs import orbit_cameras
+from ..io.discovery import SceneFiles
 from ..io.features import image_stem
 from ..io.scene import GaussianScene
 

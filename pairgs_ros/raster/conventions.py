@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from ..errors import PairGSError
-from ..io.cameras import Camera
+from ..io.cameras.camera import Camera
 from ..io.scene import GaussianScene
 
 ALPHA_MAX = 0.99

@@ -15,7 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..errors import PairGSError, check_cancel
-from ..io.cameras import Camera
+from ..io.cameras.camera import Camera
 from ..io.scene import GaussianScene
 from .conventions import DEFAULT_NEAR, INVISIBLE, PreparedScene
 from .stats import check_mask_shape, composite, prepare, reconcile_masks

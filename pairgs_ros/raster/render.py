@@ -10,7 +10,7 @@ import torch
 
 from ..errors import PathLike
 from ..io.atomic import atomic_path
-from ..io.cameras import Camera
+from ..io.cameras.camera import Camera
 from ..io.scene import GaussianScene
 from .conventions import DEFAULT_NEAR, PreparedScene
 from .stats import composite, prepare

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..io.cameras import Camera
+from ..io.cameras.camera import Camera
 from ..io.scene import SH_C0, GaussianScene
 
 SH_C1 = 0.4886025119029199

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from ..errors import PairGSError
-from ..io.cameras import Camera
+from ..io.cameras.camera import Camera
 from ..io.scene import GaussianScene
 from . import numba_backend, torch_backend
 from .conventions import (

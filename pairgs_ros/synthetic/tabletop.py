@@ -31,7 +31,9 @@ import numpy as np
 
 from ..errors import PairGSError, PathLike
 from ..io.atomic import atomic_path, atomic_write_text
-from ..io.cameras import Camera, orbit_cameras, write_cameras_json
+from ..io.cameras.camera import Camera
+from ..io.cameras.cameras_json import write_cameras_json
+from ..io.cameras.rigs import orbit_cameras
 from ..io.features import write_meta, write_view
 from ..io.scene import GaussianScene, logit, write_ply
 from .surface import concatenate, raycaster, visible_surface

@@ -20,7 +20,9 @@ from typing import List, Tuple
 import numpy as np
 
 from ..errors import PairGSError, PathLike
-from ..io.cameras import Camera, orbit_cameras, write_cameras_json
+from ..io.cameras.camera import Camera
+from ..io.cameras.cameras_json import write_cameras_json
+from ..io.cameras.rigs import orbit_cameras
 from ..io.features import write_meta, write_view
 from ..io.scene import GaussianScene, write_ply
 from .surface import concatenate, raycaster, visible_surface

@@ -5,7 +5,8 @@ import pytest
 from colmap_files import write_model
 
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.io.cameras import read_cameras_json, read_colmap, read_colmap_intrinsics
+from pairgs_ros.io.cameras.cameras_json import read_cameras_json
+from pairgs_ros.io.cameras.colmap import read_colmap, read_colmap_intrinsics
 
 Q90Z = (np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4))  # 90 degrees about z (w, x, y, z)
 

@@ -5,7 +5,8 @@ import pytest
 from conftest import random_scene
 
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.io.discovery import discover, read_cameras
+from pairgs_ros.io.cameras.reader import read_cameras
+from pairgs_ros.io.discovery import discover
 from pairgs_ros.io.scene import write_ply
 
 

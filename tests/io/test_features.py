@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.io.cameras import Camera
+from pairgs_ros.io.cameras.camera import Camera
 from pairgs_ros.io.features import read_language_features, write_meta, write_view
 
 

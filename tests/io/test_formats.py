@@ -283,7 +283,7 @@ def test_spz_axes_from_the_coordinate_system_extension(tmp_path):
     write_spz(source, rotated, extensions=coordinate_extension(12))
     with pytest.raises(PairGSError, match="rotated axes RFU"):
         read_gaussians(rotated)
-    with pytest.raises(PairGSError, match="stored_axes"):
+    with pytest.raises(PairGSError, match="spz_axes"):
         read_gaussians(unmarked, spz_axes="XYZ")
 
 
@@ -499,7 +499,7 @@ def test_detect_format_and_unknown_files(tmp_path):
     assert detect_format(ply) == "ply" and len(read_gaussians(ply)) == 5
     with pytest.raises(PairGSError, match="no such file"):
         read_gaussians(tmp_path / "missing.splat")
-    with pytest.raises(PairGSError, match="folder is a splat only as SOG"):
+    with pytest.raises(PairGSError, match="folder is a splat only as PlayCanvas SOG"):
         detect_format(tmp_path)
 
 

@@ -9,7 +9,8 @@ from plyfile import PlyData, PlyElement
 from scipy.spatial.transform import Rotation
 
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.io.discovery import camera_files, discover, read_cameras
+from pairgs_ros.io.cameras.reader import camera_files, read_cameras
+from pairgs_ros.io.discovery import discover
 from pairgs_ros.io.gaussians import detect_format, read_gaussians
 
 TARGETS = np.array([[0.5, -0.2, 0.3], [-1.0, 0.4, 0.0], [0.2, 1.1, -0.6]])

@@ -7,7 +7,7 @@ from conftest import random_scene
 from plyfile import PlyData, PlyElement
 
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.io.cameras import Camera
+from pairgs_ros.io.cameras.camera import Camera
 from pairgs_ros.io.scene import SH_C0, GaussianScene, read_ply, write_ply
 
 

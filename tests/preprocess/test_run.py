@@ -14,7 +14,9 @@ from PIL import Image
 from preprocess_models import ScriptedMasks
 
 from pairgs_ros.cli import main
-from pairgs_ros.io.cameras import Camera, look_at, write_cameras_json
+from pairgs_ros.io.cameras.camera import Camera
+from pairgs_ros.io.cameras.cameras_json import write_cameras_json
+from pairgs_ros.io.cameras.rigs import look_at
 from pairgs_ros.io.features import read_language_features, read_meta
 from pairgs_ros.preprocess.clip import OPENAI_MEAN, OPENAI_STD
 from pairgs_ros.preprocess.run import PreprocessOptions, preprocess

@@ -10,7 +10,9 @@ from conftest import random_scene
 from PIL import Image
 
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.io.cameras import Camera, look_at, read_cameras_json, write_cameras_json
+from pairgs_ros.io.cameras.camera import Camera
+from pairgs_ros.io.cameras.cameras_json import read_cameras_json, write_cameras_json
+from pairgs_ros.io.cameras.rigs import look_at
 from pairgs_ros.io.discovery import discover
 from pairgs_ros.io.scene import GaussianScene, write_ply
 from pairgs_ros.preprocess.views import (

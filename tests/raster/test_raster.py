@@ -6,7 +6,8 @@ from raster_reference import assert_matches_reference, reference
 
 from pairgs_ros.synthetic.toy import make_toy_scene
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.io.cameras import Camera, look_at
+from pairgs_ros.io.cameras.camera import Camera
+from pairgs_ros.io.cameras.rigs import look_at
 from pairgs_ros.io.scene import GaussianScene
 from pairgs_ros.raster import (
     INVISIBLE,

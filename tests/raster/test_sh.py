@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from conftest import random_scene
 
-from pairgs_ros.io.cameras import Camera, look_at
+from pairgs_ros.io.cameras.camera import Camera
+from pairgs_ros.io.cameras.rigs import look_at
 from pairgs_ros.io.scene import SH_C0, GaussianScene
 from pairgs_ros.raster import render
 from pairgs_ros.raster.sh import SH_C1, sh_basis, sh_colors

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import math
 import os
 import struct
@@ -47,6 +48,7 @@ from ...errors import PairGSError, PathLike
 from ..jsonfile import parse_json
 from ..scene import GaussianScene, scene_from_parameters
 from .common import opacity_logits, read_bytes
+from .sniff import SOG_META
 
 #: bounds on what a SOG may make this reader load
 MAX_META_BYTES = 64 << 20
@@ -187,12 +189,32 @@ def read_sog(path: PathLike) -> GaussianScene:
     path = os.fspath(path)
     with contextlib.ExitStack() as stack:
         if os.path.isdir(path):
-            read, meta_name = _folder_reader(path), "meta.json"
+            read, meta_name = _folder_reader(path), SOG_META
         elif path.endswith(".json"):
             read, meta_name = _folder_reader(os.path.dirname(path) or "."), os.path.basename(path)
         else:
-            read, meta_name = _bundle_reader(path, stack), "meta.json"
+            read, meta_name = _bundle_reader(path, stack), SOG_META
         return _decode(read, read(meta_name, MAX_META_BYTES), path)
+
+
+def sog_files(path: PathLike) -> List[str]:
+    """The files a SOG is read from, in a fixed order: its ``meta.json`` and the planes it names
+    (of a folder or a ``meta.json``), or the ``.sog`` bundle itself."""
+    path = os.fspath(path)
+    meta_path = os.path.join(path, SOG_META) if os.path.isdir(path) else path
+    if not meta_path.endswith(".json"):
+        return [path]
+    try:
+        with open(meta_path, "r", encoding="utf-8") as handle:
+            meta = json.load(handle)
+    except (OSError, ValueError, RecursionError):
+        return [meta_path]  # unreadable: reading the splat reports what is wrong
+    entries = meta.values() if isinstance(meta, dict) else ()
+    names = {name for entry in entries if isinstance(entry, dict) and isinstance(entry.get("files"), list)
+             for name in entry["files"] if isinstance(name, str) and name and os.path.basename(name) == name}
+    folder = os.path.dirname(meta_path)
+    planes = [os.path.join(folder, name) for name in sorted(names)]
+    return [meta_path] + [plane for plane in planes if os.path.isfile(plane)]
 
 
 def _decode(read: Callable[[str, int], bytes], raw: bytes, path: str) -> GaussianScene:

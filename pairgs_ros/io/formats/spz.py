@@ -31,7 +31,7 @@ same world points. The y and z flips apply to positions, rotations and SH (the r
 per-coefficient signs). When the file carries the ``SPZ_ADOBE_coordinate_system`` extension,
 the axes it states are used instead. Some writers store a PLY's coordinates unchanged instead
 (the spz library's ``ply_to_spz`` tool, which passes no axes, and splat-transform 3.x); for
-their files pass ``stored_axes="RDF"`` (``pairgs convert --spz-axes RDF``): nothing in such a
+their files pass ``spz_axes="RDF"`` (``pairgs convert --spz-axes RDF``): nothing in such a
 file says which way it was written.
 """
 
@@ -191,11 +191,11 @@ def _rotations(block: bytes, n: int, version: int) -> np.ndarray:
     return xyzw[:, [3, 0, 1, 2]]
 
 
-def _stored_axes(stored_axes: Optional[str], extensions: Dict[int, bytes], path: str) -> str:
-    if stored_axes is not None:
-        if stored_axes.upper() not in AXES[:8]:
-            raise PairGSError(f"stored_axes {stored_axes!r} is not one of {', '.join(AXES[:8])}", path)
-        return stored_axes.upper()
+def _stored_axes(spz_axes: Optional[str], extensions: Dict[int, bytes], path: str) -> str:
+    if spz_axes is not None:
+        if spz_axes.upper() not in AXES[:8]:
+            raise PairGSError(f"spz_axes {spz_axes!r} is not one of {', '.join(AXES[:8])}", path)
+        return spz_axes.upper()
     payload = extensions.get(_COORDINATE_SYSTEM_EXTENSION)
     if payload is None or len(payload) < 4 or struct.unpack_from("<I", payload)[0] == 0:
         return "RUB"  # the format's default (the reference resolves UNSPECIFIED to it too)
@@ -208,12 +208,12 @@ def _stored_axes(stored_axes: Optional[str], extensions: Dict[int, bytes], path:
     return AXES[value - 1]
 
 
-def read_spz(path: PathLike, stored_axes: Optional[str] = None) -> GaussianScene:
+def read_spz(path: PathLike, spz_axes: Optional[str] = None) -> GaussianScene:
     """Read a Niantic ``.spz`` (versions 2–4), SH degree kept up to 3.
 
     Parameters
     ----------
-    stored_axes : str, optional
+    spz_axes : str, optional
         The axes the file's coordinates are in, one of :data:`AXES`' first eight (e.g. ``"RUB"``);
         they are converted to the PLY's RDF. Default: the file's coordinate-system extension,
         else the format's RUB; ``"RDF"`` reads the coordinates unchanged.
@@ -240,7 +240,7 @@ def read_spz(path: PathLike, stored_axes: Optional[str] = None) -> GaussianScene
                       "SH degree 3 is kept", stacklevel=2)
         rest = rest[:, : _SH_DIM[3]]
 
-    axes = _stored_axes(stored_axes, extensions, path)
+    axes = _stored_axes(spz_axes, extensions, path)
     if axes != "RDF":
         flips = np.array([1.0 if a == b else -1.0 for a, b in zip(axes, "RDF")])
         means = means * flips

@@ -18,10 +18,6 @@ the frame of ``transforms.json`` (that of a splat trained on it directly, e.g. b
 
 The cameras are returned with OpenCV axes (x right, y down, z forward: the OpenGL y and z
 columns negated), sorted by image name as nerfstudio sorts them.
-
-nerfstudio's PLY export (``ply_color_mode rgb``) has ``red, green, blue`` instead of
-``f_dc_*``; :func:`pairgs_ros.io.scene.read_ply` reads it (the colour becomes the SH DC term;
-8-bit colour, no SH rest: nerfstudio drops it in that mode).
 """
 
 from __future__ import annotations
@@ -33,14 +29,16 @@ from typing import List, Tuple
 import numpy as np
 
 from ...errors import PairGSError, PathLike
-from ..cameras import Camera
 from ..jsonfile import read_json
+from .camera import Camera, rigid
 
 #: camera models nerfstudio treats as pinhole (perspective) projections
 _PERSPECTIVE = {"SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"}
 #: applied_transform nerfstudio assumes for a COLMAP-converted dataset saved without one
 _LEGACY_COLMAP = [[0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0]]
 _OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
+#: the file beside transforms.json that records how nerfstudio moved the poses for training
+DATAPARSER_FILE = "dataparser_transforms.json"
 
 
 def is_transforms_json(path: str) -> bool:
@@ -76,7 +74,7 @@ def frame_transform(path: str, meta: dict) -> Tuple[np.ndarray, float]:
     """(4×4 rigid M, scale s) taking ``transforms.json`` poses to the training frame: the
     rotation of a camera-to-world goes to ``M[:3, :3] @ R``, its centre to ``s · (M @ c)``."""
     folder = os.path.dirname(path) or "."
-    parser_path = os.path.join(folder, "dataparser_transforms.json")
+    parser_path = os.path.join(folder, DATAPARSER_FILE)
     if not os.path.isfile(parser_path):
         return np.eye(4), 1.0
     parser = _load(parser_path, "with 'transform' and 'scale'")
@@ -132,8 +130,7 @@ def read_transforms_json(path: PathLike) -> List[Camera]:
         rotation, centre = camera_to_world[:3, :3], scale * camera_to_world[:3, 3]
         if np.abs(rotation.T @ rotation - np.eye(3)).max() > 1e-4 or np.linalg.det(rotation) < 0:
             raise PairGSError(f"{where}: pose rotation is not orthonormal", path)
-        world_to_camera = np.eye(4)
-        world_to_camera[:3, :3], world_to_camera[:3, 3] = rotation.T, -rotation.T @ centre
+        world_to_camera = rigid(rotation.T, -rotation.T @ centre)
         k1, k2, p1, p2 = (_intrinsic(frame, meta, key, where, path, 0.0) for key in ("k1", "k2", "p1", "p2"))
         distortion = (k1, k2, p1, p2)
         distorted += any(abs(d) > 0 for d in distortion)
