@@ -33,11 +33,12 @@ import os
 import re
 import warnings
 from dataclasses import dataclass
-from typing import Iterator, List, Optional
+from typing import Callable, Dict, Iterator, List, Optional, Tuple
 
 from ..errors import PairGSError, PathLike
 from .cameras.colmap import is_colmap_model
 from .cameras.nerfstudio import DATAPARSER_FILE
+from .cameras.reader import camera_format
 from .formats import registry
 from .formats.sniff import Probe
 
@@ -50,12 +51,23 @@ class SceneFiles:
     """Paths of a scene's inputs; ``None`` where a file is absent.
 
     ``gaussians`` is the splat file (an INRIA PLY, or another format :mod:`.gaussians` reads).
+    ``gaussians_format`` and ``cameras_format`` are their formats as discovery told them
+    (``None`` where it could not: reading then says why), to pass on to the readers
+    (``read_gaussians(files.gaussians, files.gaussians_format)``, ``gaussian_files``,
+    ``read_cameras``, ``camera_files``) so that no file is sniffed twice.
     """
 
     root: Optional[str]
     gaussians: Optional[str]
     cameras: Optional[str]
     features: Optional[str]
+    gaussians_format: Optional[str] = None
+    cameras_format: Optional[str] = None
+
+    @property
+    def paths(self) -> Dict[str, Optional[str]]:
+        """The paths alone, by input."""
+        return {"root": self.root, "gaussians": self.gaussians, "cameras": self.cameras, "features": self.features}
 
 
 def _latest_iteration_splat(root: str) -> Optional[str]:
@@ -75,38 +87,40 @@ def _latest_iteration_splat(root: str) -> Optional[str]:
     return None
 
 
-def _root_kinds(root: str) -> Iterator[List[str]]:
-    """The root's splat candidates, kind by kind, best kind first (names, sorted); a kind is
-    only looked at (a folder only sniffed) when no earlier kind had a candidate."""
+def _root_kinds(root: str) -> Iterator[Tuple[List[str], Optional[str]]]:
+    """The root's splat candidates, kind by kind, best kind first: (names, sorted; their format
+    when sniffing found them, else None). A kind is only looked at (a folder only sniffed) when
+    no earlier kind had a candidate."""
     names = sorted(name for name in os.listdir(root) if not name.startswith("."))  # listed once
     files = [name for name in names if os.path.isfile(os.path.join(root, name))]
     suffixes = registry.splat_suffixes()
     # a suffix that ends others (.ply of .compressed.ply) says least: its files are looked at last
     longer = {suffix: tuple(other for other in suffixes if other != suffix and other.endswith(suffix))
               for suffix in suffixes}
-    yield [name for entry in registry.FORMATS for name in entry.names if name in files][:1]
+    yield [name for entry in registry.FORMATS for name in entry.names if name in files][:1], None
     for entry in registry.FORMATS:
         for suffix in entry.suffixes:
             if not longer[suffix]:
-                yield [name for name in files if name.endswith(suffix)]
+                yield [name for name in files if name.endswith(suffix)], None
         if entry.index:
-            yield [entry.index] if entry.sniff(Probe(root)) else []
+            yield ([entry.index] if entry.sniff(Probe(root)) else []), entry.name
             yield [name for name in names if os.path.isdir(os.path.join(root, name))
-                   and entry.sniff(Probe(os.path.join(root, name)))]
+                   and entry.sniff(Probe(os.path.join(root, name)))], entry.name
     for suffix in suffixes:
         if longer[suffix]:
             yield [name for name in files if name.endswith(suffix) and not name.endswith(longer[suffix])
-                   and name not in _POINT_CLOUDS]
+                   and name not in _POINT_CLOUDS], None
 
 
-def _root_splat(root: str) -> Optional[str]:
-    for candidates in _root_kinds(root):
+def _root_splat(root: str) -> Tuple[Optional[str], Optional[str]]:
+    """(path, its format when already sniffed) of the root's best splat; (None, None) for none."""
+    for candidates, kind in _root_kinds(root):
         if candidates:
             if len(candidates) > 1:
                 warnings.warn(f"{root}: {len(candidates)} splat files of one kind; using "
                               f"{candidates[0]}, passing over {len(candidates) - 1}", stacklevel=3)
-            return os.path.join(root, candidates[0])
-    return None
+            return os.path.join(root, candidates[0]), kind
+    return None, None
 
 
 def _cameras(root: str) -> Optional[str]:
@@ -123,19 +137,34 @@ def _cameras(root: str) -> Optional[str]:
 
 def discover(root: Optional[PathLike] = None, gaussians: Optional[PathLike] = None,
              cameras: Optional[PathLike] = None, features: Optional[PathLike] = None) -> SceneFiles:
-    """The scene's files: explicit paths as given, the rest found under ``root``."""
+    """The scene's files: explicit paths as given, the rest found under ``root``; with the
+    formats of the splat and the cameras (see :class:`SceneFiles`)."""
     root = os.fspath(root) if root is not None else None
     if root is not None and os.path.isfile(root):
         raise PairGSError("is a file, not a scene folder", root)
     if root is not None and not os.path.isdir(root):
         raise PairGSError("scene folder does not exist", root)
-    found_splat = found_cameras = found_features = None
+    found_splat = found_format = found_cameras = found_features = None
     if root is not None:
-        found_splat = _latest_iteration_splat(root) or _root_splat(root)
+        found_splat = _latest_iteration_splat(root)
+        if found_splat is None:
+            found_splat, found_format = _root_splat(root)
         found_cameras = _cameras(root)
         if os.path.isdir(os.path.join(root, "language_features")):
             found_features = os.path.join(root, "language_features")
-    return SceneFiles(root=root,
-                      gaussians=os.fspath(gaussians) if gaussians is not None else found_splat,
-                      cameras=os.fspath(cameras) if cameras is not None else found_cameras,
-                      features=os.fspath(features) if features is not None else found_features)
+    splat = os.fspath(gaussians) if gaussians is not None else found_splat
+    kind = found_format if gaussians is None and found_format else _told(registry.find_format, splat)
+    cameras = os.fspath(cameras) if cameras is not None else found_cameras
+    return SceneFiles(root=root, gaussians=splat, cameras=cameras,
+                      features=os.fspath(features) if features is not None else found_features,
+                      gaussians_format=kind, cameras_format=_told(camera_format, cameras))
+
+
+def _told(sniff: Callable[[str], Optional[str]], path: Optional[str]) -> Optional[str]:
+    """``sniff(path)``; None for no path or one it cannot tell (reading the file says why)."""
+    if path is None:
+        return None
+    try:
+        return sniff(path)
+    except PairGSError:
+        return None

@@ -101,13 +101,13 @@ def summarize_path(path: PathLike) -> Dict:
     if files.gaussians is None and files.cameras is None and files.features is None:
         raise PairGSError("no splat file, cameras.json, sparse/, transforms.json or language_features/ "
                           "found", path)
-    summary: Dict = {"kind": "scene", "path": path, "files": files.__dict__}
+    summary: Dict = {"kind": "scene", "path": path, "files": files.paths}
     if files.gaussians:
-        summary["format"] = registry.detect_format(files.gaussians)
+        summary["format"] = files.gaussians_format or registry.detect_format(files.gaussians)
         summary.update(summarize_scene(read_gaussians(files.gaussians, summary["format"])))
     cameras: List[Camera] = []
     if files.cameras:
-        cameras = read_cameras(files.cameras)
+        cameras = read_cameras(files.cameras, files.cameras_format)
         summary.update(summarize_cameras(cameras))
     if files.features:
         summary.update(summarize_features(files.features, cameras))
