@@ -3,8 +3,8 @@ node: each ends in its exit code or status, exactly one message line (``error:``
 and no traceback; inputs that used to be silently wrong now say so.
 
 Kinds tested elsewhere and not repeated here: damaged splat files of each format
-(tests/io/test_formats.py, test_scene.py), bad COLMAP / cameras.json fields (tests/io/test_cameras.py),
-bad transforms.json fields (tests/io/test_nerfstudio.py), mismatched feature files
+(tests/io/formats/, tests/io/test_scene.py), bad COLMAP / cameras.json / transforms.json fields
+(tests/io/cameras/), mismatched feature files
 (tests/io/test_features.py), bad queries to a running node (tests/ros/test_node.py) and bad node
 configurations, signals and kill -9 (tests/ros/test_faults.py).
 """

@@ -1,4 +1,5 @@
 import json
+import os
 import shutil
 
 import pytest
@@ -100,3 +101,27 @@ def test_cache_key_covers_sog_planes(tmp_path):
     assert files.gaussians == str(sog)
     assert input_files(files)[:4] == [str(sog / "meta.json"), str(sog / "m.webp"), str(sog / "q.webp"),
                                       str(tmp_path / "cameras.json")]
+
+
+def test_discovery_prefers_transforms_json_with_its_dataparser(tmp_path):
+    _touch(tmp_path / "cameras.json", b"[]")
+    _touch(tmp_path / "transforms.json", b"{}")
+    assert discover(tmp_path).cameras.endswith("cameras.json")
+    _touch(tmp_path / "dataparser_transforms.json", b"{}")
+    assert discover(tmp_path).cameras.endswith("transforms.json")
+    os.remove(tmp_path / "cameras.json")
+    os.remove(tmp_path / "dataparser_transforms.json")
+    assert discover(tmp_path).cameras.endswith("transforms.json")
+
+
+def test_discovery_tells_the_formats_it_found(tmp_path):
+    write_ply(random_scene(n=3), tmp_path / "scene.spz")  # content wins over the name
+    _touch(tmp_path / "transforms.json", b"{}")
+    files = discover(tmp_path)
+    assert (files.gaussians_format, files.cameras_format) == ("ply", "transforms.json")
+    _sog_meta(tmp_path / "sog")
+    assert discover(tmp_path).gaussians_format == "sog"  # told by the sniff that found the folder
+    (tmp_path / "sparse").mkdir()
+    files = discover(tmp_path, gaussians=tmp_path / "missing.ply", cameras=tmp_path / "sparse")
+    assert (files.gaussians_format, files.cameras_format) == (None, "colmap")  # reading says what is wrong
+    assert discover(tmp_path / "sog", gaussians=tmp_path / "garbage").gaussians_format is None

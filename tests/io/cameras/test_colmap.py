@@ -1,24 +1,13 @@
-import json
+"""COLMAP models: the real cameras.bin, every supported camera model in .bin and .txt, bad models."""
 
 import numpy as np
 import pytest
 from colmap_files import write_model
 
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.io.cameras.cameras_json import read_cameras_json
 from pairgs_ros.io.cameras.colmap import read_colmap, read_colmap_intrinsics
 
 Q90Z = (np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4))  # 90 degrees about z (w, x, y, z)
-
-
-def test_real_cameras_json(real_data):
-    cameras = read_cameras_json(real_data / "snowmiku_cameras.json")
-    assert len(cameras) == 97
-    assert {(c.width, c.height) for c in cameras} == {(3958, 2968)}
-    assert cameras[0].cx == 3958 / 2 and cameras[0].cy == 2968 / 2
-    entry = json.loads((real_data / "snowmiku_cameras.json").read_text())[0]
-    np.testing.assert_allclose(cameras[0].center, entry["position"], atol=1e-9)
-    np.testing.assert_allclose(cameras[0].rotation.T, entry["rotation"], atol=1e-9)
 
 
 def test_real_colmap_cameras_bin(real_data):
@@ -28,42 +17,6 @@ def test_real_colmap_cameras_bin(real_data):
     assert camera.model == "SIMPLE_RADIAL" and (camera.width, camera.height) == (4032, 3024)
     assert camera.params[:3] == pytest.approx((3276.92, 2016, 1512), abs=0.01)
     assert camera.params[3] == pytest.approx(0.0321, abs=1e-4)
-
-
-def _json_cameras(tmp_path, **overrides):
-    entry = {"id": 0, "img_name": "frame_0", "width": 64, "height": 48, "position": [0, 0, -2],
-             "rotation": np.eye(3).tolist(), "fx": 50.0, "fy": 50.0}
-    entry.update(overrides)
-    path = tmp_path / "cameras.json"
-    path.write_text(json.dumps([entry]))
-    return path
-
-
-def test_cameras_json_pose_convention(tmp_path):
-    (camera,) = read_cameras_json(_json_cameras(tmp_path))
-    # A camera at z = -2 looking along +z sees the origin 2 units in front of it.
-    np.testing.assert_allclose(camera.world_to_camera @ [0, 0, 0, 1], [0, 0, 2, 1])
-
-
-@pytest.mark.parametrize("overrides, message", [
-    ({"fx": 0.0}, "fx must be > 0"),
-    ({"rotation": [[1, 0, 0], [0, 2, 0], [0, 0, 1]]}, "not orthonormal"),
-    ({"rotation": [[1, 0, 0], [0, 1, 0], [0, 0, -1]]}, "not orthonormal"),
-    ({"position": [0, float("nan"), 0]}, "NaN"),
-    ({"width": 0}, "width must be a positive integer"),
-])
-def test_bad_cameras_json(tmp_path, overrides, message):
-    path = _json_cameras(tmp_path, **overrides)
-    with pytest.raises(PairGSError, match=message) as info:
-        read_cameras_json(path)
-    assert str(info.value).startswith(str(path))
-
-
-def test_cameras_json_missing_field(tmp_path):
-    path = tmp_path / "cameras.json"
-    path.write_text(json.dumps([{"img_name": "a", "width": 4, "height": 4}]))
-    with pytest.raises(PairGSError, match="missing field 'rotation'"):
-        read_cameras_json(path)
 
 
 @pytest.mark.parametrize("binary", [True, False])
