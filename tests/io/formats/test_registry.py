@@ -146,8 +146,8 @@ def test_one_table_entry_adds_a_format_everywhere(tmp_path, monkeypatch, capsys)
     assert main(["convert", str(path), str(tmp_path / "out.ply")]) == 0
     assert "from fake test splat" in capsys.readouterr().out
     parser = build_parser()
-    for command in ("inspect", "convert"):
+    for command, places in (("inspect", 1), ("convert", 2)):  # convert: its description and its input
         with pytest.raises(SystemExit):
             parser.parse_args([command, "--help"])
-        assert ".splat or .fake file" in " ".join(capsys.readouterr().out.split())
+        assert " ".join(capsys.readouterr().out.split()).count(".splat or .fake file") == places
     assert any("fake" in problem for problem in documentation_problems())
