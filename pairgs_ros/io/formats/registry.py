@@ -2,7 +2,8 @@
 discovery, input hashing, the CLI help and ``docs/formats.md`` (checked by a test) all follow.
 
 Adding a format is one :class:`SplatFormat` entry here plus its reader module (a function
-``path -> GaussianScene``), and a row in ``docs/formats.md``'s table. The table is read when
+``path -> GaussianScene``), and a row in ``docs/formats.md``'s table; a sniff that is more
+than magic bytes (:func:`.sniff.starts_with`) goes beside the others in :mod:`.sniff`. The table is read when
 used (``registry.FORMATS``), never copied at import, so every caller sees the same formats.
 """
 
@@ -76,7 +77,8 @@ class SplatFormat:
     names: Tuple[str, ...] = ()
 
 
-#: every format read, in the order of preference of their suffixes (lossless PLY first)
+#: every format read, in order of preference: discovery tries their suffixes in this order
+#: (lossless PLY first), detection sniffs in it (fallbacks last), docs/formats.md lists it
 FORMATS: Tuple[SplatFormat, ...] = (
     SplatFormat("ply", "INRIA 3DGS PLY", (".ply",), lazy("..scene", "read_ply"), sniff.is_plain_ply,
                 fallback=True, names=("point_cloud.ply", "splat.ply")),
