@@ -226,7 +226,7 @@ def load_scene(scene_dir: Optional[PathLike] = None, params: Optional[PairGSPara
             on_stage(name)
 
     try:
-        scene = read_gaussians(files.gaussians)
+        scene = read_gaussians(files.gaussians, files.gaussians_format)
         if build:
             model = build_model(files.root, params, device=device, cache_dir=cache_dir, progress=progress,
                                 files=files, on_stage=stage, gaussians=scene, cancel=cancel, refresh=refresh)

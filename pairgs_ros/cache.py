@@ -27,7 +27,8 @@ import numpy as np
 from .cluster_tree import ClusterTree
 from .errors import PairGSError, PathLike
 from .io.atomic import atomic_path
-from .io.discovery import SceneFiles, camera_files
+from .io.cameras.reader import camera_files
+from .io.discovery import SceneFiles
 from .io.gaussians import gaussian_files
 from .io.npz import read_npz
 from .params import PairGSParams
@@ -111,7 +112,7 @@ class SegmentationModel:
 
 def input_files(files: SceneFiles) -> List[str]:
     """The files a model is built from, in a fixed order."""
-    out = gaussian_files(files.gaussians) + camera_files(files.cameras)
+    out = gaussian_files(files.gaussians, files.gaussians_format) + camera_files(files.cameras, files.cameras_format)
     feats = files.features
     out += sorted(os.path.join(feats, f) for f in os.listdir(feats) if f.endswith((".npy", ".json")))
     return out

@@ -47,7 +47,8 @@ def ensure_scene(folder: str, n_gaussians: int = 60000, n_views: int = 40, width
 
 def run_demo(out: str = "demo_out", timeout: float = 900.0) -> int:
     from .answer import load_scene
-    from .io.discovery import discover, read_cameras
+    from .io.cameras.reader import read_cameras
+    from .io.discovery import discover
     from .io.scene import write_ply
     from .raster import write_overlay_png
     from .ros.client import QueryClient
@@ -79,7 +80,8 @@ def run_demo(out: str = "demo_out", timeout: float = 900.0) -> int:
         # The files come from the same answer path as the node's clouds, on the model it built
         # (the node runs with its default settings, which are AnswerSettings' defaults).
         loaded = load_scene(scene_dir, build=False)
-        cameras = read_cameras(discover(scene_dir).cameras)
+        files = discover(scene_dir)
+        cameras = read_cameras(files.cameras, files.cameras_format)
         rows = []
         for number, (kind, query) in enumerate(DEMO_QUERIES):
             last, points, latency = client.ask(query)

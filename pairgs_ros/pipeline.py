@@ -32,7 +32,8 @@ from .cache import (
     input_files,
 )
 from .errors import PairGSError, PathLike, check_cancel
-from .io.discovery import SceneFiles, discover, read_cameras
+from .io.cameras.reader import read_cameras
+from .io.discovery import SceneFiles, discover
 from .io.features import FeatureLevel, check_levels, read_language_features
 from .io.gaussians import read_gaussians
 from .io.scene import GaussianScene
@@ -83,11 +84,11 @@ def load_inputs(files: SceneFiles, feature_level: int = 0, gaussians: Optional[G
 def _read_inputs(files: SceneFiles, feature_level: int, gaussians: Optional[GaussianScene],
                  part_level: Optional[int]) -> SceneInputs:
     """:func:`load_inputs` on files :func:`check_files` passed."""
-    scene = gaussians if gaussians is not None else read_gaussians(files.gaussians)
+    scene = gaussians if gaussians is not None else read_gaussians(files.gaussians, files.gaussians_format)
     if len(scene) == 0:
         raise PairGSError("holds 0 Gaussians: nothing to segment", files.gaussians)
     features = read_language_features(files.features)
-    matched = features.match(read_cameras(files.cameras))
+    matched = features.match(read_cameras(files.cameras, files.cameras_format))
     if not matched.views:
         raise PairGSError("no feature view matches a camera (by image name)", files.features)
     levels = [view.level(feature_level) for view in matched.views]

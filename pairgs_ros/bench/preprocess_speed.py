@@ -126,7 +126,7 @@ def main(argv=None) -> int:
         os.makedirs(scene)
         shutil.copy(args.ply, os.path.join(scene, "point_cloud.ply"))
         files = discover(scene)
-        renders, _ = render_views(files, read_gaussians(files.gaussians), 1, 1080, device="cpu", progress=False)
+        renders, _ = render_views(files, read_gaussians(files.gaussians, files.gaussians_format), 1, 1080, device="cpu", progress=False)
         for name in filter(None, (n.strip() for n in args.runs.split(","))):
             result = run(name, scene, renders, checkpoints)
             results["runs"].append(result)

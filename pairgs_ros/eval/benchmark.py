@@ -15,7 +15,7 @@ from typing import Dict, List, Tuple
 import numpy as np
 
 from ..errors import PairGSError, PathLike
-from ..io.cameras import read_cameras_json
+from ..io.cameras.cameras_json import read_cameras_json
 from ..io.discovery import discover
 from ..io.jsonfile import read_json
 from ..params import PairGSParams

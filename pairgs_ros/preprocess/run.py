@@ -19,7 +19,8 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from ..errors import PairGSError, PathLike
-from ..io.discovery import discover, read_cameras
+from ..io.cameras.reader import read_cameras
+from ..io.discovery import discover
 from ..io.features import LEVEL_NAMES, META_FILE, image_stem, read_meta, write_meta, write_view
 from ..params import Interval
 from .clip import (
@@ -136,7 +137,7 @@ def _find_images(files, options: PreprocessOptions, progress: bool) -> Tuple[Lis
             raise PairGSError("scene has no splat file to render views from (point_cloud.ply)", files.root)
         from ..io.gaussians import read_gaussians
 
-        folder, cameras = render_views(files, read_gaussians(files.gaussians), options.render_views,
+        folder, cameras = render_views(files, read_gaussians(files.gaussians, files.gaussians_format), options.render_views,
                                        options.max_side, options.device, progress)
         images = [ImageFile(os.path.join(folder, f"{stem}.png"), stem)
                   for stem in (image_stem(camera.name) for camera in cameras)]
@@ -144,7 +145,7 @@ def _find_images(files, options: PreprocessOptions, progress: bool) -> Tuple[Lis
     folder = options.images if options.images is not None else scene_image_folder(files)
     images = list_images(folder)
     if files.cameras is not None:
-        images = match_images(images, read_cameras(files.cameras), folder)
+        images = match_images(images, read_cameras(files.cameras, files.cameras_format), folder)
     else:
         warnings.warn(f"{files.root}: scene has no cameras (cameras.json or sparse/0); all "
                       f"{len(images)} images are processed but a build needs their cameras", stacklevel=2)

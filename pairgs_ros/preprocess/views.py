@@ -21,8 +21,11 @@ from typing import Dict, List, Sequence, Tuple
 import numpy as np
 
 from ..errors import PairGSError
-from ..io.cameras import Camera, orbit_cameras, write_cameras_json
-from ..io.discovery import SceneFiles, read_cameras
+from ..io.cameras.camera import Camera
+from ..io.cameras.cameras_json import write_cameras_json
+from ..io.cameras.reader import read_cameras
+from ..io.cameras.rigs import orbit_cameras
+from ..io.discovery import SceneFiles
 from ..io.features import image_stem
 from ..io.scene import GaussianScene
 
@@ -187,7 +190,7 @@ def orbit_around(scene: GaussianScene, count: int, width: int, height: int) -> L
 def view_cameras(files: SceneFiles, scene: GaussianScene, count: int, max_side: int) -> Tuple[List[Camera], bool]:
     """The cameras to render and whether they are new (orbit cameras) rather than the scene's."""
     if files.cameras is not None:
-        cameras = read_cameras(files.cameras)
+        cameras = read_cameras(files.cameras, files.cameras_format)
         if count > len(cameras):
             warnings.warn(f"{files.cameras}: --render-views {count} but the scene has {len(cameras)} cameras; "
                           "rendering all of them", stacklevel=2)

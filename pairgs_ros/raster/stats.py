@@ -11,7 +11,7 @@ import torch
 
 from ..device import resolve_device
 from ..errors import PairGSError
-from ..io.cameras import Camera
+from ..io.cameras.camera import Camera
 from ..io.scene import GaussianScene
 from . import numba_backend, torch_backend
 from .conventions import (
