@@ -36,10 +36,12 @@ TRANSITIONS = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transit
 
 class NodeClient:
     """Service calls to a pairgs node; owns its own rclpy context, so that it can live beside
-    other ROS code in one process. ``namespace`` is the node's full name."""
+    other ROS code in one process. ``namespace`` is the node's full name, ``domain_id`` the
+    ROS_DOMAIN_ID (None: the environment's)."""
 
     def __init__(self, namespace: str = "/pairgs", domain_id: Optional[int] = None, name: str = "pairgs_client"):
         self.namespace = namespace.rstrip("/")
+        self.domain_id = domain_id
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(name, context=self.context)

@@ -1,26 +1,32 @@
-"""The node's ROS parameters: their specs, typed declaration, and the settings queries use.
+"""The node's ROS parameters: their specs, their rclpy descriptors, and the settings queries use.
 
-Build parameters (the scene, the model's knobs, device, cache, encoder) are read when the node
-configures and are read-only while it is configured; query and output parameters (``runtime``
-below) can be set at any time and take effect from the next query. Both are checked with the
-same constraints (``pairgs_ros.params``, ``pairgs_ros.target``) at start-up and when set.
+Build parameters (the scene, the model's knobs, device, cache, encoder) are read-only: they are
+given at start (``-p`` or the params file) and read when the node configures. Query and output
+parameters (``runtime`` below) can be set at any time and take effect from the next query.
+Each is declared with a ``ParameterDescriptor`` (description, range, options, read-only) made
+from its constraint (``pairgs_ros.params``, ``pairgs_ros.target``), as nav2 declares its
+parameters, so that ``ros2 param describe`` shows them; the constraint checks every value at
+start-up and when set.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, Mapping
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.exceptions import InvalidParameterTypeException
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ..answer import AnswerSettings
 from ..errors import PairGSError
 from ..params import BOOLEAN, PARAM_CONSTRAINTS, TEXT, FloatList, Interval, Options, PairGSParams
 from ..query import MODES
 from ..target import TARGET_CONSTRAINTS, TARGET_DESCRIPTIONS, TargetOptions
 from ..transform import Sim3
+from . import outputs, shim
 
 
 @dataclass(frozen=True)
@@ -28,16 +34,10 @@ class ParameterSpec:
     default: Any
     constraint: Any
     description: str
-    runtime: bool = False  # settable while configured (query and output parameters)
+    runtime: bool = False  # settable at any time (query and output parameters); else read-only
 
 
-def _target_specs() -> Dict[str, ParameterSpec]:
-    defaults = TargetOptions()
-    return {name: ParameterSpec(getattr(defaults, name), TARGET_CONSTRAINTS[name], TARGET_DESCRIPTIONS[name], True)
-            for name in TARGET_CONSTRAINTS}
-
-
-#: The node's own parameters; the PairGS hyper-parameters below are declared from PairGSParams.
+#: The node's own parameters, besides the outputs' switches and the PairGS hyper-parameters.
 NODE_PARAMETERS: Dict[str, ParameterSpec] = {
     "autostart": ParameterSpec(True, BOOLEAN, "configure and activate at start; false: a lifecycle manager "
                                               "drives the transitions"),
@@ -69,37 +69,59 @@ NODE_PARAMETERS: Dict[str, ParameterSpec] = {
     "reject_absent": ParameterSpec(True, BOOLEAN,
                                    "answer nothing (match false) when the best node fails the text encoder's "
                                    "absent-object rule", True),
-    "publish_background": ParameterSpec(True, BOOLEAN, "publish ~/background (the other Gaussians)", True),
-    "publish_colored": ParameterSpec(False, BOOLEAN, "publish ~/target_colored with packed rgb", True),
-    "publish_normals": ParameterSpec(False, BOOLEAN, "publish ~/target_normals: x, y, z and normal_x/y/z", True),
-    **_target_specs(),
 }
 PAIRGS_NODE_PARAMETERS = ("feature_level", "pca_dim", "k", "theta_min", "theta_max", "levels", "rho_min", "tau_iou",
                           "edge_mode", "index_mode", "use_contribution", "scale_position", "clustering")
 _ROS_TYPES = {"int": ParameterType.PARAMETER_INTEGER, "float": ParameterType.PARAMETER_DOUBLE,
               "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,
               "floats": ParameterType.PARAMETER_DOUBLE_ARRAY}
+_INT64 = 2 ** 63 - 1
 
 
 def parameter_specs() -> Dict[str, ParameterSpec]:
     """Every parameter the node declares, with its default, constraint and description."""
-    defaults = PairGSParams()
-    specs = dict(NODE_PARAMETERS)
-    for name in PAIRGS_NODE_PARAMETERS:
-        specs[name] = ParameterSpec(getattr(defaults, name), PARAM_CONSTRAINTS[name],
-                                    f"PairGS parameter {name} (see docs/method.md)")
-    return specs
+    pairgs, target = PairGSParams(), TargetOptions()
+    return {**NODE_PARAMETERS,
+            **{name: ParameterSpec(output.default, BOOLEAN, f"publish ~/{output.topic}: {output.what}", True)
+               for name, output in outputs.switches().items()},
+            **{name: ParameterSpec(getattr(target, name), TARGET_CONSTRAINTS[name], TARGET_DESCRIPTIONS[name], True)
+               for name in TARGET_CONSTRAINTS},
+            **{name: ParameterSpec(getattr(pairgs, name), PARAM_CONSTRAINTS[name],
+                                   f"PairGS parameter {name} (see docs/method.md)") for name in PAIRGS_NODE_PARAMETERS}}
 
 
-def declare_typed(node: Node, specs: Dict[str, ParameterSpec]) -> Dict[str, Any]:
-    """Declare ``specs`` on ``node`` with their ROS types; the values, checked.
+def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
+    """The rclpy descriptor of ``spec``: its description, type, read-only flag, and its range
+    (Interval; an open end is the largest number, an open bound's strictness is said in words
+    and checked by the constraint) or its options in ``additional_constraints``."""
+    constraint = spec.constraint
+    result = ParameterDescriptor(description=spec.description, type=_ROS_TYPES[constraint.kind],
+                                 read_only=not spec.runtime)
+    if isinstance(constraint, Interval):
+        result.additional_constraints = constraint.describe()
+        if constraint.kind == "int":
+            result.integer_range = [IntegerRange(
+                from_value=-_INT64 if constraint.low is None else int(constraint.low),
+                to_value=_INT64 if constraint.high is None else int(constraint.high), step=0)]
+        else:
+            result.floating_point_range = [FloatingPointRange(
+                from_value=-math.inf if constraint.low is None else float(constraint.low),
+                to_value=math.inf if constraint.high is None else float(constraint.high), step=0.0)]
+    elif isinstance(constraint, Options):
+        result.additional_constraints = f"one of: {', '.join(constraint.values)}"
+    elif isinstance(constraint, FloatList):
+        result.additional_constraints = f"{constraint.length} finite numbers"
+    return result
+
+
+def declare(node: Node, specs: Mapping[str, ParameterSpec]) -> None:
+    """Declare ``specs`` on ``node``; PairGSError (one line naming the parameter) for a value
+    given at start that does not fit.
 
     A whole number given for a floating-point parameter (``-p scene_scale:=2``) is taken as
-    that number, as a user means it. rclpy has no public way to look at an override before
-    declaring, hence ``_parameter_overrides``.
+    that number, as a user means it.
     """
-    overrides = node._parameter_overrides
-    values = {}
+    overrides = shim.parameter_overrides(node)
     for name, spec in specs.items():
         kind = spec.constraint.kind
         given = overrides.get(name)
@@ -108,17 +130,17 @@ def declare_typed(node: Node, specs: Dict[str, ParameterSpec]) -> Dict[str, Any]
                 overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
             elif given.type_ == Parameter.Type.INTEGER_ARRAY:
                 overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in given.value])
-        read_only = "" if spec.runtime else " (read-only while configured)"
-        descriptor = ParameterDescriptor(description=spec.description + read_only, type=_ROS_TYPES[kind])
         default = [float(v) for v in spec.default] if kind == "floats" else spec.default
         try:
-            value = node.declare_parameter(name, default, descriptor).value
+            value = node.declare_parameter(name, default, descriptor(spec)).value
         except InvalidParameterTypeException:
             got = overrides[name]
             raise PairGSError(f"parameter {name}={got.value!r}: expected {_type_word(kind)}, "
                               f"got {got.type_.name.lower().replace('_', ' ')}") from None
-        values[name] = check_value(spec, name, value)
-    return values
+        except InvalidParameterValueException as exc:  # out of the descriptor's range: say it our way
+            check_value(spec, name, overrides[name].value)
+            raise PairGSError(f"parameter {name}: {exc}") from None
+        check_value(spec, name, value)
 
 
 def check_value(spec: ParameterSpec, name: str, value: Any) -> Any:
@@ -133,33 +155,63 @@ def _type_word(kind: str) -> str:
 
 @dataclass(frozen=True)
 class QuerySettings:
-    """What the next query is answered with: the runtime parameters, checked together."""
+    """What the next query is answered with: the runtime parameters, checked together.
+
+    ``publish`` says for each output switch (``publish_background``, …) whether it is on;
+    ``answer`` is what the library's answer path takes.
+    """
 
     frame_id: str
-    sim3: Sim3
-    query_mode: str
-    margin: float
-    min_score: Optional[float]
-    relevancy: bool
-    reject_absent: bool
-    publish_background: bool
-    publish_colored: bool
-    publish_normals: bool
-    target: TargetOptions
+    publish: Mapping[str, bool]
+    answer: AnswerSettings
 
     @classmethod
-    def from_values(cls, values: Dict[str, Any]) -> "QuerySettings":
+    def from_values(cls, values: Mapping[str, Any]) -> "QuerySettings":
         """From checked parameter values; PairGSError when they do not fit together."""
-        return cls(frame_id=values["frame_id"],
-                   sim3=Sim3(values["scene_scale"], values["scene_rotation"], values["scene_translation"]),
-                   query_mode=values["query_mode"], margin=values["plural_margin"],
-                   min_score=None if values["min_score"] <= -1.0 else values["min_score"],
-                   relevancy=values["relevancy"], reject_absent=values["reject_absent"],
-                   publish_background=values["publish_background"],
-                   publish_colored=values["publish_colored"], publish_normals=values["publish_normals"],
-                   target=TargetOptions(**{name: values[name] for name in TARGET_CONSTRAINTS}))
+        return cls(frame_id=values["frame_id"], publish={name: values[name] for name in outputs.switches()},
+                   answer=AnswerSettings(
+                       sim3=Sim3(values["scene_scale"], values["scene_rotation"], values["scene_translation"]),
+                       query_mode=values["query_mode"], margin=values["plural_margin"],
+                       min_score=None if values["min_score"] <= -1.0 else values["min_score"],
+                       relevancy=values["relevancy"], reject_absent=values["reject_absent"],
+                       target=TargetOptions(**{name: values[name] for name in TARGET_CONSTRAINTS})))
 
 
-def build_params(values: Dict[str, Any]) -> PairGSParams:
-    """The PairGS parameters among the node's values."""
-    return PairGSParams.from_dict({name: values[name] for name in PAIRGS_NODE_PARAMETERS + ("variant",)})
+class NodeParameters:
+    """The parameters of ``node``, declared: rclpy holds the values, ``settings`` is derived from
+    them after every change (rclpy calls ``check`` first; a rejected change leaves both)."""
+
+    def __init__(self, node: Node):
+        self._node = node
+        self.specs = parameter_specs()
+        declare(node, self.specs)
+        self.settings = QuerySettings.from_values(self.values())
+        node.add_on_set_parameters_callback(self._check)
+        node.add_post_set_parameters_callback(lambda _: setattr(self, "settings",
+                                                                QuerySettings.from_values(self.values())))
+
+    def values(self) -> Dict[str, Any]:
+        """Every parameter's current value, checked (ROS arrays as lists)."""
+        return {name: check_value(spec, name, self._node.get_parameter(name).value)
+                for name, spec in self.specs.items()}
+
+    def build_params(self) -> PairGSParams:
+        """The PairGS parameters among the node's values."""
+        values = self.values()
+        return PairGSParams.from_dict({name: values[name] for name in PAIRGS_NODE_PARAMETERS + ("variant",)})
+
+    def _check(self, parameters: List[Parameter]) -> SetParametersResult:
+        """Each new value against its constraint, then the runtime values together (a zero
+        quaternion fits FloatList(4) but is no rotation). rclpy has checked types, ranges and
+        read-only already."""
+        values = self.values()
+        try:
+            for parameter in parameters:
+                spec = self.specs.get(parameter.name)
+                if spec is None:
+                    return SetParametersResult(successful=False, reason=f"unknown parameter {parameter.name}")
+                values[parameter.name] = check_value(spec, parameter.name, parameter.value)
+            QuerySettings.from_values(values)
+        except PairGSError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)

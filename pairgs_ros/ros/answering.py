@@ -1,0 +1,90 @@
+"""From ``~/query`` to the outputs: the mailbox, the answering thread and what it publishes.
+
+A query is refused at once when the node cannot answer (the reason comes from the status
+board's state), else left in the latest-wins mailbox; one thread takes each, answers it with
+the served scene (``LoadedScene.answer``), publishes the outputs of :mod:`.outputs` and then the
+``last_query`` notice on ``~/status``: a client that sees the notice finds the clouds of its stamp.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from typing import Any, Callable, Dict
+
+from std_msgs.msg import Header, String
+
+from ..errors import PairGSError
+from .mailbox import Mailbox
+from .outputs import publish_answer, publish_empty
+from .status import StatusBoard
+
+
+class Answering:
+    """The answering side of a node.
+
+    Parameters
+    ----------
+    status : the node's StatusBoard (what is served, whether queries are answered now)
+    settings : callable() -> QuerySettings, read once per answer
+    now : callable() -> builtin_interfaces/Time, the stamp of an answer's messages
+    logger : the node's logger
+    """
+
+    def __init__(self, status: StatusBoard, settings: Callable[[], Any], now: Callable[[], Any], logger):
+        self.status = status
+        self.mailbox = Mailbox(status.record)
+        self.lock = threading.Lock()  # held while answering: deactivation waits for it
+        self.publishers: Dict[str, Any] = {}  # topic -> lifecycle publisher, while configured
+        self._settings, self._now, self._logger = settings, now, logger
+        self._thread = threading.Thread(target=self._loop, name="pairgs-answers", daemon=True)
+        self._thread.start()
+
+    def receive(self, message: String) -> None:
+        """A ``~/query`` message: refused now, or left for the answering thread."""
+        received = time.perf_counter()
+        reason = self.status.refusal()
+        if reason is None:
+            self.mailbox.put(message.data, received)
+        else:
+            self.mailbox.refuse(message.data, reason)
+
+    def clear(self) -> None:
+        """Publish every output's empty message and a ``cleared`` notice."""
+        with self.lock:
+            header = Header(frame_id=self._settings().frame_id, stamp=self._now())
+            publish_empty(self.publishers, header)
+            self.mailbox.record({"cleared": True, "points": 0, "stamp": [header.stamp.sec, header.stamp.nanosec]})
+
+    def close(self, timeout: float = 0.5) -> None:
+        """Stop answering (the answer under way, if any, is finished within ``timeout``)."""
+        self.mailbox.close()
+        self._thread.join(timeout=timeout)
+
+    def _loop(self) -> None:
+        while (taken := self.mailbox.take()) is not None:
+            raw, received = taken
+            with self.lock:
+                reason = self.status.refusal()  # deactivated since it was received?
+                if reason is not None:
+                    self.mailbox.refuse(raw, reason)
+                    continue
+                try:
+                    self._answer(raw, received)
+                except Exception as exc:  # a bug must not end the answering thread
+                    self._logger.error(traceback.format_exc())
+                    self.mailbox.record({"error": f"{type(exc).__name__}: {exc}"}, raw)
+
+    def _answer(self, raw: str, received: float) -> None:
+        settings = self._settings()
+        try:
+            answer = self.status.state.loaded.answer(raw, settings.answer)
+        except PairGSError as exc:
+            self._logger.warning(f"bad query: {exc}")
+            self.mailbox.record({"error": str(exc)}, raw)
+            return
+        header = Header(frame_id=settings.frame_id, stamp=self._now())
+        publish_answer(self.publishers, answer, header, settings.publish)
+        self.mailbox.record({**answer.to_dict(), "latency_ms": round(1000 * (time.perf_counter() - received), 2),
+                             "stamp": [header.stamp.sec, header.stamp.nanosec]}, raw, "answered")

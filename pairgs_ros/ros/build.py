@@ -1,0 +1,54 @@
+"""The node's build thread: one build at a time, in a daemon thread, cancellable.
+
+Daemon, unlike concurrent.futures' workers, which the interpreter joins at exit: a build or an
+encoder import must never hold up the process once it has been told to stop. A build stops at
+its next view, level or stage once its cancel event is set (pairgs_ros.pipeline).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import Future
+from typing import Any, Callable, Optional
+
+
+class BuildThread:
+    """Runs ``function(cancel)`` in a thread of its own, one at a time."""
+
+    def __init__(self, name: str = "pairgs-build"):
+        self._name = name
+        self._lock = threading.Lock()
+        self._future: Optional[Future] = None
+        self._cancel = threading.Event()
+
+    @property
+    def running(self) -> bool:
+        return self._future is not None and not self._future.done()
+
+    def start(self, function: Callable[[threading.Event], Any]) -> Optional[Future]:
+        """The future of ``function(cancel)``, started now; None when a build runs already."""
+        with self._lock:
+            if self.running:
+                return None
+            future, cancel = Future(), threading.Event()
+            self._future, self._cancel = future, cancel
+
+        def run():
+            try:
+                future.set_result(function(cancel))
+            except BaseException as exc:  # handed to whoever reads the future
+                future.set_exception(exc)
+
+        threading.Thread(target=run, name=self._name, daemon=True).start()
+        return future
+
+    def cancel(self, wait: float) -> None:
+        """Cancel the running build, if any, and wait up to ``wait`` seconds for it to stop."""
+        future = self._future
+        if future is None or future.done():
+            return
+        self._cancel.set()
+        deadline = time.monotonic() + wait
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.02)
