@@ -2,7 +2,7 @@
 pairgs:
   ros__parameters:
     autostart: true               # configure and activate at start; false: a lifecycle manager drives the node
-    # --- scene and model (read-only while the node is configured)
+    # --- scene and model (read-only: given at start, read by each configure)
     scene_dir: ""                 # scene folder: point_cloud/, cameras.json or sparse/0, language_features/
     variant: "full"               # full (PairGS, contribution-weighted lifting) | fast (PairGS-Fast, centre-based)
     device: "auto"                # auto (CUDA when available) | cpu | cuda
@@ -32,7 +32,7 @@ pairgs:
     min_score: -1.0               # below this best score nothing is selected; -1: always select
     relevancy: false              # LangSplat relevancy (canonical negatives) instead of cosine
     reject_absent: true           # answer nothing (match: false) when the encoder's absent-object rule says so
-    # --- PairGS hyper-parameters (the paper's defaults; read-only while configured)
+    # --- PairGS hyper-parameters (the paper's defaults; read-only)
     feature_level: 0              # SAM level: 0..3 = default / s / m / l
     pca_dim: 6
     k: 10

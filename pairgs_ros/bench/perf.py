@@ -179,7 +179,8 @@ def _case_pipeline(n: int, variant: str, views: int = 100, width: int = 320, hei
 
 
 def _case_node(n: int = 300_000, queries: int = 200) -> Dict:
-    """Restart from cache to ready, and query → target cloud latency in another process."""
+    """Restart from cache to ready, query → target cloud latency in another process, and Ctrl-C
+    to exit."""
     import random
     import shutil
     import signal
@@ -208,10 +209,12 @@ def _case_node(n: int = 300_000, queries: int = 200) -> Dict:
                 points.append(len(cloud))
         finally:
             client.close()
+            stopped = time.perf_counter()
             node.send_signal(signal.SIGINT)
             node.wait(timeout=30)
+            exit_s = time.perf_counter() - stopped
         ms = 1000 * np.asarray(latencies)
-        return {"gaussians": n, "queries": queries, "restart_to_ready_s": restart_s,
+        return {"gaussians": n, "queries": queries, "restart_to_ready_s": restart_s, "sigint_to_exit_s": exit_s,
                 "latency_p50_ms": float(np.percentile(ms, 50)), "latency_p99_ms": float(np.percentile(ms, 99)),
                 "latency_max_ms": float(ms.max()), "mean_points": float(np.mean(points))}
     finally:
