@@ -1,8 +1,8 @@
 """The node's build thread: one build at a time, in a daemon thread, cancellable.
 
-Daemon, unlike concurrent.futures' workers, which the interpreter joins at exit: a build or an
-encoder import must never hold up the process once it has been told to stop. A build stops at
-its next view, level or stage once its cancel event is set (pairgs_ros.pipeline).
+The thread is the library's ``in_thread`` (a daemon: a build must never hold up the process once
+it has been told to stop); a build stops at its next view, level or stage once its cancel event
+is set (pairgs_ros.pipeline).
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ import threading
 import time
 from concurrent.futures import Future
 from typing import Any, Callable, Optional
+
+from ..answer import in_thread
 
 
 class BuildThread:
@@ -31,17 +33,9 @@ class BuildThread:
         with self._lock:
             if self.running:
                 return None
-            future, cancel = Future(), threading.Event()
-            self._future, self._cancel = future, cancel
-
-        def run():
-            try:
-                future.set_result(function(cancel))
-            except BaseException as exc:  # handed to whoever reads the future
-                future.set_exception(exc)
-
-        threading.Thread(target=run, name=self._name, daemon=True).start()
-        return future
+            cancel = threading.Event()
+            self._future, self._cancel = in_thread(lambda: function(cancel), self._name), cancel
+            return self._future
 
     def cancel(self, wait: float) -> None:
         """Cancel the running build, if any, and wait up to ``wait`` seconds for it to stop."""

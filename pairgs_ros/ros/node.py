@@ -1,15 +1,13 @@
 """``pairgs_node``: a managed (lifecycle) node; text query in, grasp-ready PointCloud2 out.
 
-Node ``pairgs`` (``~/`` = ``/pairgs/`` by default; docs/ros.md has the full interface). This module
-is the lifecycle wiring over the parts of ``ros/``: parameters, the build thread, the status
-board, the answering thread and the outputs table. Configure loads the scene through the
-library's answer path in the build thread and waits for it, polling for a stop, while a
-multi-threaded executor keeps status, diagnostics, parameters, queries (refused while building)
-and ``get_state`` answered; activate makes the answers live, deactivate refuses queries, cleanup
-releases the scene, shutdown ends the process. With ``autostart`` (default) the node configures
-and activates itself. A bad parameter or (with autostart) a scene folder that lacks its files is
-one line on stderr and exit status 2; whatever fails while configuring fails the transition, and
-the node stays up, unconfigured, answering every query with the error.
+Node ``pairgs`` (``~/`` = ``/pairgs/`` by default; docs/ros.md has the interface): the lifecycle
+wiring over the parts of ``ros/`` (parameters, build thread, status board, answering thread,
+outputs table). Configure loads the scene through the library's answer path in the build thread
+and waits for it, polling for a stop, while a multi-threaded executor keeps status, diagnostics,
+parameters, queries (refused while building) and ``get_state`` answered. A bad parameter or
+(with autostart) a scene folder that lacks its files is one line on stderr and exit status 2;
+whatever fails while configuring fails the transition, and the node stays up, unconfigured,
+answering every query with the error.
 """
 
 from __future__ import annotations
@@ -64,7 +62,7 @@ class PairGSNode(LifecycleNodeMixin, Node):
         # stays answered while a configure waits for its build (_transition serialises transitions).
         Node.__init__(self, "pairgs", **kwargs)
         LifecycleNodeMixin.__init__(self, callback_group=ReentrantCallbackGroup())
-        self.parameters = NodeParameters(self)
+        self.parameters = NodeParameters(self, on_change=self._frame)
         if self.get_parameter("autostart").value:
             from ..pipeline import check_files  # pipeline imports torch: not before the node is up
 
@@ -92,6 +90,12 @@ class PairGSNode(LifecycleNodeMixin, Node):
 
     def _now(self):
         return self.get_clock().now().to_msg()
+
+    def _frame(self, settings) -> None:
+        """The served scene's points in the frame of ``settings`` now, not in the next query."""
+        loaded = self.status.state.loaded
+        if loaded is not None:
+            loaded.frame_points(settings.answer.sim3)
 
     def _scene_dir(self) -> str:
         scene_dir = self.get_parameter("scene_dir").value
@@ -171,14 +175,12 @@ class PairGSNode(LifecycleNodeMixin, Node):
         self._release()
         return SUCCESS
 
+    on_error = on_cleanup  # a transition that raised: release everything, back to unconfigured
+
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         with self.answering.lock:
             self._release()
         return SUCCESS
-
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._release()
-        return SUCCESS  # back to unconfigured
 
     def _release(self) -> None:
         self.builds.cancel(wait=STOP_GRACE_S)
@@ -208,6 +210,7 @@ class PairGSNode(LifecycleNodeMixin, Node):
             # sight (see main), so that a full collection over it never pauses a query.
             gc.freeze()
             gc.enable()
+        loaded.frame_points(self.parameters.settings.answer.sim3)  # now, not in the first query
         self.get_logger().info(f"model ready in {loaded.seconds:.1f} s: {len(loaded.scene)} Gaussians, "
                                f"{len(loaded.model.tree)} tree nodes "
                                f"({'from the cache' if loaded.cache_hit else 'built'})")

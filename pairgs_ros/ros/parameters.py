@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Dict, List, Mapping
+from typing import Any, Callable, Dict, List, Mapping
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -179,16 +179,21 @@ class QuerySettings:
 
 class NodeParameters:
     """The parameters of ``node``, declared: rclpy holds the values, ``settings`` is derived from
-    them after every change (rclpy calls ``check`` first; a rejected change leaves both)."""
+    them after every change (rclpy calls ``check`` first; a rejected change leaves both) and
+    handed to ``on_change``."""
 
-    def __init__(self, node: Node):
+    def __init__(self, node: Node, on_change: Callable[[QuerySettings], None]):
         self._node = node
         self.specs = parameter_specs()
         declare(node, self.specs)
         self.settings = QuerySettings.from_values(self.values())
         node.add_on_set_parameters_callback(self._check)
-        node.add_post_set_parameters_callback(lambda _: setattr(self, "settings",
-                                                                QuerySettings.from_values(self.values())))
+        node.add_post_set_parameters_callback(self._changed)
+        self._on_change = on_change
+
+    def _changed(self, parameters: List[Parameter]) -> None:
+        self.settings = QuerySettings.from_values(self.values())
+        self._on_change(self.settings)
 
     def values(self) -> Dict[str, Any]:
         """Every parameter's current value, checked (ROS arrays as lists)."""
