@@ -183,13 +183,12 @@ class NodeParameters:
     handed to ``on_change``."""
 
     def __init__(self, node: Node, on_change: Callable[[QuerySettings], None]):
-        self._node = node
+        self._node, self._on_change = node, on_change
         self.specs = parameter_specs()
         declare(node, self.specs)
         self.settings = QuerySettings.from_values(self.values())
         node.add_on_set_parameters_callback(self._check)
         node.add_post_set_parameters_callback(self._changed)
-        self._on_change = on_change
 
     def _changed(self, parameters: List[Parameter]) -> None:
         self.settings = QuerySettings.from_values(self.values())
@@ -208,14 +207,11 @@ class NodeParameters:
     def _check(self, parameters: List[Parameter]) -> SetParametersResult:
         """Each new value against its constraint, then the runtime values together (a zero
         quaternion fits FloatList(4) but is no rotation). rclpy has checked types, ranges and
-        read-only already."""
+        read-only already, and refused undeclared names."""
         values = self.values()
         try:
             for parameter in parameters:
-                spec = self.specs.get(parameter.name)
-                if spec is None:
-                    return SetParametersResult(successful=False, reason=f"unknown parameter {parameter.name}")
-                values[parameter.name] = check_value(spec, parameter.name, parameter.value)
+                values[parameter.name] = check_value(self.specs[parameter.name], parameter.name, parameter.value)
             QuerySettings.from_values(values)
         except PairGSError as exc:
             return SetParametersResult(successful=False, reason=str(exc))

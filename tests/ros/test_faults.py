@@ -78,6 +78,7 @@ def test_unreadable_scene_found_while_configuring_keeps_the_node_up(tmp_path, to
     (["-p", "scene_dir:={folder}", "-p", "query_mode:=all"], "query_mode='all'"),
     (["-p", "scene_dir:={folder}", "-p", "scene_scale:=-1.0"], "scene_scale=-1.0: expected a number > 0"),
     (["-p", "scene_dir:={folder}", "-p", "target_outlier_k:=1.5"], "target_outlier_k=1.5: expected an integer"),
+    (["-p", "scene_dir:={folder}", "-p", "feature_level:=7"], "feature_level=7: expected an integer in [0, 3]"),
 ])
 def test_bad_configuration_fails_fast(toy_scene_dir, args, message):
     folder, _ = toy_scene_dir
