@@ -114,7 +114,8 @@ class StatusBoard:
 
     def health(self) -> Tuple[str, str, Dict[str, Any]]:
         """(level ok/warn/error, message, key-values) of the diagnostic."""
-        status = self.snapshot()
+        with self._lock:
+            status, latency_ms = self.snapshot(), self._latency_ms
         label = status["state"]
         if label == "error":
             level, message = "error", status["message"] or "error"
@@ -128,7 +129,7 @@ class StatusBoard:
             level, message = "warn", f"{label}: not answering queries"
         values = {"state": label, "lifecycle": status["lifecycle"], "gaussians": status["gaussians"],
                   "tree nodes": status["nodes"], "cache hit": status["cache_hit"], "build seconds": status["build_s"],
-                  "last query latency ms": self._latency_ms,
+                  "last query latency ms": latency_ms,
                   **{f"queries {count}": status[f"queries_{count}"] for count in COUNTS}}
         return level, message, values
 

@@ -3,6 +3,7 @@ clear, parameters, docs), and a dry run adding an output. No ROS running."""
 
 import numpy as np
 import pytest
+import yaml
 from std_msgs.msg import Header, UInt32
 
 from conftest import ROOT
@@ -102,7 +103,10 @@ def test_adding_an_output_is_one_entry(monkeypatch):
     assert [m.data for m in publishers["target_count"].messages] == [40]  # an answer publishes it
     publish_empty(publishers, Header())
     assert [m.data for m in publishers["target_count"].messages] == [40, 0]  # ~/clear empties it
-    assert missing_from_docs() == ["target_count"]  # and the docs test asks for its row
+    assert missing_from_docs() == ["target_count"]  # the docs test asks for its row,
+    with open(ROOT / "params" / "pairgs.yaml") as handle:  # the params file test for its switch
+        listed = set(yaml.safe_load(handle)["pairgs"]["ros__parameters"])
+    assert set(parameter_specs()) - listed == {"publish_count"}
 
 
 @pytest.mark.parametrize("topic", [o.topic for o in outputs.OUTPUTS if o.switch is not None])
