@@ -5,6 +5,12 @@ rename) under ``<cache_dir>/model-<variant>-<tag>.npz``. The tag hashes the para
 scene's identity (its folder), so that scenes sharing one cache folder keep their own models.
 Inside, ``key`` hashes the inputs' contents, the parameters and :data:`ALGORITHM_VERSION`: a model
 whose inputs, parameters or algorithm changed is stale and is rebuilt.
+
+A model also keeps each input file's content hash with the stat it was taken at, so that a
+restart reads a splat file only to parse it, not a second time to hash it: a file is hashed
+again when its size, inode, mtime or ctime changed (any write changes the ctime, which no
+program can set back), or when it changed too shortly before it was hashed for its timestamps
+to tell a later write apart (see :data:`RACY_S`).
 """
 
 from __future__ import annotations
@@ -12,22 +18,27 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import time
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
+from .cluster_tree import ClusterTree
 from .errors import PairGSError, PathLike
 from .io.atomic import atomic_path
 from .io.discovery import SceneFiles, camera_files
 from .io.gaussians import gaussian_files
 from .io.npz import read_npz
 from .params import PairGSParams
-from .tree import ClusterTree
 
-MODEL_FORMAT = "pairgs-model/3"  # 3: per-Gaussian view weight and view centre
+MODEL_FORMAT = "pairgs-model/4"  # 3: per-Gaussian view weight and view centre; 4: input hashes
 #: Bumped whenever a change to the method changes the model built from the same inputs.
 ALGORITHM_VERSION = "2"
+#: A kept hash is trusted only for a file last changed at least this long before it was hashed:
+#: file timestamps advance in ticks (FAT's are 2 s long), and a same-size write in the tick of
+#: the hash would leave the stat unchanged (git's "racy" files).
+RACY_S = 2.0
 
 
 @dataclass
@@ -49,6 +60,8 @@ class SegmentationModel:
         The ω-weighted mean centre of the cameras that saw each Gaussian (zeros where none did):
         the side a Gaussian was seen from, which orients its normal.
     key : the cache key of the inputs and parameters
+    input_hashes : {absolute path: {"stat", "hashed_ns", "sha256"}} of the input files, as
+        :func:`file_hashes` returns them
     """
 
     tree: ClusterTree
@@ -61,10 +74,11 @@ class SegmentationModel:
     timings: Dict[str, float] = field(default_factory=dict)
     info: Dict = field(default_factory=dict)
     key: str = ""
+    input_hashes: Dict[str, dict] = field(default_factory=dict)
 
     def save(self, path: PathLike) -> None:
         meta = {"format": MODEL_FORMAT, "encoder": self.encoder, "params": self.params.to_dict(),
-                "timings": self.timings, "info": self.info, "key": self.key}
+                "timings": self.timings, "info": self.info, "key": self.key, "inputs": self.input_hashes}
         with atomic_path(path) as tmp:
             np.savez(tmp, model_meta=np.array(json.dumps(meta)), node_features=self.node_features,
                      node_valid=self.node_valid, gaussian_weight=self.gaussian_weight,
@@ -83,7 +97,7 @@ class SegmentationModel:
             model = cls(tree=tree, node_features=arrays["node_features"], node_valid=arrays["node_valid"],
                         encoder=meta["encoder"], params=PairGSParams.from_dict(meta["params"]),
                         gaussian_weight=arrays["gaussian_weight"], view_centres=arrays["view_centres"],
-                        timings=meta["timings"], info=meta["info"], key=meta["key"])
+                        timings=meta["timings"], info=meta["info"], key=meta["key"], input_hashes=meta["inputs"])
         except PairGSError as exc:
             raise exc.with_path(path) from None
         except (KeyError, ValueError, TypeError, AttributeError, RecursionError) as exc:
@@ -103,25 +117,52 @@ def input_files(files: SceneFiles) -> List[str]:
     return out
 
 
-def hash_files(paths: Sequence[str]) -> str:
-    """sha256 over the files' names (without their folder) and contents."""
+def _file_sha256(path: str) -> str:
     digest = hashlib.sha256()
-    for path in paths:
-        digest.update(os.path.basename(path).encode() + b"\0")
-        with open(path, "rb") as handle:
-            for block in iter(lambda: handle.read(1 << 23), b""):
-                digest.update(block)
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 23), b""):
+            digest.update(block)
     return digest.hexdigest()
+
+
+def _stat_key(path: str) -> List[int]:
+    st = os.stat(path)
+    return [st.st_size, st.st_ino, st.st_dev, st.st_mtime_ns, st.st_ctime_ns]
+
+
+def _trusted(entry, stat_key: List[int]) -> bool:
+    """Whether a kept ``entry`` still holds the hash of a file now of ``stat_key``."""
+    return (isinstance(entry, dict) and entry.get("stat") == stat_key and isinstance(entry.get("sha256"), str)
+            and isinstance(entry.get("hashed_ns"), int) and entry["hashed_ns"] - max(stat_key[3:]) >= RACY_S * 1e9)
+
+
+def file_hashes(paths: Sequence[str], kept: Optional[Mapping[str, dict]] = None) -> Dict[str, dict]:
+    """Per file, by absolute path in the order given: its content's ``sha256`` with the ``stat``
+    (size, inode, device, mtime, ctime) and the time ``hashed_ns`` it was taken at. A file whose
+    entry in ``kept`` (an earlier result) still holds is not read again; see the module's docstring."""
+    kept = kept if isinstance(kept, Mapping) else {}
+    hashes = {}
+    for path in paths:
+        name = os.path.abspath(path)
+        stat_key = _stat_key(path)
+        if _trusted(kept.get(name), stat_key):
+            hashes[name] = kept[name]
+        else:
+            hashed_ns = time.time_ns()  # before reading: a write during the read then reads as racy
+            hashes[name] = {"stat": stat_key, "hashed_ns": hashed_ns, "sha256": _file_sha256(path)}
+    return hashes
 
 
 def _params_json(params: PairGSParams) -> str:
     return json.dumps(params.to_dict(), sort_keys=True)
 
 
-def cache_key(files: SceneFiles, params: PairGSParams) -> str:
-    """Hash of the format, the algorithm version, the input files' contents and the parameters."""
+def cache_key(params: PairGSParams, hashes: Mapping[str, dict]) -> str:
+    """Hash of the format, the algorithm version, the input files' names (without their folder)
+    and contents (``hashes`` as :func:`file_hashes` returns them) and the parameters."""
     digest = hashlib.sha256()
-    for part in (MODEL_FORMAT, ALGORITHM_VERSION, hash_files(input_files(files)), _params_json(params)):
+    for part in (MODEL_FORMAT, ALGORITHM_VERSION, *(f"{os.path.basename(path)}\0{entry['sha256']}"
+                                                   for path, entry in hashes.items()), _params_json(params)):
         digest.update(part.encode() + b"\0")
     return digest.hexdigest()
 

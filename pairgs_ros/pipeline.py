@@ -6,7 +6,9 @@ and one feature per node), loading it from the model cache when it is there and 
 ``docs/method.md``'s; each lives in its own module (raster, graph, tree, refine).
 
 The stage modules (torch, numba kernels) are imported when a build runs, not when a cached model
-is loaded: a node restarting from its cache needs none of them.
+is loaded: a node restarting from its cache imports neither torch nor numba
+(``tests/test_imports.py`` holds it to that). A cache hit reads no input file that is unchanged
+since the model kept its content hash (see :mod:`.cache`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from .cache import (
     cache_path,
     check_cache_dir,
     default_cache_dir,
+    file_hashes,
+    input_files,
 )
 from .errors import PairGSError, PathLike, check_cancel
 from .io.discovery import SceneFiles, discover, read_cameras
@@ -73,6 +77,12 @@ def load_inputs(files: SceneFiles, feature_level: int = 0, gaussians: Optional[G
     """Read a scene's Gaussians (unless given), cameras and features at ``feature_level``, and the
     mask maps of ``part_level`` when given (PairGS with part evidence)."""
     check_files(files)
+    return _read_inputs(files, feature_level, gaussians, part_level)
+
+
+def _read_inputs(files: SceneFiles, feature_level: int, gaussians: Optional[GaussianScene],
+                 part_level: Optional[int]) -> SceneInputs:
+    """:func:`load_inputs` on files :func:`check_files` passed."""
     scene = gaussians if gaussians is not None else read_gaussians(files.gaussians)
     if len(scene) == 0:
         raise PairGSError("holds 0 Gaussians: nothing to segment", files.gaussians)
@@ -185,7 +195,7 @@ class Lifted:
 def lift(inputs: SceneInputs, params: PairGSParams, device="auto", progress: bool = True) -> Lifted:
     """Stage IN alone."""
     started = time.perf_counter()
-    from .raster.stats import resolve_device
+    from .device import resolve_device
 
     stats, pca = _stage_in(inputs, params, resolve_device(device), progress)
     return Lifted(stats, pca, time.perf_counter() - started)
@@ -197,7 +207,7 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     """All stages on loaded inputs (no cache). ``lifted`` reuses a stage IN run with the same
     variant and feature level; its time is reported as IN. Setting ``cancel`` stops the run
     with BuildCancelled at the next view, level or stage."""
-    from .raster.stats import resolve_device
+    from .device import resolve_device
     from .refine import refine
 
     device = resolve_device(device)
@@ -254,8 +264,8 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
 
     ``files`` overrides discovery (explicit PLY / cameras / features paths); ``gaussians`` is the
     scene's PLY when the caller has read it already (it is then not read again); ``on_stage(name)``
-    is called as each stage starts (``cache`` while the inputs are hashed, ``load`` while they
-    are read); setting ``cancel`` stops the build (BuildCancelled) and writes nothing;
+    is called as each stage starts (``cache`` while the cached model is looked up, ``load`` while
+    the inputs are read); setting ``cancel`` stops the build (BuildCancelled) and writes no model;
     ``refresh`` builds anew even when a current model is cached, and replaces it.
     """
     params = params or PairGSParams()
@@ -266,26 +276,29 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
         check_cache_dir(cache_dir)  # before the build, not after it
     if on_stage is not None:
         on_stage("cache")
-    key = cache_key(files, params)
     path = cache_path(cache_dir, files, params)
     if use_cache and os.path.isdir(path):
         raise PairGSError("a folder is where the model file belongs; remove it or use another cache folder", path)
+    cached = None
     if use_cache and not refresh and os.path.exists(path):
         try:
             cached = SegmentationModel.load(path)
-            if cached.key == key:
-                cached.info["cache"] = path
-                return cached
-            warnings.warn(f"{path}: stale cache (inputs, parameters or algorithm changed); rebuilding", stacklevel=2)
         except PairGSError as exc:
             warnings.warn(f"{path}: unreadable model cache, rebuilding it: {exc.message}", stacklevel=2)
+    hashes = file_hashes(input_files(files), cached.input_hashes if cached is not None else None)
+    key = cache_key(params, hashes)
+    if cached is not None:
+        if cached.key == key:
+            cached.info["cache"] = path
+            return cached
+        warnings.warn(f"{path}: stale cache (inputs, parameters or algorithm changed); rebuilding", stacklevel=2)
     if on_stage is not None:
         on_stage("load")
-    inputs = load_inputs(files, params.feature_level, gaussians=gaussians,
-                         part_level=params.part_feature_level if params.part_levels else None)
+    inputs = _read_inputs(files, params.feature_level, gaussians,
+                          params.part_feature_level if params.part_levels else None)
     model = run_pipeline(inputs, params, device=device, progress=progress, on_stage=on_stage, cancel=cancel)
     check_usable(model, files.root or files.gaussians)
-    model.key = key
+    model.key, model.input_hashes = key, hashes
     if use_cache:
         model.save(path)
         model.info["cache"] = path
@@ -311,7 +324,7 @@ def load_cached(scene: Optional[PathLike], params: Optional[PairGSParams] = None
     except PairGSError as exc:
         raise PairGSError(f"unreadable model cache (run 'pairgs build' to rebuild it): {exc.message}",
                           path) from None
-    if model.key != cache_key(files, params):
+    if model.key != cache_key(params, file_hashes(input_files(files), model.input_hashes)):
         raise PairGSError("the cached model is stale (inputs changed); run 'pairgs build' again", path)
     model.info["cache"] = path
     return model

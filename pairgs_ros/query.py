@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING, Callable, List, Optional, Tuple, Union
 
 import numpy as np
 
+from .cluster_tree import ClusterTree
 from .encoders import TextEncoder, check_encoder
 from .errors import PairGSError
-from .tree import ClusterTree
 
 if TYPE_CHECKING:
     from .cache import SegmentationModel

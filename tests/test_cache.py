@@ -1,17 +1,15 @@
 import os
-import shutil
-import zipfile
 
 import numpy as np
 import pytest
 
 from pairgs_ros import cache
-from pairgs_ros.cache import SegmentationModel, cache_path, check_cache_dir
+from pairgs_ros.cache import SegmentationModel, cache_path, check_cache_dir, file_hashes
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.io.discovery import discover
 from pairgs_ros.params import PairGSParams
 from pairgs_ros.pipeline import build
-from pairgs_ros.tree import ClusterTree
+from pairgs_ros.cluster_tree import ClusterTree
 
 
 def _model():
@@ -20,25 +18,33 @@ def _model():
     return SegmentationModel(tree=tree, node_features=np.eye(2, 3, dtype=np.float32), node_valid=np.ones(2, bool),
                              encoder="minilm:all-MiniLM-L6-v2", params=PairGSParams(),
                              gaussian_weight=np.arange(4, dtype=np.float32),
-                             view_centres=np.ones((4, 3), np.float32), key="abc")
+                             view_centres=np.ones((4, 3), np.float32), key="abc",
+                             input_hashes={"/scene/a.ply": {"stat": [1, 2, 3, 4, 5], "hashed_ns": 6, "sha256": "f"}})
 
 
 def test_save_load_round_trip(tmp_path):
     _model().save(tmp_path / "m.npz")
     again = SegmentationModel.load(tmp_path / "m.npz")
     assert again.key == "abc" and again.params == PairGSParams() and again.tree.parent.tolist() == [-1, 0]
+    assert again.input_hashes == _model().input_hashes
     np.testing.assert_array_equal(again.node_features, np.eye(2, 3))
     np.testing.assert_array_equal(again.gaussian_weight, np.arange(4))
 
 
-@pytest.mark.parametrize("damage", ["truncate", "flip", "garbage", "empty", "other npz"])
-def test_any_unreadable_file_is_one_pairgs_error(tmp_path, damage):
+@pytest.mark.parametrize("damage, reason", [
+    ("truncate", "not a readable .npz file (BadZipFile"),  # an interrupted copy
+    ("flip", "Bad CRC-32 for file 'model_meta.npy'"),  # one flipped bit inside a stored array
+    ("garbage", "not a readable .npz file (BadZipFile"),
+    ("empty", "not a readable .npz file (BadZipFile"),
+    ("other npz", "not a model file (KeyError)"),
+])
+def test_any_unreadable_file_is_one_pairgs_error_saying_why(tmp_path, damage, reason):
     path = tmp_path / "m.npz"
     _model().save(path)
     data = path.read_bytes()
-    if damage == "truncate":  # an interrupted copy
+    if damage == "truncate":
         path.write_bytes(data[: len(data) // 2])
-    elif damage == "flip":  # one flipped bit inside a stored array: a CRC error
+    elif damage == "flip":
         at = data.index(b"model_meta") + 200
         path.write_bytes(data[:at] + bytes([data[at] ^ 0x10]) + data[at + 1:])
     elif damage == "garbage":
@@ -50,24 +56,11 @@ def test_any_unreadable_file_is_one_pairgs_error(tmp_path, damage):
     with pytest.raises(PairGSError) as caught:
         SegmentationModel.load(path)
     assert str(path) in str(caught.value) and "\n" not in str(caught.value)
-    assert "pickle" not in str(caught.value)
+    assert reason in str(caught.value) and "pickle" not in str(caught.value)
 
 
-def test_flip_really_breaks_the_crc(tmp_path):
-    path = tmp_path / "m.npz"
-    _model().save(path)
-    data = path.read_bytes()
-    at = data.index(b"model_meta") + 200
-    path.write_bytes(data[:at] + bytes([data[at] ^ 0x10]) + data[at + 1:])
-    with zipfile.ZipFile(path) as archive:
-        assert archive.testzip() is not None
-
-
-def test_two_scenes_share_a_cache_folder(toy_scene_dir, tmp_path):
-    folder, _ = toy_scene_dir
-    first, second = tmp_path / "first", tmp_path / "second"
-    for copy in (first, second):
-        shutil.copytree(folder, copy, ignore=shutil.ignore_patterns(".pairgs_cache"))
+def test_two_scenes_share_a_cache_folder(copy_toy_scene, tmp_path):
+    first, second = copy_toy_scene("first"), copy_toy_scene("second")
     shared = str(tmp_path / "cache")
     models = [build(scene, cache_dir=shared, progress=False) for scene in (first, second)]
     assert models[0].info["cache"] != models[1].info["cache"]
@@ -110,3 +103,80 @@ def test_cache_dir_must_be_writable_before_any_work(tmp_path):
     finally:
         readonly.chmod(0o755)
     check_cache_dir(str(tmp_path / "new" / "deeper"))  # creatable: fine
+
+
+class _Reads:
+    """Counts the files file_hashes reads."""
+
+    def __init__(self, monkeypatch):
+        self.paths = []
+        real = cache._file_sha256
+        monkeypatch.setattr(cache, "_file_sha256", lambda path: self.paths.append(os.path.basename(path)) or real(path))
+
+
+def _next_tick(path):
+    """Return once a file written now gets a later ctime than ``path``'s (timestamps advance in
+    ticks, so a write right after another may carry the same one)."""
+    probe = path.with_name(path.name + ".probe")
+    while True:
+        probe.write_bytes(b"")
+        if os.stat(probe).st_ctime_ns > os.stat(path).st_ctime_ns:
+            return
+
+
+def _sha256s(hashes):
+    return [entry["sha256"] for entry in hashes.values()]
+
+
+def test_kept_hashes_spare_reading_unchanged_files(tmp_path, monkeypatch):
+    monkeypatch.setattr(cache, "RACY_S", 0.0)  # files written by the test are not older than that
+    a, b = tmp_path / "a.ply", tmp_path / "b.json"
+    a.write_bytes(b"x" * 1000)
+    b.write_text("{}")
+    reads = _Reads(monkeypatch)
+    first = file_hashes([str(a), str(b)])
+    assert list(first) == [str(a), str(b)] and reads.paths == ["a.ply", "b.json"]
+    again = file_hashes([str(a), str(b)], first)
+    assert again == first and len(reads.paths) == 2  # nothing read again
+    _next_tick(b)
+    b.write_text("[]")  # same size, new content
+    changed = file_hashes([str(a), str(b)], again)
+    assert reads.paths[2:] == ["b.json"] and _sha256s(changed)[0] == _sha256s(first)[0] != _sha256s(changed)[1]
+    assert cache.cache_key(PairGSParams(), changed) != cache.cache_key(PairGSParams(), first)
+
+
+def test_an_edit_that_restores_size_and_mtime_is_still_caught(tmp_path, monkeypatch):
+    monkeypatch.setattr(cache, "RACY_S", 0.0)
+    a = tmp_path / "a.ply"
+    a.write_bytes(b"x" * 1000)
+    before = file_hashes([str(a)])
+    stat = os.stat(a)
+    _next_tick(a)
+    with open(a, "r+b") as handle:  # in place: the same inode and size
+        handle.seek(500)
+        handle.write(b"y")
+    os.utime(a, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    assert (os.stat(a).st_mtime_ns, os.stat(a).st_size, os.stat(a).st_ino) == (stat.st_mtime_ns, 1000, stat.st_ino)
+    assert _sha256s(file_hashes([str(a)], before)) != _sha256s(before)  # the ctime moved
+
+
+def test_a_file_changed_just_before_its_hash_is_hashed_again(tmp_path, monkeypatch):
+    # A write in the tick of the hash could leave its stat as it was.
+    a = tmp_path / "a.ply"
+    a.write_bytes(b"x" * 1000)
+    reads = _Reads(monkeypatch)
+    file_hashes([str(a)], file_hashes([str(a)]))
+    assert reads.paths == ["a.ply", "a.ply"]
+
+
+@pytest.mark.parametrize("damage", [[1], {"a": 3}, {"a": {"stat": "x"}}, {"a": {"sha256": 5}},
+                                    {"a": {"hashed_ns": "0"}}])
+def test_damaged_kept_hashes_are_hashed_anew(tmp_path, monkeypatch, damage):
+    monkeypatch.setattr(cache, "RACY_S", 0.0)
+    a = tmp_path / "a.ply"
+    a.write_bytes(b"x" * 1000)
+    good = file_hashes([str(a)])
+    if isinstance(damage, dict):  # a wrong hash that only a damaged entry's trust would return
+        damage = {str(a): value if not isinstance(value, dict) else {**good[str(a)], "sha256": "0" * 64, **value}
+                  for value in damage.values()}
+    assert _sha256s(file_hashes([str(a)], damage)) == _sha256s(good)

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
+from pairgs_ros.cluster_tree import ClusterTree
 from pairgs_ros.encoders import MINILM, check_encoder, make_encoder
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.query import QueryRequest, check_query, parse_request, score_nodes, select
-from pairgs_ros.tree import ClusterTree
 
 
 def _tree():
