@@ -288,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .io.formats.registry import describe_inputs
     from .params import DEVICES, Interval
     from .query import MODES
+    from .ros import TRANSITIONS
 
     parser = _Parser(
         prog="pairgs", description="PairGS: open-vocabulary segmentation of 3D Gaussian Splatting scenes.")
@@ -398,7 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     lifecycle = sub.add_parser("lifecycle", help="drive a running pairgs node's lifecycle (as ros2 lifecycle does)",
                                description="Run a lifecycle transition on a running pairgs_node, or print its state.")
-    lifecycle.add_argument("action", choices=["configure", "activate", "deactivate", "cleanup", "shutdown", "get"])
+    lifecycle.add_argument("action", choices=TRANSITIONS + ("get",), help="a transition, or get: print the state")
     lifecycle.add_argument("--node", default="/pairgs", help="the node's full name (default: /pairgs)")
     lifecycle.add_argument("--timeout", type=_number(Interval("float", 0, closed="neither")), default=600.0,
                            help="seconds to wait for the transition (configure waits for the build)")

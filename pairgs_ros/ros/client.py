@@ -29,9 +29,10 @@ from ..errors import PairGSError
 from .qos import latched_qos
 
 #: lifecycle transitions by the label ``pairgs lifecycle`` takes
-TRANSITIONS = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
-               "deactivate": Transition.TRANSITION_DEACTIVATE, "cleanup": Transition.TRANSITION_CLEANUP,
-               "shutdown": 0}  # shutdown: the node picks the one of its state (by label)
+#: Transition label -> its id; shutdown: 0, the node picks the one of its state (by label)
+TRANSITION_IDS = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
+                  "deactivate": Transition.TRANSITION_DEACTIVATE, "cleanup": Transition.TRANSITION_CLEANUP,
+                  "shutdown": 0}
 
 
 class NodeClient:
@@ -93,9 +94,9 @@ class NodeClient:
     def change_state(self, label: str, timeout: float = 600.0) -> bool:
         """Run a transition (``configure``, ``activate``, ``deactivate``, ``cleanup``,
         ``shutdown``); whether it succeeded. Configure returns once the model is built."""
-        if label not in TRANSITIONS:
-            raise PairGSError(f"unknown transition {label!r}; choose one of {', '.join(TRANSITIONS)}")
-        request = ChangeState.Request(transition=Transition(id=TRANSITIONS[label], label=label))
+        if label not in TRANSITION_IDS:
+            raise PairGSError(f"unknown transition {label!r}; choose one of {', '.join(TRANSITION_IDS)}")
+        request = ChangeState.Request(transition=Transition(id=TRANSITION_IDS[label], label=label))
         return self.call("change_state", ChangeState, request, timeout=timeout).success
 
     def latest_status(self, timeout: float = 10.0) -> Optional[dict]:

@@ -6,9 +6,7 @@ and GetState on the node's services.
 
 from __future__ import annotations
 
-from .client import TRANSITIONS, NodeClient
-
-CHOICES = tuple(TRANSITIONS) + ("get",)
+from .client import NodeClient
 
 
 def lifecycle_command(action: str, node: str = "/pairgs", timeout: float = 600.0) -> int:

@@ -32,7 +32,8 @@ from ..answer import load_scene
 from ..errors import BuildCancelled, PairGSError
 from ..io.discovery import discover
 from ..params import STAGES
-from . import shim
+from ..pipeline import check_files
+from . import TRANSITIONS, shim
 from .answering import Answering
 from .build import BuildThread
 from .listener import QueryListener, spin_quietly
@@ -45,8 +46,7 @@ SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FA
 #: How long shutting down waits for a cancelled build before the process exits regardless.
 STOP_GRACE_S = 1.5
 #: Transition labels -> the LifecycleNode method that runs them (all three shutdowns are "shutdown").
-_TRIGGERS = {"configure": "trigger_configure", "activate": "trigger_activate", "deactivate": "trigger_deactivate",
-             "cleanup": "trigger_cleanup", "shutdown": "trigger_shutdown"}
+_TRIGGERS = {label: f"trigger_{label}" for label in TRANSITIONS}
 
 
 def _message(exc: BaseException) -> str:
@@ -64,8 +64,6 @@ class PairGSNode(LifecycleNodeMixin, Node):
         LifecycleNodeMixin.__init__(self, callback_group=ReentrantCallbackGroup())
         self.parameters = NodeParameters(self, on_change=self._frame)
         if self.get_parameter("autostart").value:
-            from ..pipeline import check_files  # pipeline imports torch: not before the node is up
-
             check_files(discover(self._scene_dir()))  # a missing scene is exit 2 before spinning
         shim.take_change_state(self, self._on_change_state)
         self.finished: Future = Future()  # done when the node reached finalized
