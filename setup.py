@@ -2,7 +2,7 @@
 
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "pairgs_ros"
 
@@ -11,9 +11,8 @@ setup(
     version="0.1.0",
     description="PairGS open-vocabulary 3D Gaussian Splatting segmentation as a ROS 2 node",
     license="Apache-2.0",
-    packages=[PACKAGE] + [f"{PACKAGE}.{sub}" for sub in ("io", "io.formats", "raster", "preprocess", "ros", "synthetic",
-                                                                  "eval", "bench")]
-    + ["msg_adapters"],
+    # Every package under pairgs_ros/ (a sub-package missing here is missing from a colcon install).
+    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*", "msg_adapters"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
