@@ -14,6 +14,7 @@ setup(
     packages=[PACKAGE] + [f"{PACKAGE}.{sub}" for sub in ("io", "io.formats", "raster", "preprocess", "ros", "synthetic",
                                                                   "eval", "bench")]
     + ["msg_adapters"],
+    package_data={f"{PACKAGE}.synthetic": ["presets/*.json"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -21,7 +21,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     from .io.summary import format_summary, summarize_path
 
     try:
-        summary = summarize_path(args.path)
+        summary = summarize_path(args.path, stats=args.stats)
     except PairGSError as exc:
         if args.json:  # a JSON reader of stdout gets an answer too
             print(json.dumps({"error": str(exc)}))
@@ -299,6 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
     inspect.add_argument("path", help=f"{describe_inputs()}; a cameras.json or transforms.json, a COLMAP "
                                       "cameras.bin/.txt or model folder, or a scene folder")
     inspect.add_argument("--json", action="store_true", help="print one JSON object")
+    inspect.add_argument("--stats", action="store_true",
+                         help="also the shape statistics of the Gaussians (sizes, anisotropy, opacity, density; "
+                              "with cameras: the up axis and how many Gaussians no camera sees), see docs/formats.md")
     inspect.set_defaults(run=_cmd_inspect)
     convert = sub.add_parser("convert", help="write any readable splat file as an INRIA 3DGS PLY",
                              description=f"Read {describe_inputs()} and write it as an INRIA PLY (SH degree "
@@ -378,8 +381,10 @@ def build_parser() -> argparse.ArgumentParser:
     synth = sub.add_parser("synth", help="generate a tabletop benchmark scene with ground truth (SAM/CLIP emulated)")
     synth.add_argument("out", help="output folder (must not exist unless --force)")
     synth.add_argument("--seed", type=int, default=0)
-    synth.add_argument("--options", metavar="FILE",
-                       help="JSON object of SynthOptions fields (the emulation's rates); the flags below win over it")
+    synth.add_argument("--options", metavar="FILE|NAME",
+                       help="JSON object of SynthOptions fields (the emulation's rates), or the name of one shipped "
+                            "with the package: v1 (the first emulation, its scenes bit for bit); the flags below win "
+                            "over it")
     synth.add_argument("--size", type=int, help="Gaussians (10000..5000000; default 200000)")
     synth.add_argument("--views", type=int, help="training views (default 100)")
     synth.add_argument("--eval-views", type=int, help="held-out evaluation views (default 8)")

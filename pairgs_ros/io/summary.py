@@ -18,6 +18,7 @@ from .features import LEVEL_NAMES, read_language_features
 from .formats import registry
 from .gaussians import read_gaussians
 from .scene import GaussianScene
+from .shape import shape_statistics
 
 
 def _stats(values: np.ndarray) -> Optional[Dict[str, float]]:
@@ -37,10 +38,15 @@ def summarize_scene(scene: GaussianScene) -> Dict:
             "opacity": _stats(scene.opacities), "max_scale": _stats(scene.scales.max(axis=1))}
 
 
-def summarize_gaussians(path: str, kind: str) -> Dict:
-    """Summary of a splat file or SOG folder of format ``kind``: that, then :func:`summarize_scene`."""
-    return {"kind": "gaussians", "path": path, "format": kind, "format_name": registry.splat_format(kind).label,
-            **summarize_scene(read_gaussians(path, kind))}
+def summarize_gaussians(path: str, kind: str, stats: bool = False) -> Dict:
+    """Summary of a splat file or SOG folder of format ``kind``: that, then :func:`summarize_scene`
+    (and the shape statistics under ``"shape"`` when ``stats``)."""
+    scene = read_gaussians(path, kind)
+    summary = {"kind": "gaussians", "path": path, "format": kind, "format_name": registry.splat_format(kind).label,
+               **summarize_scene(scene)}
+    if stats:
+        summary["shape"] = shape_statistics(scene)
+    return summary
 
 
 def summarize_cameras(cameras: Sequence[Camera]) -> Dict:
@@ -78,8 +84,10 @@ def summarize_features(folder: str, cameras: Sequence[Camera] = ()) -> Dict:
     return summary
 
 
-def summarize_path(path: PathLike) -> Dict:
-    """A JSON-ready summary of whatever ``path`` is; PairGSError for unreadable input."""
+def summarize_path(path: PathLike, stats: bool = False) -> Dict:
+    """A JSON-ready summary of whatever ``path`` is; PairGSError for unreadable input. ``stats``
+    adds the shape statistics of its Gaussians (:func:`~pairgs_ros.io.shape.shape_statistics`,
+    with the cameras of a scene folder) under ``"shape"``."""
     path = os.fspath(path)
     if not os.path.exists(path):
         raise PairGSError("no such file or folder", path)
@@ -91,7 +99,7 @@ def summarize_path(path: PathLike) -> Dict:
     splat = registry.find_format(path) if os.path.isdir(path) or name.endswith(".json") \
         else registry.detect_format(path)
     if splat is not None:
-        return summarize_gaussians(path, splat)
+        return summarize_gaussians(path, splat, stats)
     if os.path.isfile(path):
         kind = camera_format(path)
         return {"kind": kind, "path": path, **summarize_cameras(read_cameras(path, kind))}
@@ -102,15 +110,19 @@ def summarize_path(path: PathLike) -> Dict:
         raise PairGSError("no splat file, cameras.json, sparse/, transforms.json or language_features/ "
                           "found", path)
     summary: Dict = {"kind": "scene", "path": path, "files": files.paths}
+    scene: Optional[GaussianScene] = None
     if files.gaussians:
         summary["format"] = files.gaussians_format or registry.detect_format(files.gaussians)
-        summary.update(summarize_scene(read_gaussians(files.gaussians, summary["format"])))
+        scene = read_gaussians(files.gaussians, summary["format"])
+        summary.update(summarize_scene(scene))
     cameras: List[Camera] = []
     if files.cameras:
         cameras = read_cameras(files.cameras, files.cameras_format)
         summary.update(summarize_cameras(cameras))
     if files.features:
         summary.update(summarize_features(files.features, cameras))
+    if stats and scene is not None:
+        summary["shape"] = shape_statistics(scene, cameras)
     return summary
 
 
@@ -120,7 +132,7 @@ def format_summary(summary: Dict) -> str:
     for key, value in summary.items():
         if key in ("kind", "path"):
             continue
-        if isinstance(value, dict) and value and all(isinstance(v, dict) for v in value.values()):
+        if isinstance(value, dict) and value and any(isinstance(v, dict) for v in value.values()):
             lines.append(f"  {key}:")
             lines += [f"    {k}: {_fmt(v)}" for k, v in value.items()]
         elif isinstance(value, list) and value and isinstance(value[0], dict):

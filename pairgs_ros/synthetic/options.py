@@ -1,15 +1,25 @@
 """The knobs of ``pairgs synth`` (:class:`SynthOptions`): scene size, views, and every rate of
-the SAM and CLIP emulation, read from a JSON file or given as arguments."""
+the SAM and CLIP emulation, read from a JSON file (or one shipped in ``presets/``, by name) or
+given as arguments."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from dataclasses import dataclass
 from typing import Tuple
 
 from ..errors import PairGSError, PathLike
 from .layout import OBJECT_NAMES
+
+_PRESETS = os.path.join(os.path.dirname(__file__), "presets")
+
+
+def shipped_options() -> Tuple[str, ...]:
+    """Names of the options files shipped with the package (``v1``: the first emulation's
+    values, so that its scenes and figures can be made again bit for bit)."""
+    return tuple(sorted(name[:-len(".json")] for name in os.listdir(_PRESETS) if name.endswith(".json")))
 
 
 @dataclass(frozen=True)
@@ -34,13 +44,16 @@ class SynthOptions:
 
     @classmethod
     def from_json(cls, path: PathLike, **overrides) -> "SynthOptions":
-        """Options from a JSON object of field values (``pairgs synth --options``); unknown fields
-        and values of the wrong type are errors naming them. ``overrides`` win over the file."""
+        """Options from a JSON object of field values (``pairgs synth --options``): a file, or
+        the name of a shipped one (:func:`shipped_options`); unknown fields and values of the
+        wrong type are errors naming them. ``overrides`` win over the file."""
+        if os.fspath(path) in shipped_options():
+            path = os.path.join(_PRESETS, f"{os.fspath(path)}.json")
         try:
             with open(path, encoding="utf-8") as handle:
                 values = json.load(handle)
         except FileNotFoundError:
-            raise PairGSError("no such file", path) from None
+            raise PairGSError(f"no such file (shipped options: {', '.join(shipped_options())})", path) from None
         except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
             raise PairGSError(f"not valid JSON ({type(exc).__name__})", path) from None
         if not isinstance(values, dict):

@@ -1,0 +1,165 @@
+"""Scale-free shape statistics of a Gaussian scene (``pairgs inspect --stats``): how large, how
+elongated, how opaque and how densely packed its Gaussians are, comparable between a trained
+capture and a generated scene whatever their units. docs/formats.md defines each one."""
+
+from __future__ import annotations
+
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .cameras.camera import Camera
+from .scene import LOG_SCALE_LIMIT, GaussianScene
+
+#: Quantiles every statistic reports, in this order.
+QUANTILES = (0.1, 0.5, 0.9)
+#: The neighbour whose distance measures local density: the KNN-th nearest centre with the
+#: centre itself counted first (what a kNN query of the centres against themselves returns).
+KNN = 8
+#: At most this many centres, drawn with a fixed seed, query the kNN tree: the quantiles are then
+#: stable to about 1 % and a 1M-Gaussian file stays quick.
+KNN_QUERIES = 50_000
+#: Opacity below which a Gaussian counts as near-transparent.
+LOW_OPACITY = 0.1
+_SEED = 0
+
+
+def _quantiles(values: np.ndarray) -> Optional[List[float]]:
+    """[q10, q50, q90] of the finite values; None when there is none."""
+    values = values[np.isfinite(values)]
+    return [float(q) for q in np.quantile(values, QUANTILES)] if values.size else None
+
+
+def _with_spread(quantiles: Optional[List[float]]) -> Optional[Dict]:
+    return None if quantiles is None else {"q10_q50_q90": quantiles, "spread": quantiles[2] - quantiles[0]}
+
+
+def extent(means: np.ndarray) -> float:
+    """Diagonal of the box spanned by the 2nd and 98th percentile of the centres per axis.
+
+    Parameters
+    ----------
+    means : (N, 3) array, N >= 1
+
+    Returns
+    -------
+    extent : float
+        Scene size in scene units, robust to the few far floaters of a capture.
+    """
+    low, high = np.percentile(means.astype(np.float64), (2, 98), axis=0)
+    return float(np.linalg.norm(high - low))
+
+
+def knn_distances(means: np.ndarray, k: int = KNN, queries: int = KNN_QUERIES) -> Tuple[np.ndarray, np.ndarray]:
+    """Distance from each of a fixed-seed sample of centres to its ``k``-th nearest centre, the
+    centre itself being the first (so the (k−1)-th other centre).
+
+    Parameters
+    ----------
+    means : (N, 3) array, N >= k
+    k : int
+    queries : int
+        Sample size; all N centres query when N <= ``queries``.
+
+    Returns
+    -------
+    index : (Q,) int64
+        The sampled centres, Q = min(N, queries), ascending.
+    distances : (Q,) float64
+        0 where k − 1 or more other centres coincide with it.
+    """
+    points = means.astype(np.float64)
+    n = len(points)
+    index = np.arange(n) if n <= queries else np.sort(np.random.default_rng(_SEED).choice(n, queries, replace=False))
+    distances, _ = cKDTree(points).query(points[index], k=k, workers=-1)
+    return index, distances[:, k - 1]
+
+
+def up_axis(cameras: Sequence[Camera]) -> Dict:
+    """The scene's up direction guessed from camera poses: the mean of the cameras' up vectors
+    (OpenCV: −y of each camera), as hand-held and orbit captures keep the camera level.
+
+    Returns
+    -------
+    summary : dict
+        ``vector`` (3,) unit mean up vector; ``nearest`` the closest signed world axis
+        (``"+z"``, ``"-y"``, ...); ``agreement`` the length of the mean of the unit up vectors,
+        1 when all cameras agree, near 0 when they point every way (the guess is then void).
+    """
+    ups = np.array([-camera.rotation[1] for camera in cameras])
+    mean = ups.mean(axis=0)
+    agreement = float(np.linalg.norm(mean))
+    vector = mean / agreement if agreement > 0 else mean
+    axis = int(np.argmax(np.abs(vector)))
+    return {"vector": vector.tolist(), "nearest": ("+" if vector[axis] >= 0 else "-") + "xyz"[axis],
+            "agreement": agreement}
+
+
+def unseen(means: np.ndarray, cameras: Sequence[Camera]) -> int:
+    """How many centres lie outside every camera's frustum (behind it or beyond its image).
+
+    Parameters
+    ----------
+    means : (N, 3) array
+    cameras : sequence of Camera
+
+    Returns
+    -------
+    count : int
+    """
+    points = means.astype(np.float64)
+    left = np.arange(len(points))
+    for camera in cameras:
+        if not left.size:
+            break
+        local = points[left] @ camera.rotation.T + camera.translation
+        depth = local[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = camera.fx * local[:, 0] / depth + camera.cx
+            v = camera.fy * local[:, 1] / depth + camera.cy
+        seen = (depth > 0) & (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height)
+        # each camera only tests the centres no earlier one saw: most drop out after a few
+        left = left[~seen]
+    return int(left.size)
+
+
+def shape_statistics(scene: GaussianScene, cameras: Sequence[Camera] = ()) -> Optional[Dict]:
+    """The statistics of docs/formats.md ("Shape statistics") as one JSON-ready dict.
+
+    Parameters
+    ----------
+    scene : GaussianScene
+    cameras : sequence of Camera
+        When given, also the guessed up axis and the count of Gaussians no camera sees.
+
+    Returns
+    -------
+    shape : dict or None
+        None for a scene of no Gaussians. Each distribution is ``{"q10_q50_q90": [...]}``
+        (with ``spread`` = q90 − q10 where that is what compares); kNN entries are None below
+        ``KNN`` Gaussians, scale-per-extent ones when all centres coincide.
+    """
+    if not len(scene):
+        return None
+    log_scales = np.clip(scene.log_scales.astype(np.float64), -LOG_SCALE_LIMIT, LOG_SCALE_LIMIT)
+    log_max, log_min = log_scales.max(axis=1), log_scales.min(axis=1)
+    size = extent(scene.means)
+    opacity = scene.opacities.astype(np.float64)
+    shape: Dict = {
+        "extent": size,
+        "log_max_scale_per_extent": _with_spread(_quantiles(log_max - np.log(size))) if size > 0 else None,
+        "log_anisotropy": {"q10_q50_q90": _quantiles(log_max - log_min)},
+        "opacity": {"q10_q50_q90": _quantiles(opacity), "below_0.1": float(np.mean(opacity < LOW_OPACITY))},
+        "knn_queries": 0, "log_knn8_distance": None, "max_scale_per_knn8": None,
+    }
+    if len(scene) >= KNN:
+        index, distance = knn_distances(scene.means)
+        positive = distance > 0
+        shape["knn_queries"] = len(index)
+        shape["log_knn8_distance"] = _with_spread(_quantiles(np.log(distance[positive])))
+        shape["max_scale_per_knn8"] = {"q10_q50_q90": _quantiles(np.exp(log_max[index][positive]) / distance[positive])}
+    if cameras:
+        shape["up_axis"] = up_axis(cameras)
+        shape["unseen_gaussians"] = unseen(scene.means, cameras)
+    return shape

@@ -1,0 +1,97 @@
+"""Shape statistics: exact on a lattice, the trained captures' values where the captures lie,
+and the cameras' up axis and unseen count."""
+
+import numpy as np
+import pytest
+
+from pairgs_ros.io.cameras.camera import Camera
+from pairgs_ros.io.cameras.rigs import orbit_cameras
+from pairgs_ros.io.gaussians import read_gaussians
+from pairgs_ros.io.scene import GaussianScene, logit
+from pairgs_ros.io.shape import knn_distances, shape_statistics, unseen, up_axis
+
+#: The ranges of four public trained captures (kNN rows: of the three complete ones, which
+#: train-1000's scattered first records are not); the bounds are given to two digits.
+CAPTURE_RANGES = {"log_max_scale_spread": (1.7, 2.9), "log_anisotropy_q50": (1.2, 3.5),
+                  "log_anisotropy_q90": (2.2, 5.8), "opacity_q50": (0.17, 0.65), "opacity_below_0.1": (0.12, 0.35),
+                  "log_knn8_spread": (1.4, 1.9), "max_scale_per_knn8_q50": (1.2, 1.5)}
+KNN_ROWS = ("log_knn8_spread", "max_scale_per_knn8_q50")
+
+
+def table_row(shape):
+    """The statistics of the captures' table, from a ``shape`` object."""
+    return {"log_max_scale_spread": shape["log_max_scale_per_extent"]["spread"],
+            "log_anisotropy_q50": shape["log_anisotropy"]["q10_q50_q90"][1],
+            "log_anisotropy_q90": shape["log_anisotropy"]["q10_q50_q90"][2],
+            "opacity_q50": shape["opacity"]["q10_q50_q90"][1], "opacity_below_0.1": shape["opacity"]["below_0.1"],
+            "log_knn8_spread": shape["log_knn8_distance"]["spread"],
+            "max_scale_per_knn8_q50": shape["max_scale_per_knn8"]["q10_q50_q90"][1]}
+
+
+def lattice(n=12, h=0.1):
+    """n³ centres on a cubic lattice of spacing h; σ = (0.05, 0.02, 0.01); opacity 0.05 or 0.5."""
+    axis = np.arange(n) * h
+    means = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+    count = len(means)
+    opacity = np.where(np.arange(count) % 2 == 0, 0.05, 0.5)
+    return GaussianScene(means=means.astype(np.float32), quats=np.tile(np.float32([1, 0, 0, 0]), (count, 1)),
+                         log_scales=np.tile(np.log(np.float32([0.05, 0.02, 0.01])), (count, 1)),
+                         opacity_logits=logit(opacity).astype(np.float32), sh=np.zeros((count, 1, 3), np.float32))
+
+
+def test_statistics_of_a_lattice_are_exact():
+    n, h = 12, 0.1
+    shape = shape_statistics(lattice(n, h))
+    extent = np.sqrt(3) * (n - 1) * h  # the 2nd/98th percentiles are the end planes
+    assert shape["extent"] == pytest.approx(extent, rel=1e-6)
+    assert shape["log_max_scale_per_extent"]["q10_q50_q90"] == pytest.approx([np.log(0.05 / extent)] * 3, abs=1e-6)
+    assert shape["log_anisotropy"]["q10_q50_q90"] == pytest.approx([np.log(5)] * 3, abs=1e-6)
+    assert shape["opacity"]["below_0.1"] == 0.5 and shape["opacity"]["q10_q50_q90"][0] == pytest.approx(0.05)
+    # the 8th nearest, itself first: past the 6 face neighbours (or fewer on the boundary) lies a
+    # face diagonal h√2, except at the 8 corners (h√3): fewer than 10 % of the centres
+    assert shape["knn_queries"] == n ** 3
+    assert shape["log_knn8_distance"]["q10_q50_q90"] == pytest.approx([np.log(h * np.sqrt(2))] * 3, abs=1e-6)
+    assert shape["max_scale_per_knn8"]["q10_q50_q90"][1] == pytest.approx(0.05 / (h * np.sqrt(2)), rel=1e-6)
+    assert "up_axis" not in shape and "unseen_gaussians" not in shape
+
+
+def test_knn_queries_are_a_fixed_sample():
+    means = np.random.default_rng(3).normal(size=(500, 3))
+    index, distances = knn_distances(means, queries=100)
+    again, _ = knn_distances(means, queries=100)
+    assert len(index) == len(np.unique(index)) == 100 and np.array_equal(index, again)
+    everyone = knn_distances(means)[1]
+    assert np.array_equal(distances, everyone[index])
+
+
+def test_tiny_and_empty_scenes():
+    assert shape_statistics(lattice(1)) is not None  # one centre: extent 0, no kNN
+    one = shape_statistics(lattice(1))
+    assert one["extent"] == 0 and one["log_max_scale_per_extent"] is None and one["log_knn8_distance"] is None
+    assert shape_statistics(lattice(1).subset(np.zeros(0, dtype=int))) is None
+
+
+def test_up_axis_and_unseen_gaussians_from_cameras():
+    cameras = orbit_cameras((0, 0, 0), 1.0, (25, 45), 12, 64, 48, fov_x_deg=55)
+    up = up_axis(cameras)
+    assert up["nearest"] == "+z" and up["vector"] == pytest.approx([0, 0, 1], abs=1e-9)
+    assert up["agreement"] == pytest.approx(np.mean(np.cos(np.radians([25] * 6 + [45] * 6))), rel=0.05)
+    # the same rig with the world's z turned into −y (as a COLMAP model often has it)
+    turn = np.eye(4)
+    turn[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]
+    turned = [Camera(world_to_camera=c.world_to_camera @ turn.T, fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy,
+                     width=c.width, height=c.height) for c in cameras]
+    assert up_axis(turned)["nearest"] == "-y"
+    # the target is seen; points far below the table and straight above lie outside every frustum
+    assert unseen(np.array([[0, 0, 0], [0.02, 0, 0], [0, 0, -50], [0, 0, 50]]), cameras) == 2
+    assert unseen(np.zeros((0, 3)), cameras) == 0
+
+
+@pytest.mark.parametrize("name", ["donut_fused.ply", "train-1000.ply"])
+def test_trained_captures_lie_in_the_table_ranges(real_data, name):
+    scene = read_gaussians(real_data / name, "ply")
+    row = table_row(shape_statistics(scene))
+    rows = CAPTURE_RANGES if name == "donut_fused.ply" else set(CAPTURE_RANGES) - set(KNN_ROWS)
+    outside = {key: round(row[key], 3) for key in rows
+               if not CAPTURE_RANGES[key][0] <= round(row[key], 2) <= CAPTURE_RANGES[key][1]}
+    assert not outside, f"{name}: outside the captures' range: {outside}"
