@@ -12,7 +12,7 @@ from conftest import random_scene
 from pairgs_ros.io.cameras import reader
 from pairgs_ros.io.formats import sniff
 from pairgs_ros.io.scene import write_ply
-from pairgs_ros.io.summary import summarize_path
+from pairgs_ros.io.summary import format_summary, summarize_path
 
 
 @pytest.fixture
@@ -52,3 +52,13 @@ def test_a_splat_file_is_sniffed_once(tmp_path, sniffed):
     write_ply(random_scene(n=3), path)
     assert summarize_path(path)["format_name"] == "INRIA 3DGS PLY"
     assert sniffed == {str(path): 1}
+
+
+def test_stats_add_the_shape_object_only_when_asked(tmp_path):
+    path = tmp_path / "scene.ply"
+    write_ply(random_scene(n=50), path)
+    assert "shape" not in summarize_path(path)
+    summary = summarize_path(path, stats=True)
+    assert summary["shape"]["knn_queries"] == 50 and len(summary["shape"]["opacity"]["q10_q50_q90"]) == 3
+    text = format_summary(summary)
+    assert "\n  shape:\n    extent: " in text and "    log_anisotropy: q10_q50_q90=[" in text

@@ -1,10 +1,12 @@
+import hashlib
 import json
 
+import numpy as np
 import pytest
 
 from pairgs_ros.cli import main
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.synthetic.options import SynthOptions
+from pairgs_ros.synthetic.options import SynthOptions, shipped_options
 
 
 def test_out_of_range_options_are_errors_naming_them():
@@ -32,3 +34,44 @@ def test_options_file_pins_the_emulation(tmp_path, minilm, capsys):
         assert main(["synth", str(tmp_path / "t"), "--options", str(options)]) == 2
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1 and str(options) in err
+
+
+SMALL = ["--size", "10000", "--views", "3", "--eval-views", "1", "--width", "64", "--height", "48", "--seed", "5"]
+
+
+def _array_hashes(folder):
+    """sha256 of every array (npz members, PLY vertex columns) and text file of a scene folder."""
+    from plyfile import PlyData
+
+    hashes = {}
+    for path in sorted(folder.rglob("*")):
+        name = str(path.relative_to(folder))
+        if path.suffix == ".npz":
+            with np.load(path) as data:
+                hashes.update({f"{name}:{key}": hashlib.sha256(data[key].tobytes()).hexdigest() for key in data})
+        elif path.suffix == ".ply":
+            vertex = PlyData.read(str(path))["vertex"].data
+            hashes.update({f"{name}:{key}": hashlib.sha256(vertex[key].tobytes()).hexdigest()
+                           for key in vertex.dtype.names})
+        elif path.is_file():
+            hashes[name] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return hashes
+
+
+def test_shipped_v1_gives_todays_scene_bit_for_bit(tmp_path, minilm, capsys):
+    assert main(["synth", str(tmp_path / "default"), *SMALL]) == 0
+    assert main(["synth", str(tmp_path / "v1"), "--options", "v1", *SMALL]) == 0
+    default, v1 = _array_hashes(tmp_path / "default"), _array_hashes(tmp_path / "v1")
+    assert len(default) > 10 and any(key.endswith(".ply:x") for key in default)
+    assert default == v1
+    assert "v1" in shipped_options()
+    assert main(["synth", str(tmp_path / "t"), "--options", "v0"]) == 2
+    assert "error: v0: no such file (shipped options: v1)" in capsys.readouterr().err
+
+    # the v1 emulation's Gaussians are unlike a trained capture's: one opacity, no transparent
+    # population, sizes of a narrow spread (docs/eval/emulation.md)
+    capsys.readouterr()
+    assert main(["inspect", str(tmp_path / "v1"), "--stats", "--json"]) == 0
+    shape = json.loads(capsys.readouterr().out)["shape"]
+    assert shape["opacity"]["below_0.1"] == 0 and shape["log_max_scale_per_extent"]["spread"] < 1.7
+    assert shape["up_axis"]["nearest"] == "+z" and shape["unseen_gaussians"] < 0.05 * 10000
