@@ -72,7 +72,9 @@ def knn_distances(means: np.ndarray, k: int = KNN, queries: int = KNN_QUERIES) -
     points = means.astype(np.float64)
     n = len(points)
     index = np.arange(n) if n <= queries else np.sort(np.random.default_rng(_SEED).choice(n, queries, replace=False))
-    distances, _ = cKDTree(points).query(points[index], k=k, workers=-1)
+    # a sliding-midpoint tree builds twice as fast as the balanced one; the answers are exact either way
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+    distances, _ = tree.query(points[index], k=k, workers=-1)
     return index, distances[:, k - 1]
 
 
@@ -96,6 +98,17 @@ def up_axis(cameras: Sequence[Camera]) -> Dict:
             "agreement": agreement}
 
 
+def _spread_order(cameras: Sequence[Camera]) -> List[int]:
+    """Camera indices in farthest-point order of their centres: the first few then cover most of
+    the scene, so :func:`unseen` drops most centres early."""
+    centres = np.array([camera.center for camera in cameras])
+    order, distance = [0], np.linalg.norm(centres - centres[0], axis=1)
+    for _ in range(len(centres) - 1):
+        order.append(int(np.argmax(distance)))
+        distance = np.minimum(distance, np.linalg.norm(centres - centres[order[-1]], axis=1))
+    return order
+
+
 def unseen(means: np.ndarray, cameras: Sequence[Camera]) -> int:
     """How many centres lie outside every camera's frustum (behind it or beyond its image).
 
@@ -108,18 +121,17 @@ def unseen(means: np.ndarray, cameras: Sequence[Camera]) -> int:
     -------
     count : int
     """
-    points = means.astype(np.float64)
+    points = means.astype(np.float32)
     left = np.arange(len(points))
-    for camera in cameras:
+    for index in _spread_order(cameras) if cameras else ():
         if not left.size:
             break
-        local = points[left] @ camera.rotation.T + camera.translation
-        depth = local[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = camera.fx * local[:, 0] / depth + camera.cx
-            v = camera.fy * local[:, 1] / depth + camera.cy
-        seen = (depth > 0) & (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height)
-        # each camera only tests the centres no earlier one saw: most drop out after a few
+        camera = cameras[index]
+        x, y, z = (points[left] @ camera.rotation.T.astype(np.float32) + camera.translation.astype(np.float32)).T
+        # 0 <= fx·x/z + cx < width (and so for y) with z > 0, multiplied out: no division
+        seen = (z > 0) & (camera.fx * x >= -camera.cx * z) & (camera.fx * x < (camera.width - camera.cx) * z) \
+            & (camera.fy * y >= -camera.cy * z) & (camera.fy * y < (camera.height - camera.cy) * z)
+        # each camera only tests the centres no earlier one saw
         left = left[~seen]
     return int(left.size)
 
