@@ -295,7 +295,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     inspect = sub.add_parser("inspect", help="summarise a splat file, cameras.json, COLMAP model or scene folder",
                              description="Print counts, SH degree, bounding box, opacity/scale statistics, "
-                                         "cameras, feature levels and masks per view.")
+                                         "cameras, feature levels and masks per view; with --stats, the shape "
+                                         "statistics of the Gaussians.")
     inspect.add_argument("path", help=f"{describe_inputs()}; a cameras.json or transforms.json, a COLMAP "
                                       "cameras.bin/.txt or model folder, or a scene folder")
     inspect.add_argument("--json", action="store_true", help="print one JSON object")
