@@ -11,8 +11,8 @@ setup(
     version="0.1.0",
     description="PairGS open-vocabulary 3D Gaussian Splatting segmentation as a ROS 2 node",
     license="Apache-2.0",
-    packages=[PACKAGE] + [f"{PACKAGE}.{sub}" for sub in ("io", "io.formats", "raster", "preprocess", "ros", "synthetic",
-                                                                  "eval", "bench")]
+    packages=[PACKAGE] + [f"{PACKAGE}.{sub}" for sub in ("io", "io.formats", "io.cameras", "raster", "preprocess",
+                                                         "ros", "synthetic", "eval", "bench")]
     + ["msg_adapters"],
     package_data={f"{PACKAGE}.synthetic": ["presets/*.json"]},
     data_files=[
