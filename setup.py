@@ -13,6 +13,7 @@ setup(
     license="Apache-2.0",
     # Every package under pairgs_ros/ (a sub-package missing here is missing from a colcon install).
     packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*", "msg_adapters"]),
+    package_data={f"{PACKAGE}.synthetic": ["presets/*.json"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
