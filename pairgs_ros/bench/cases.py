@@ -47,24 +47,30 @@ def _toy(n: int, views: int, width: int, height: int):
     return make_toy_scene(n_gaussians=n, n_views=views, width=width, height=height, seed=0)
 
 
-def _case_raster(n: int, width: int, height: int, views: int = 12) -> Dict:
-    from ..raster import prepare
+def time_views(prepared, cameras) -> Dict:
+    """Composite ``cameras`` one by one, the first a warm-up (numba caches compiled code on
+    disk): seconds per view (median), evaluations and footprint pairs per second and per view."""
     from ..raster.stats import composite
 
-    toy = _toy(n, views, width, height)
-    prepared = prepare(toy.scene, "cpu")
-    composite(prepared, toy.cameras[0])  # JIT warm-up (numba caches compiled code on disk)
+    composite(prepared, cameras[0])
     seconds, evaluations, pairs = [], 0, 0
-    for camera in toy.cameras[1:]:
+    for camera in cameras[1:]:
         started = time.perf_counter()
         out = composite(prepared, camera)
         seconds.append(time.perf_counter() - started)
         evaluations += out.evaluations
         pairs += out.footprint_pairs
     total = float(np.sum(seconds))
-    return {"gaussians": n, "resolution": f"{width}x{height}", "views": len(seconds),
+    return {"resolution": f"{cameras[0].width}x{cameras[0].height}", "views": len(seconds),
             "s_per_view": float(np.median(seconds)), "evaluations_per_s": evaluations / total,
             "footprint_pairs_per_s": pairs / total, "evaluations_per_view": evaluations / len(seconds)}
+
+
+def _case_raster(n: int, width: int, height: int, views: int = 12) -> Dict:
+    from ..raster import prepare
+
+    toy = _toy(n, views, width, height)
+    return {"gaussians": n, **time_views(prepare(toy.scene, "cpu"), toy.cameras)}
 
 
 def _case_lifting(n: int, width: int, height: int, views: int, lift: str) -> Dict:

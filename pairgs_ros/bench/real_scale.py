@@ -1,9 +1,10 @@
-"""``python -m pairgs_ros.bench real-scale`` and ``compare``: builds of a generated tabletop of
-real-scene size, stage by stage, and device runs set beside the CPU figures.
+"""``python -m pairgs_ros.bench real-scale`` and ``compare``: builds of real-scene size, stage by
+stage, and device runs set beside the CPU figures.
 
-The scene (``pairgs synth``: 1 M Gaussians, 150 views, masks at 960 × 720 by default) is
-generated once before the clock starts, or reused with ``--scene DIR``; each variant is built
-in its own process on ``--device``.
+The scene is a generated tabletop (``pairgs synth``: 1 M Gaussians, 150 views, masks at
+960 × 720 by default), or with ``--gaussians FILE`` a real splat file tiled to ``--size``
+(:mod:`.real_gaussians`); it is made once before the clock starts (a generated one is reused
+with ``--scene DIR``), and each variant is built in its own process on ``--device``.
 """
 
 from __future__ import annotations
@@ -49,48 +50,66 @@ def case_real_scale(scene_dir: str, variant: str, device: str) -> Dict:
     return {"variant": variant, "device": str(model.info["device"]), "gaussians": len(inputs.scene),
             "views": len(inputs.cameras), "resolution": f"{width}x{height}", "seconds": seconds,
             "total_s": sum(seconds.values()), "cpu_seconds": dict(zip(STAGES, np.diff(marks).tolist())),
-            "nodes": len(model.tree), "edges": model.info["edges"], "evaluations": model.info["evaluations"]}
+            "nodes": len(model.tree), "edges": model.info["edges"], "evaluations": model.info["evaluations"],
+            "evaluations_per_view": model.info["evaluations"] / len(inputs.cameras)}
 
 
 #: real-scale defaults: the size of a medium LERF-OVS scene
 REAL_SCALE = {"size": 1_000_000, "views": 150, "width": 960, "height": 720}
 
 
-def _real_scale_name(variant: str, size: int, views: int, width: int, height: int) -> str:
-    count = f"{size / 1e6:g}M" if size >= 1_000_000 else f"{size // 1000}k"
-    return f"pairgs_{variant}_{count}_{views}views_{width}x{height}"
+def size_label(size: int) -> str:
+    """1000000 -> ``1M``, 2500000 -> ``2.5M``, 200000 -> ``200k``."""
+    return f"{size / 1e6:g}M" if size >= 1_000_000 else f"{size // 1000}k"
 
 
-def real_scale(out: str, size: int, views: int, width: int, height: int, device: str = "cpu",
-               scene: str = None, variants=("full", "fast")) -> Dict:
-    """Generate (or reuse) the scene, build it once per variant in its own process, write
-    ``out/real_scale.json`` and ``.png``; returns what was written."""
-    import shutil
+def _real_scale_name(variant: str, size: int, views: int, width: int, height: int, source: str = None) -> str:
+    real = f"{os.path.splitext(os.path.basename(source.rstrip(os.sep)))[0]}_" if source else ""
+    return f"pairgs_{variant}_{real}{size_label(size)}_{views}views_{width}x{height}"
 
+
+def _make_scene(folder: str, size, views: int, width: int, height: int, gaussians) -> Dict:
+    """The scene to build (not timed): ``gaussians`` tiled, else a generated tabletop; what
+    describes it, for the JSON."""
+    if gaussians:
+        print(f"tiling {gaussians} and segmenting its renders in {folder} (not timed) ...", flush=True)
+        from .real_gaussians import write_timing_scene
+
+        return write_timing_scene(folder, gaussians, size, views, width, height)
     from ..synthetic.options import SynthOptions
     from ..synthetic.tabletop import generate
+
+    if not os.path.exists(os.path.join(folder, "cameras.json")):
+        print(f"generating the scene in {folder} (not timed) ...", flush=True)
+        generate(folder, options=SynthOptions(n_gaussians=size, train_views=views, eval_views=0, width=width,
+                                              height=height), force=True)
+    return {"generator": "pairgs synth", "seed": 0, "size": size, "views": views, "width": width, "height": height}
+
+
+def real_scale(out: str, size, views: int, width: int, height: int, device: str = "cpu",
+               scene: str = None, variants=("full", "fast"), gaussians: str = None) -> Dict:
+    """Make (or reuse) the scene, build it once per variant in its own process, write
+    ``out/real_scale.json`` and ``.png``; returns what was written. ``gaussians``: a splat file
+    tiled to ``size`` (None: as it is) instead of a generated scene of ``size``."""
+    import shutil
 
     os.makedirs(out, exist_ok=True)
     where = machine()
     print(f"machine: {where}")
     folder = scene or tempfile.mkdtemp(prefix="pairgs-real-scale-")
     try:
-        if not os.path.exists(os.path.join(folder, "cameras.json")):
-            print(f"generating the scene in {folder} (not timed) ...", flush=True)
-            generate(folder, options=SynthOptions(n_gaussians=size, train_views=views, eval_views=0, width=width,
-                                                  height=height), force=True)
+        described = _make_scene(folder, size, views, width, height, gaussians)
         rows = []
         for variant in variants:
             extra = ["--scene", folder, "--variant", variant, "--device", device]
-            result = {"case": _real_scale_name(variant, size, views, width, height),
+            result = {"case": _real_scale_name(variant, described["size"], views, width, height, gaussians),
                       **run_isolated("real-scale", extra)}
             rows.append(result)
             print(json.dumps(result), flush=True)
     finally:
         if scene is None:
             shutil.rmtree(folder, ignore_errors=True)
-    data = {"machine": where, "scene": {"generator": "pairgs synth", "seed": 0, "size": size, "views": views,
-                                        "width": width, "height": height}, "results": rows}
+    data = {"machine": where, "scene": described, "results": rows}
     atomic_write_text(os.path.join(out, "real_scale.json"), json.dumps(data, indent=1))
     _plot_stages(os.path.join(out, "real_scale.png"), f"real-scale builds\n{where}", rows)
     print(real_scale_table(data))
@@ -101,12 +120,13 @@ def real_scale_table(data: Dict) -> str:
     """The markdown table of a real_scale.json."""
     from ..params import STAGES
 
-    lines = ["| case | device | " + " | ".join(STAGES) + " | total | CPU time | nodes | peak RSS |",
-             "|---|---|" + "---|" * len(STAGES) + "---|---|---|---|"]
+    lines = ["| case | device | " + " | ".join(STAGES) + " | total | CPU time | M evaluations/view | nodes | peak RSS |",
+             "|---|---|" + "---|" * len(STAGES) + "---|---|---|---|---|"]
     for r in data["results"]:
         cpu = f"{sum(r['cpu_seconds'].values()):.0f} s" if "cpu_seconds" in r else "—"
+        per_view = f"{r['evaluations_per_view'] / 1e6:.0f}" if "evaluations_per_view" in r else "—"
         lines.append(f"| {r['case']} | {r['device']} | " + " | ".join(f"{r['seconds'][s]:.1f}" for s in STAGES)
-                     + f" | {r['total_s']:.1f} s | {cpu} | {r['nodes']} | {r['peak_rss_gb']:.1f} GB |")
+                     + f" | {r['total_s']:.1f} s | {cpu} | {per_view} | {r['nodes']} | {r['peak_rss_gb']:.1f} GB |")
     return "\n".join(lines)
 
 

@@ -88,7 +88,9 @@ def markdown(folder: str) -> str:
     data = load("real_scale")
     if data:
         scene = data["scene"]
-        out += [f"PairGS on a generated scene of real size ({scene['size']:,} Gaussians, {scene['views']} views, masks "
+        what = (f"{os.path.basename(scene['source'])} tiled {scene['copies']}×" if "source" in scene
+                else "a generated scene of real size")
+        out += [f"PairGS on {what} ({scene['size']:,} Gaussians, {scene['views']} views, masks "
                 f"at {scene['width']}×{scene['height']}; seconds per stage):", "", real_scale_table(data), ""]
     data = load("node")
     if data:
