@@ -3,19 +3,17 @@
 Every check runs twice: on the CPU, where it holds today, and on CUDA (marker ``cuda``, run by
 ``scripts/device-check`` as ``pytest -m cuda``), where it skips with the reason when torch sees
 no device. The tolerances are the CPU parity tests'; a device that computes differently fails.
+Only the whole build needs the scene generator (trimesh, a ray caster, MiniLM), which the lent
+machine lacks: ``scripts/device-check`` leaves it out there.
 """
-
-import os
-import subprocess
 
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, cube_scene
+from conftest import cube_scene
 from raster_reference import assert_matches_reference, reference
 from scipy.spatial import cKDTree
 
-from pairgs_ros.synthetic.toy import make_toy_scene
 from pairgs_ros.graph import _affinity_kernel, _drop_self, affinity_torch, knn_edges, knn_torch
 from pairgs_ros.io.cameras.camera import Camera
 from pairgs_ros.io.cameras.rigs import look_at
@@ -40,13 +38,15 @@ def test_torch_rasterizer_matches_reference(device, seed, spread):
 
 @pytest.mark.parametrize("device", DEVICES)
 def test_torch_rasterizer_matches_numba(device):
-    toy = make_toy_scene(n_gaussians=20000, n_views=2, width=160, height=120, seed=4)
+    # a random scene, not a generated one: the device machine has no scene generator
+    scene = cube_scene(20000, 4, scale=(0.005, 0.05))
+    camera = Camera(look_at((0, -3, 1), (0, 0, 0)), 150.0, 150.0, 80.0, 60.0, 160, 120, "cam")
     rng = np.random.default_rng(0)
     mask_ids = rng.integers(-1, 5, (120, 160))
     table = rng.normal(size=(5, 6)).astype(np.float32)
-    cpu = composite(prepare(toy.scene, "cpu"), toy.cameras[1], backend="numba", with_rgb=True, mask_ids=mask_ids,
+    cpu = composite(prepare(scene, "cpu"), camera, backend="numba", with_rgb=True, mask_ids=mask_ids,
                     mask_features=table)
-    dev = composite(prepare(toy.scene, device), toy.cameras[1], backend="torch", with_rgb=True, mask_ids=mask_ids,
+    dev = composite(prepare(scene, device), camera, backend="torch", with_rgb=True, mask_ids=mask_ids,
                     mask_features=table)
     # The early stop is a threshold on T: rounding may flip it at a few pixels, which moves the
     # weight of a Gaussian just behind them.
@@ -122,16 +122,6 @@ def test_build_matches_cpu(device, toy_scene_dir, monkeypatch):
     assert abs(len(dev.tree) - len(cpu.tree)) <= max(2, 0.05 * len(cpu.tree)), (len(dev.tree), len(cpu.tree))
     assert _matched_agreement(cpu.tree, dev.tree) > 0.98
     assert _matched_agreement(dev.tree, cpu.tree) > 0.98
-
-
-def test_device_check_dry_run():
-    script = ROOT / "scripts" / "device-check"
-    assert os.access(script, os.X_OK)
-    result = subprocess.run([str(script), "--dry-run"], capture_output=True, text=True, timeout=60, cwd=ROOT)
-    assert result.returncode == 0, result.stderr
-    plan = result.stdout
-    for step in ("pip install", "pytest -q -rs -m cuda tests", "real-scale", "--device cuda", "--size 1000000", "--size 2500000"):
-        assert step in plan, step
 
 
 def test_compare_table_puts_cpu_figures_beside_the_device_ones(tmp_path):

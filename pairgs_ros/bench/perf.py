@@ -48,6 +48,9 @@ def _run_case(name: str, args) -> Dict:
 
 def _raster_gaussians(args) -> int:
     """``raster --gaussians FILE``: the rasterizer alone on a real splat file, in its own process."""
+    from ..io.gaussians import detect_format
+
+    detect_format(args.gaussians)  # a missing or unreadable file stops here, in one line
     os.makedirs(args.out, exist_ok=True)
     where = machine()
     print(f"machine: {where}")
@@ -83,6 +86,7 @@ def _main(argv) -> int:
                         "holds) or 'compare' (real-scale runs under --out beside --baseline)")
     parser.add_argument("--baseline", default=os.path.join("docs", "bench", "real_scale.json"),
                         help="compare: the real_scale.json to put beside the runs")
+    parser.add_argument("--table", help="compare: also write the table to this file")
     parser.add_argument("--out", default="bench_out", help="folder for JSON and PNG results")
     scale = parser.add_argument_group("real-scale")
     scale.add_argument("--gaussians", help="a splat file (any readable format) to tile instead of a generated scene; "
@@ -106,7 +110,10 @@ def _main(argv) -> int:
         print(markdown(args.out))
         return 0
     if args.group == "compare":
-        print(compare_table(args.out, args.baseline))
+        table = compare_table(args.out, args.baseline)
+        print(table)
+        if args.table:
+            atomic_write_text(args.table, table + "\n")
         return 0
     if args.group in ("real-scale", "all"):
         size = args.size or (None if args.gaussians else REAL_SCALE["size"])

@@ -34,7 +34,10 @@ def peak_rss_mb() -> float:
 
 
 def run_isolated(name: str, extra=()) -> Dict:
-    """Case ``name`` in a fresh ``python -m pairgs_ros.bench --case`` process; its JSON line."""
-    output = subprocess.run([sys.executable, "-m", "pairgs_ros.bench", "--case", name, *extra],
-                            check=True, capture_output=True, text=True).stdout
-    return json.loads(output.strip().splitlines()[-1])
+    """Case ``name`` in a fresh ``python -m pairgs_ros.bench --case`` process; its JSON line. Its
+    stderr (progress, warnings, errors) passes through; a failed case stops the run."""
+    done = subprocess.run([sys.executable, "-m", "pairgs_ros.bench", "--case", name, *extra],
+                          stdout=subprocess.PIPE, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"error: benchmark case {name} failed (exit status {done.returncode}; its error is above)")
+    return json.loads(done.stdout.strip().splitlines()[-1])
