@@ -140,7 +140,7 @@ def test_compare_table_puts_cpu_figures_beside_the_device_ones(tmp_path):
     (tmp_path / "runs" / "1M").mkdir(parents=True)
     (tmp_path / "runs" / "1M" / "real_scale.json").write_text(json.dumps(
         {"machine": "gpu box", "results": [result("a", "cuda", 0.1), result("b", "cuda", 0.2)]}))
-    lines = compare_table(str(tmp_path / "runs"), str(baseline)).splitlines()
+    lines = compare_table(str(tmp_path / "runs"), [str(baseline), str(tmp_path / "absent.json")]).splitlines()
     assert [line.split(" | ")[1] for line in lines[2:]] == ["gpu box (cuda)", "cpu box (cpu)", "gpu box (cuda)",
-                                                            f"{baseline}: no such case"]
+                                                            f"{baseline}, {tmp_path / 'absent.json'}: no such case"]
     assert "| 1.5 s |" in lines[2] and "| 15.0 s |" in lines[3]

@@ -84,8 +84,9 @@ def _main(argv) -> int:
     parser.add_argument("group", nargs="?", choices=sorted(CASES) + ["real-scale", "all", "report", "compare"],
                         default="all", help="a group of cases, all of them, 'report' (markdown tables of what --out "
                         "holds) or 'compare' (real-scale runs under --out beside --baseline)")
-    parser.add_argument("--baseline", default=os.path.join("docs", "bench", "real_scale.json"),
-                        help="compare: the real_scale.json to put beside the runs")
+    parser.add_argument("--baseline", action="append",
+                        help="compare: a real_scale.json to put beside the runs (repeatable; default "
+                        "docs/bench/real_scale.json)")
     parser.add_argument("--table", help="compare: also write the table to this file")
     parser.add_argument("--out", default="bench_out", help="folder for JSON and PNG results")
     scale = parser.add_argument_group("real-scale")
@@ -110,7 +111,7 @@ def _main(argv) -> int:
         print(markdown(args.out))
         return 0
     if args.group == "compare":
-        table = compare_table(args.out, args.baseline)
+        table = compare_table(args.out, args.baseline or [os.path.join("docs", "bench", "real_scale.json")])
         print(table)
         if args.table:
             atomic_write_text(args.table, table + "\n")

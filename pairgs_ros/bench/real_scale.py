@@ -13,7 +13,7 @@ import json
 import os
 import tempfile
 import time
-from typing import Dict, List
+from typing import Dict, List, Sequence
 
 import numpy as np
 
@@ -130,9 +130,9 @@ def real_scale_table(data: Dict) -> str:
     return "\n".join(lines)
 
 
-def compare_table(folder: str, baseline: str) -> str:
+def compare_table(folder: str, baselines: Sequence[str]) -> str:
     """Markdown: every real_scale.json under ``folder`` (e.g. device runs), each case beside the
-    same case of ``baseline`` (e.g. the CPU figures in docs/bench), stage by stage."""
+    same case of the ``baselines`` files (e.g. the CPU figures in docs/bench), stage by stage."""
     from ..params import STAGES
 
     def load(path):
@@ -140,9 +140,10 @@ def compare_table(folder: str, baseline: str) -> str:
             return json.load(handle)
 
     reference = {}
-    if os.path.exists(baseline):
-        base = load(baseline)
-        reference = {r["case"]: (r, base["machine"]) for r in base["results"]}
+    for baseline in baselines:
+        if os.path.exists(baseline):
+            base = load(baseline)
+            reference.update({r["case"]: (r, base["machine"]) for r in base["results"]})
     lines = ["| case | machine | " + " | ".join(STAGES) + " | total | peak RSS |",
              "|---|---|" + "---|" * len(STAGES) + "---|---|"]
     found = sorted(os.path.join(root, name) for root, _, names in os.walk(folder) for name in names
@@ -158,7 +159,7 @@ def compare_table(folder: str, baseline: str) -> str:
                 lines.append(f"| {r['case']} | {where} | " + " | ".join(f"{row['seconds'][s]:.1f}" for s in STAGES)
                              + f" | {row['total_s']:.1f} s | {row['peak_rss_gb']:.1f} GB |")
             if r["case"] not in reference:
-                lines.append(f"| {r['case']} | {baseline}: no such case | " + " | ".join("—" for _ in STAGES)
+                lines.append(f"| {r['case']} | {', '.join(baselines)}: no such case | " + " | ".join("—" for _ in STAGES)
                              + " | — | — |")
     if not found:
         lines.append(f"| no real_scale.json under {folder} | | " + " | ".join("" for _ in STAGES) + " | | |")
