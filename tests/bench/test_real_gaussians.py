@@ -62,12 +62,12 @@ def test_write_timing_scene_makes_a_scene_a_build_reads(tmp_path):
     source = tmp_path / "capture.ply"
     write_ply(cube_scene(800, 2, scale=(0.01, 0.06)), source)
     folder = tmp_path / "scene"
-    described = write_timing_scene(str(folder), str(source), 2000, 4, 64, 44)
+    described = write_timing_scene(str(folder), str(source), 2000, 4, 160, 116)
     assert described["size"] == 2000 and described["copies"] == 3 and described["source_shape"]["gaussians"] == 800
     inputs = load_inputs(discover(folder))
     assert len(inputs.scene) == 2000 and len(inputs.cameras) == 4 and inputs.dim == real_gaussians.FEATURE_DIM
     for level in inputs.levels:
-        assert level.mask_ids.shape == (44, 64) and level.n_masks > 0
+        assert level.mask_ids.shape == (116, 160) and level.n_masks > 0
         np.testing.assert_allclose(np.linalg.norm(level.features, axis=1), 1, atol=1e-5)
     assert described["masks_per_view"] == pytest.approx(np.mean([lv.n_masks for lv in inputs.levels]))
 
