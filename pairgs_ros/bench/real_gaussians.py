@@ -114,6 +114,7 @@ def write_timing_scene(folder: str, source: str, size: Optional[int], views: int
     from ..io.features import write_meta, write_view
     from ..io.gaussians import read_gaussians
     from ..io.scene import write_ply
+    from ..io.shape import shape_statistics
     from ..io.summary import summarize_scene
     from ..raster import prepare, render
 
@@ -140,7 +141,10 @@ def write_timing_scene(folder: str, source: str, size: Optional[int], views: int
         masks.append(len(colours))
     write_meta(features_dir, "random:timing-workload", FEATURE_DIM,
                made_by="python -m pairgs_ros.bench (colour segments of the scene's own renders)")
-    return {"source": os.path.abspath(source), "source_shape": summarize_scene(original), "copies": copies,
+    # The source's shape statistics as `pairgs inspect --stats` reports them: what makes its
+    # Gaussians costlier to composite than generated ones (sizes, overlap, opacity).
+    source_shape = {**summarize_scene(original), "shape": shape_statistics(original)}
+    return {"source": os.path.abspath(source), "source_shape": source_shape, "copies": copies,
             "size": len(scene), "views": views, "width": width, "height": height,
             "masks_per_view": float(np.mean(masks)), "prepare_s": time.perf_counter() - started}
 
