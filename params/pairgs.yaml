@@ -1,5 +1,6 @@
 # Parameters of pairgs_node (node name "pairgs"): ros2 run pairgs_ros pairgs_node --ros-args --params-file pairgs.yaml
-pairgs:
+# "/**/pairgs" applies them to a node named pairgs in any namespace (-r __ns:=/robot, a launch file's namespace).
+/**/pairgs:
   ros__parameters:
     autostart: true               # configure and activate at start; false: a lifecycle manager drives the node
     # --- scene and model (read-only: given at start, read by each configure)

@@ -1,9 +1,12 @@
 """From ``~/query`` to the outputs: the mailbox, the answering thread and what it publishes.
 
-A query is refused at once when the node cannot answer (the reason comes from the status
-board's state), else left in the latest-wins mailbox; one thread takes each, answers it with
-the served scene (``LoadedScene.answer``), publishes the outputs of :mod:`.outputs` and then the
-``last_query`` notice on ``~/status``: a client that sees the notice finds the clouds of its stamp.
+A query is opened (its ``id`` and ``stamp``, :mod:`.envelope`), refused at once when the node
+cannot answer (the reason comes from the status board's state), else left in the latest-wins
+mailbox; one thread takes each, answers it with the served scene (``LoadedScene.answer``),
+publishes the outputs of :mod:`.outputs` under the request's stamp (the node's time without
+one) and then the ``last_query`` notice on ``~/status``: a client that sees the notice finds
+the clouds of its stamp. A request that fails gets every output's empty message under its
+stamp, so that a consumer waiting on ``~/target`` returns.
 """
 
 from __future__ import annotations
@@ -13,9 +16,11 @@ import time
 import traceback
 from typing import Any, Callable, Dict
 
+from builtin_interfaces.msg import Time
 from std_msgs.msg import Header, String
 
 from ..errors import PairGSError
+from .envelope import Envelope, open_envelope
 from .mailbox import Mailbox
 from .outputs import publish_answer, publish_empty
 from .status import StatusBoard
@@ -44,11 +49,12 @@ class Answering:
     def receive(self, message: String) -> None:
         """A ``~/query`` message: refused now, or left for the answering thread."""
         received = time.perf_counter()
+        request = open_envelope(message.data)
         reason = self.status.refusal()
         if reason is None:
-            self.mailbox.put(message.data, received)
+            self.mailbox.put(request, received)
         else:
-            self.mailbox.refuse(message.data, reason)
+            self.mailbox.refuse(request, reason)
 
     def clear(self) -> None:
         """Publish every output's empty message and a ``cleared`` notice."""
@@ -64,27 +70,42 @@ class Answering:
 
     def _loop(self) -> None:
         while (taken := self.mailbox.take()) is not None:
-            raw, received = taken
+            request, received = taken
             with self.lock:
                 reason = self.status.refusal()  # deactivated since it was received?
                 if reason is not None:
-                    self.mailbox.refuse(raw, reason)
+                    self.mailbox.refuse(request, reason)
                     continue
                 try:
-                    self._answer(raw, received)
+                    self._answer(request, received)
                 except Exception as exc:  # a bug must not end the answering thread
                     self._logger.error(traceback.format_exc())
-                    self.mailbox.record({"error": f"{type(exc).__name__}: {exc}"}, raw)
+                    self._fail(request, f"{type(exc).__name__}: {exc}")
 
-    def _answer(self, raw: str, received: float) -> None:
+    def _header(self, request: Envelope) -> Header:
+        stamp = self._now() if request.stamp is None else Time(sec=request.stamp[0], nanosec=request.stamp[1])
+        return Header(frame_id=self._settings().frame_id, stamp=stamp)
+
+    def _answer(self, request: Envelope, received: float) -> None:
+        if request.error is not None:
+            self._fail(request, request.error)
+            return
         settings = self._settings()
         try:
-            answer = self.status.state.loaded.answer(raw, settings.answer)
+            answer = self.status.state.loaded.answer(request.query, settings.answer)
         except PairGSError as exc:
-            self._logger.warning(f"bad query: {exc}")
-            self.mailbox.record({"error": str(exc)}, raw)
+            self._fail(request, str(exc))
             return
-        header = Header(frame_id=settings.frame_id, stamp=self._now())
+        header = self._header(request)
         publish_answer(self.publishers, answer, header, settings.publish)
         self.mailbox.record({**answer.to_dict(), "latency_ms": round(1000 * (time.perf_counter() - received), 2),
-                             "stamp": [header.stamp.sec, header.stamp.nanosec]}, raw, "answered")
+                             "stamp": [header.stamp.sec, header.stamp.nanosec]}, request, "answered")
+
+    def _fail(self, request: Envelope, error: str) -> None:
+        """Every output's empty message under the request's stamp, then the failure's notice."""
+        self._logger.warning(f"query failed: {error}")
+        header = self._header(request)
+        try:
+            publish_empty(self.publishers, header)
+        finally:
+            self.mailbox.record({"error": error, "stamp": [header.stamp.sec, header.stamp.nanosec]}, request, "failed")

@@ -26,7 +26,7 @@ from std_srvs.srv import Trigger
 from msg_adapters import parse_status, pointcloud2_to_xyz
 
 from ..errors import PairGSError
-from .qos import latched_qos
+from .qos import latched_qos, query_qos
 
 #: lifecycle transitions by the label ``pairgs lifecycle`` takes
 #: Transition label -> its id; shutdown: 0, the node picks the one of its state (by label)
@@ -119,7 +119,8 @@ class NodeClient:
 class QueryClient(NodeClient):
     """Publishes queries to a running pairgs node and waits for the answers."""
 
-    def __init__(self, namespace: str = "/pairgs", domain_id: Optional[int] = None, background: bool = False):
+    def __init__(self, namespace: str = "/pairgs", domain_id: Optional[int] = None, background: bool = False,
+                 query_topic: Optional[str] = None):
         super().__init__(namespace, domain_id)
         qos = latched_qos()
         self.status: Optional[dict] = None
@@ -136,7 +137,8 @@ class QueryClient(NodeClient):
         if background:
             self.node.create_subscription(PointCloud2, f"{self.namespace}/background",
                                           lambda m: setattr(self, "background", m), qos)
-        self.publisher = self.node.create_publisher(String, f"{self.namespace}/query", 10)
+        # ``query_topic``: where the node's ~/query was remapped to, if it was.
+        self.publisher = self.node.create_publisher(String, query_topic or f"{self.namespace}/query", query_qos())
 
     def _on_status(self, message: String) -> None:
         self.status = parse_status(message)
@@ -176,11 +178,14 @@ class QueryClient(NodeClient):
         return sent
 
     def answer_to(self, query, since: int = 0) -> Optional[dict]:
-        """The first answer at or after ``answers[since]`` to ``query`` (text or dict), if any;
-        an answer with clouds counts once its target cloud has arrived."""
+        """The first answer at or after ``answers[since]`` to ``query`` (text or dict; a dict
+        with an ``id`` is matched by it), if any; an answer with clouds counts once its target
+        cloud has arrived."""
+        request_id = query.get("id") if isinstance(query, dict) else None
         raw = (query if isinstance(query, str) else json.dumps(query))[:200]
         for last in self.answers[since:]:
-            if last.get("raw") == raw and ("error" in last or tuple(last.get("stamp", ())) in self.targets):
+            mine = last.get("raw") == raw if request_id is None else last.get("id") == request_id
+            if mine and ("error" in last or tuple(last.get("stamp", ())) in self.targets):
                 return last
         return None
 

@@ -14,6 +14,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from std_msgs.msg import String
 
+from .qos import query_qos
+
 
 def spin_quietly(spin: Callable[[], None], context) -> None:
     """Run ``spin`` until it returns or the context shuts down (Ctrl-C, SIGTERM, the end of main);
@@ -32,14 +34,16 @@ class QueryListener:
     """Calls ``callback(message)`` for each std_msgs/String on ``node``'s ``~/query``.
 
     The helper node ``<name>_queries`` ignores the command line's remappings (``__node`` would
-    rename it too) and subscribes to ``node``'s own full name.
+    rename it too) and subscribes to the name ``~/query`` resolves to on ``node``: remapping
+    the node's ``~/query`` (``-r /pairgs/query:=/task/object_request``) moves the subscription.
     """
 
     def __init__(self, node, callback: Callable[[String], None]):
         self._node = rclpy.create_node(f"{node.get_name()}_queries", namespace=node.get_namespace(),
                                        context=node.context, use_global_arguments=False,
                                        start_parameter_services=False)
-        self._node.create_subscription(String, f"{node.get_fully_qualified_name()}/query", callback, 10)
+        self.topic = node.resolve_topic_name("~/query")
+        self._node.create_subscription(String, self.topic, callback, query_qos())
         self._executor = SingleThreadedExecutor(context=node.context)
         self._executor.add_node(self._node)
         self._thread = threading.Thread(target=spin_quietly, args=(self._executor.spin, node.context),

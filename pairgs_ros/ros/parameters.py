@@ -207,10 +207,10 @@ class NodeParameters:
     def _check(self, parameters: List[Parameter]) -> SetParametersResult:
         """Each new value against its constraint, then the runtime values together (a zero
         quaternion fits FloatList(4) but is no rotation). rclpy has checked types, ranges and
-        read-only already, and refused undeclared names."""
+        read-only already, and refused undeclared names; rclpy's own (``use_sim_time``) pass."""
         values = self.values()
         try:
-            for parameter in parameters:
+            for parameter in (p for p in parameters if p.name in self.specs):
                 values[parameter.name] = check_value(self.specs[parameter.name], parameter.name, parameter.value)
             QuerySettings.from_values(values)
         except PairGSError as exc:

@@ -61,7 +61,7 @@ class StatusBoard:
         self._lock = threading.RLock()
         self.state = BuildState()
         self._queries: Dict[str, Any] = {f"queries_{count}": 0 for count in COUNTS}
-        self._queries["last_query"] = None
+        self._queries.update(last_query=None, recent=[])
         self._latency_ms: Optional[float] = None
 
     def set(self, **changes) -> None:

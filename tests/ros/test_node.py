@@ -10,9 +10,10 @@ from conftest import ROOT
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from node_process import client_and_node, stop_node
 from rcl_interfaces.srv import DescribeParameters
+from rclpy.qos import qos_profile_sensor_data
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
-from sensor_msgs.msg import PointField
+from sensor_msgs.msg import PointCloud2, PointField
 from visualization_msgs.msg import Marker
 
 from msg_adapters import pointcloud2_to_normals, pointcloud2_to_xyz
@@ -255,24 +256,61 @@ def test_diagnostics(running):
     assert int(values["queries answered"]) > 0
 
 
-def test_superseded_queries_are_answered_as_such(running):
+def test_id_and_stamp_match_an_answer_to_its_request(running):
+    client, outputs, *_ = running
+    sensor = []  # what MoveIt and the GraspGen wrapper subscribe with: answers from now on
+    client.node.create_subscription(PointCloud2, "/pairgs/target", sensor.append, qos_profile_sensor_data)
+    client.spin_until(lambda: False, 1.0)  # discovery
+    last, points, _ = client.ask({"text": "green mug", "id": "req-42", "stamp": {"sec": 1234, "nanosec": 5678}})
+    assert last["id"] == "req-42" and last["stamp"] == [1234, 5678] and len(points) > 0
+    assert client.spin_until(lambda: all(outputs.stamped(o.topic, [1234, 5678]) is not None for o in OUTPUTS), 10)
+    assert client.spin_until(lambda: any(m.header.stamp.sec == 1234 and m.width == len(points) for m in sensor), 10)
+    other = client.ask({"text": "green mug", "id": "req-43"})[0]  # the same text, told apart by id and stamp
+    assert other["id"] == "req-43" and other["stamp"] != [1234, 5678] and other["points"] == last["points"]
+
+
+@pytest.mark.parametrize("query, error", [({"text": " ", "id": 9}, "query is empty"),
+                                          ({"text": "book", "id": 9, "stamp": {"sec": 1}}, "query stamp must be")])
+def test_a_failed_query_publishes_empty_outputs_with_its_stamp(running, query, error):
+    client, outputs, *_ = running
+    client.ask("red ball")
+    stamp = {"sec": 77, "nanosec": 1}
+    last, _, _ = client.ask({"stamp": stamp, **query})
+    assert last["id"] == 9 and error in last["error"]
+    stamp = last["stamp"]  # the request's own, or the node's time for a stamp that cannot be used
+    assert (stamp == [77, 1]) == ("stamp" not in error)
+    assert client.spin_until(lambda: all(outputs.stamped(o.topic, stamp) is not None for o in OUTPUTS), 10)
+    assert outputs.messages["target"].width == outputs.messages["background"].width == 0
+
+
+def test_a_burst_ends_with_every_request_accounted_for_by_id(running):
+    """50 requests at once: each answered or superseded, counted, and reported by its id."""
     client, *_ = running
-    since, dropped = len(client.answers), client.status.get("queries_dropped", 0)
-    # A burst published much faster than one query is answered, so some are replaced before
-    # the worker takes them. ~/status is latched with depth 1, so a client may miss some of the
-    # notices; the counter counts them all.
-    burst = [f"{name} {i}" for i, name in enumerate(["a book", "green mug", "red ball"] * 10)]
+    counted = client.status["queries_answered"] + client.status["queries_dropped"]
+    burst = [{"text": ["a book", "green mug", "red ball"][i % 3], "id": f"burst-{i}"} for i in range(50)]
     for query in burst:
         client.send(query)
-    assert client.spin_until(lambda: client.answer_to(burst[-1], since) is not None, 60)
-    assert client.answer_to(burst[-1], since)["points"] > 0  # the newest is never replaced
-    assert client.spin_until(lambda: client.status.get("queries_dropped", 0) > dropped, 5)
-    seen = [a for a in client.answers[since:] if a.get("raw") in burst]
-    assert any(a.get("superseded") for a in seen)
-    for answer in seen:  # each is answered or superseded, never both
+
+    def outcomes():
+        return {r["id"]: r["outcome"] for r in client.status["recent"] if str(r["id"]).startswith("burst-")}
+
+    assert client.spin_until(lambda: len(outcomes()) == 50, 60), outcomes()
+    assert outcomes()["burst-49"] == "answered"  # the newest is never replaced
+    assert set(outcomes().values()) == {"answered", "superseded"}
+    assert client.status["queries_answered"] + client.status["queries_dropped"] - counted == 50
+    seen = [a for a in client.answers if str(a.get("id", "")).startswith("burst-")]
+    for answer in seen:  # each notice is an answer or a supersession, never both
         assert ("superseded" in answer["error"]) if answer.get("superseded") else "error" not in answer
-    last, points, latency = client.ask("green mug")
-    assert last["points"] > 0
+
+
+def test_use_sim_time_at_run_time(running):
+    client, *_ = running
+    assert client.set_parameters({"use_sim_time": True}) == {}
+    try:
+        assert client.ask("book")[0]["stamp"] == [0, 0]  # no /clock published: ROS time zero
+    finally:
+        assert client.set_parameters({"use_sim_time": False}) == {}
+    assert client.ask("book")[0]["stamp"][0] > 0
 
 
 def test_flood_keeps_the_node_alive_and_answering(running):

@@ -105,7 +105,7 @@ def test_adding_an_output_is_one_entry(monkeypatch):
     assert [m.data for m in publishers["target_count"].messages] == [40, 0]  # ~/clear empties it
     assert missing_from_docs() == ["target_count"]  # the docs test asks for its row,
     with open(ROOT / "params" / "pairgs.yaml") as handle:  # the params file test for its switch
-        listed = set(yaml.safe_load(handle)["pairgs"]["ros__parameters"])
+        listed = set(yaml.safe_load(handle)["/**/pairgs"]["ros__parameters"])
     assert set(parameter_specs()) - listed == {"publish_count"}
 
 

@@ -56,7 +56,7 @@ def test_settings_from_the_defaults_and_a_bad_combination():
 
 def test_parameter_file_lists_every_parameter_with_its_default():
     with open(ROOT / "params" / "pairgs.yaml") as handle:
-        params = yaml.safe_load(handle)["pairgs"]["ros__parameters"]
+        params = yaml.safe_load(handle)["/**/pairgs"]["ros__parameters"]
     assert set(params) == set(SPECS)
     for name, spec in SPECS.items():
         assert params[name] == spec.default, name

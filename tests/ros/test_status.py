@@ -6,6 +6,7 @@ import json
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
+from pairgs_ros.ros.envelope import open_envelope
 from pairgs_ros.ros.mailbox import Mailbox
 from pairgs_ros.ros.status import StatusBoard
 
@@ -65,7 +66,7 @@ def test_set_is_silent_update_and_record_publish(board):
     machine.label = "configuring"
     board.update(stage="IN", progress=0.0)
     assert [(s["state"], s["lifecycle"], s["stage"]) for s in published] == [("building", "configuring", "IN")]
-    Mailbox(board.record).refuse("red ball", board.refusal())
+    Mailbox(board.record).refuse(open_envelope("red ball"), board.refusal())
     assert published[-1]["queries_refused"] == 1 and "building its model" in published[-1]["last_query"]["error"]
 
 
@@ -83,12 +84,11 @@ def test_diagnostic_counts_and_latency(board):
     board.set(loaded=Loaded())
     mailbox = Mailbox(board.record)
     for latency in (12.5, 7.25, 30.0):
-        mailbox.record({"points": 10, "latency_ms": latency}, "red ball", "answered")
-    mailbox.put("a", 0.0)
-    mailbox.put("b", 0.0)
-    mailbox.put("c", 0.0)  # a and b superseded
-    mailbox.refuse("d", "not now")
-    mailbox.record({"error": "query is empty"}, "")  # no latency: the last answered one stays
+        mailbox.record({"points": 10, "latency_ms": latency}, open_envelope("red ball"), "answered")
+    for text in "abc":  # a and b superseded
+        mailbox.put(open_envelope(text), 0.0)
+    mailbox.refuse(open_envelope("d"), "not now")
+    mailbox.record({"error": "query is empty"}, open_envelope(""), "failed")  # no latency: the last answered one stays
     array = board.diagnostic("pairgs: /pairgs")
     (status,) = array.status
     values = {pair.key: pair.value for pair in status.values}
@@ -96,4 +96,5 @@ def test_diagnostic_counts_and_latency(board):
         DiagnosticStatus.OK, "ready", "pairgs: /pairgs", "/data/scene")
     assert values == {"state": "ready", "lifecycle": "active", "gaussians": "15000", "tree nodes": "420",
                       "cache hit": "True", "build seconds": "0.8", "last query latency ms": "30.0",
-                      "queries answered": "3", "queries dropped": "2", "queries refused": "1"}
+                      "queries answered": "3", "queries dropped": "2", "queries refused": "1",
+                      "queries failed": "1"}
