@@ -18,6 +18,11 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- launch/pairgs.launch.py and rviz/pairgs.rviz -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rviz2</exec_depend>
 
   <!-- Python libraries (rosdep keys; the -pip ones install from PyPI) -->
   <exec_depend>python3-numpy</exec_depend>
