@@ -82,9 +82,9 @@ class Answering:
                     self._logger.error(traceback.format_exc())
                     self._fail(request, f"{type(exc).__name__}: {exc}")
 
-    def _header(self, request: Envelope) -> Header:
+    def _header(self, request: Envelope, frame_id: str) -> Header:
         stamp = self._now() if request.stamp is None else Time(sec=request.stamp[0], nanosec=request.stamp[1])
-        return Header(frame_id=self._settings().frame_id, stamp=stamp)
+        return Header(frame_id=frame_id, stamp=stamp)
 
     def _answer(self, request: Envelope, received: float) -> None:
         if request.error is not None:
@@ -96,7 +96,7 @@ class Answering:
         except PairGSError as exc:
             self._fail(request, str(exc))
             return
-        header = self._header(request)
+        header = self._header(request, settings.frame_id)
         publish_answer(self.publishers, answer, header, settings.publish)
         self.mailbox.record({**answer.to_dict(), "latency_ms": round(1000 * (time.perf_counter() - received), 2),
                              "stamp": [header.stamp.sec, header.stamp.nanosec]}, request, "answered")
@@ -104,7 +104,7 @@ class Answering:
     def _fail(self, request: Envelope, error: str) -> None:
         """Every output's empty message under the request's stamp, then the failure's notice."""
         self._logger.warning(f"query failed: {error}")
-        header = self._header(request)
+        header = self._header(request, self._settings().frame_id)
         try:
             publish_empty(self.publishers, header)
         finally:
