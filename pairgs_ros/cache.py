@@ -115,6 +115,9 @@ def input_files(files: SceneFiles) -> List[str]:
     out = gaussian_files(files.gaussians, files.gaussians_format) + camera_files(files.cameras, files.cameras_format)
     feats = files.features
     out += sorted(os.path.join(feats, f) for f in os.listdir(feats) if f.endswith((".npy", ".json")))
+    folder = next((path for path in out if os.path.isdir(path)), None)
+    if folder is not None:
+        raise PairGSError("is a folder where a file belongs; remove or rename it", folder)
     return out
 
 

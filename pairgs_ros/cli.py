@@ -174,6 +174,7 @@ def _cmd_query(args: argparse.Namespace) -> int:
 
     settings = _answer_settings(args)
     request = parse_request(args.text, mode=settings.query_mode, min_score=settings.min_score)  # before loading
+    _check_out(args.scene, args.out)
     loaded = load_scene(args.scene, _params(args), text_encoder=args.encoder or "auto",
                         clip_checkpoint=args.clip_checkpoint, cache_dir=args.cache_dir, build=False)
     answer = loaded.answer(request, settings)
@@ -191,6 +192,18 @@ def _cmd_query(args: argparse.Namespace) -> int:
     print("top alternatives: " + ", ".join(f"node {c.node} L{c.level} {c.score:.3f} ({c.size})"
                                            for c in result.alternatives))
     return 0
+
+
+def _check_out(scene: str, out: Optional[str]) -> None:
+    """Refuse a --out PLY inside the scene folder: the next build would read it as the scene."""
+    import os
+
+    if out is None:
+        return
+    root, target = os.path.realpath(scene), os.path.realpath(out)
+    if os.path.isdir(root) and os.path.commonpath([root, target]) == root:
+        raise PairGSError("is inside the scene folder, where a later build would take it for the scene's splat "
+                          "file; write it elsewhere", out)
 
 
 def _write_answer(args: argparse.Namespace, loaded, answer) -> None:

@@ -8,7 +8,7 @@ import stat
 import tempfile
 from typing import Iterator
 
-from ..errors import PathLike
+from ..errors import PairGSError, PathLike
 
 
 @contextlib.contextmanager
@@ -19,12 +19,19 @@ def atomic_path(path: PathLike) -> Iterator[str]:
     ``.npz``, PIL's ``.png``) behave as for the real name. On error the temporary is removed.
     The file gets the mode a plain ``open(path, "w")`` would give it: the old file's mode when
     it replaces one, else 0666 less the umask (the temporary itself is created 0600).
+    PairGSError, before the caller writes anything, when ``path`` is a folder or its folder
+    cannot be made or written to.
     """
     path = os.fspath(path)
+    if os.path.isdir(path):
+        raise PairGSError("is a folder: give a file name", path)
     directory = os.path.dirname(path) or "."
-    os.makedirs(directory, exist_ok=True)
     suffix = os.path.splitext(path)[1]
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=f".tmp{suffix}", dir=directory)
+    try:
+        os.makedirs(directory, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=f".tmp{suffix}", dir=directory)
+    except OSError as exc:
+        raise PairGSError(f"cannot be written ({exc.strerror or exc} in {exc.filename or directory})", path) from None
     os.close(fd)
     try:
         yield tmp

@@ -215,7 +215,9 @@ class MatchedViews:
 def read_meta(folder: PathLike) -> Dict:
     """The folder's ``meta.json`` (``encoder``, ``dim``), ``{}`` when there is none."""
     path = os.path.join(os.fspath(folder), META_FILE)
-    if not os.path.isfile(path):
+    if os.path.isdir(path):
+        raise PairGSError("is a folder where a file belongs; remove or rename it", path)
+    if not os.path.exists(path):
         return {}
     meta = read_json(path)
     if not isinstance(meta, dict):

@@ -208,8 +208,11 @@ def render_views(files: SceneFiles, scene: GaussianScene, count: int, max_side: 
     from ..raster import prepare, render, save_png
     from ..raster.sh import sh_colors
 
-    cameras, new = view_cameras(files, scene, count, max_side)
     root = files.root or "."
+    if not os.access(root, os.W_OK | os.X_OK):  # before any render, not after the first
+        raise PairGSError(f"scene folder is not writable: --render-views writes {RENDER_FOLDER}/ and cameras.json "
+                          "there (copy the scene somewhere writable)", root)
+    cameras, new = view_cameras(files, scene, count, max_side)
     folder = os.path.join(root, RENDER_FOLDER)
     prepared = prepare(scene, device)
     for camera in tqdm(cameras, desc="render", unit="view", disable=not progress):

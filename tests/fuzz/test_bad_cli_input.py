@@ -9,8 +9,11 @@ from pairgs_ros.cache import SegmentationModel
 from pairgs_ros.cli import main
 from pairgs_ros.errors import PairGSError
 
-from fuzz.cases import CASES
+from fuzz import newcomer_cases
+from fuzz.cases import CASES as TABLE
 from fuzz.sandbox import Work
+
+CASES = TABLE + newcomer_cases.CASES
 
 
 @pytest.mark.parametrize("case", CASES, ids=[case.id for case in CASES])

@@ -6,6 +6,7 @@ import os
 import shutil
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -149,6 +150,20 @@ def test_one_line_errors(photo_scene, tiny_sam, tiny_clip, capsys, tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
     assert "no splat file" in _error(capsys, ["preprocess", str(empty), *models, "--render-views", "2"])
+
+
+def test_render_views_into_a_read_only_scene(real_data, tmp_path, tiny_sam, tiny_clip, capsys, monkeypatch):
+    import pairgs_ros.preprocess.views
+
+    scene = tmp_path / "donut"
+    scene.mkdir()
+    shutil.copy(real_data / "donut_fused.ply", scene / "point_cloud.ply")
+    real_access = os.access  # the suite may run as root, for whom every folder is writable
+    monkeypatch.setattr(pairgs_ros.preprocess.views.os, "access",
+                        lambda path, mode: False if Path(path) == scene else real_access(path, mode))
+    err = _error(capsys, ["preprocess", str(scene), "--render-views", "2", *_models(tiny_sam, tiny_clip)])
+    assert f"{scene}: scene folder is not writable: --render-views writes renders/" in err
+    assert sorted(os.listdir(scene)) == ["point_cloud.ply"]
 
 
 def test_build_without_features_says_to_run_preprocess(photo_scene, capsys):

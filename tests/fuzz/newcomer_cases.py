@@ -1,0 +1,61 @@
+"""More of the bad-input table: what a newcomer met on a real capture (folders where files
+belong, outputs where they cannot go or would harm the scene); run by test_bad_cli_input.py."""
+
+import os
+from pathlib import Path
+
+from fuzz.cases import Case
+from fuzz.sandbox import FEATURES, PLY, Work
+
+
+def _folder_named(relative: str):
+    def make(w: Work) -> Path:
+        path = w.scene / relative
+        if path.exists():
+            path.unlink()
+        path.mkdir(parents=True)
+        return path
+    return make
+
+
+def _view_folder(suffix: str):
+    return lambda w: _folder_named(f"{FEATURES}/{w.views(suffix)[0].name}")(w)
+
+
+def _out_folder(w: Work) -> None:
+    w.model()
+    (w.tmp / "out.ply").mkdir()
+
+
+def _read_only_out(w: Work) -> None:
+    # The suite may run as root, for whom every folder is writable: make the folder a file's child.
+    w.model()
+    (w.tmp / "a_file").write_text("x")
+
+
+def _untouched_scene(w: Work, out: str) -> None:
+    assert not any(name.endswith(".ply") for name in os.listdir(w.scene)), "a PLY was written into the scene"
+
+
+CASES = [
+    # folders where the scene's files belong
+    Case("segments-file-is-a-folder", ["build", "{scene}"], 2, "error", "is a folder where a file belongs",
+         _view_folder("_s.npy")),
+    Case("features-file-is-a-folder", ["build", "{scene}"], 2, "error", "is a folder where a file belongs",
+         _view_folder("_f.npy")),
+    Case("meta-json-is-a-folder-build", ["build", "{scene}"], 2, "error", "meta.json: is a folder where a file belongs",
+         _folder_named(f"{FEATURES}/meta.json")),
+    Case("meta-json-is-a-folder-query", ["query", "{scene}", "red ball"], 2, "error",
+         "meta.json: is a folder where a file belongs", _folder_named(f"{FEATURES}/meta.json")),
+    # where query --out cannot go
+    Case("query-out-is-a-folder", ["query", "{scene}", "red ball", "--out", "{tmp}/out.ply"], 2, "error",
+         "out.ply: is a folder: give a file name", _out_folder),
+    Case("query-out-under-a-file", ["query", "{scene}", "red ball", "--out", "{tmp}/a_file/t.ply"], 2, "error",
+         "t.ply: cannot be written", _read_only_out),
+    Case("query-png-under-a-file", ["query", "{scene}", "red ball", "--png", "{tmp}/a_file/t.png"], 2, "error",
+         "t.png: cannot be written", _read_only_out),
+    Case("query-out-into-the-scene", ["query", "{scene}", "red ball", "--out", "{scene}/selection.ply"], 2, "error",
+         "inside the scene folder", Work.model, _untouched_scene),
+    Case("query-out-into-point-cloud", ["query", "{scene}", "red ball", "--out", f"{{scene}}/{os.path.dirname(PLY)}/t.ply"],
+         2, "error", "inside the scene folder", Work.model),
+]
