@@ -253,7 +253,22 @@ def read_language_features(folder: PathLike) -> LanguageFeatures:
     meta = read_meta(folder)
     if "dim" in meta and meta["dim"] != dim:
         raise PairGSError(f"declares dim {meta['dim']} but the features have {dim}", os.path.join(folder, META_FILE))
+    check_view_runs(meta, [view.stem for view in views], folder)
     return LanguageFeatures(folder=folder, views=views, dim=dim, meta=meta)
+
+
+def check_view_runs(meta: Dict, stems: Sequence[str], folder: str) -> None:
+    """PairGSError when ``meta.json`` records which run wrote each view (``views``, by pairgs
+    preprocess) and some view was not written by the run it names (``provenance``): an
+    interrupted rerun with other settings or checkpoints, whose features would mix."""
+    views = meta.get("views")
+    if not isinstance(views, dict):
+        return
+    other = [stem for stem in stems if views.get(stem) != meta.get("provenance")]
+    if other:
+        raise PairGSError(f"{len(other)} of {len(stems)} views were not made by the preprocess run this file names "
+                          f"(e.g. {other[0]!r}: an interrupted rerun with other settings?); run 'pairgs preprocess' "
+                          "again with the same settings to finish it", os.path.join(folder, META_FILE))
 
 
 def check_levels(views: Sequence[FeatureView], levels: Sequence[FeatureLevel], level: int) -> None:

@@ -3,8 +3,9 @@
 Per image (one at a time, each view written atomically): SAM masks at four levels
 (:mod:`.masks`), LangSplat's second NMS, painting and global ids (:mod:`.levels`), one OpenCLIP
 feature per mask (:mod:`.clip`). A rerun skips the views already written (so an interrupted
-run resumes) unless ``overwrite``; ``meta.json`` records the encoder and the settings, and a
-rerun with other settings is refused rather than mixing two kinds of features.
+run resumes) unless ``overwrite``; ``meta.json`` records the encoder, the settings and which run
+wrote each view (:mod:`.provenance`): a rerun redoes the views another run wrote (with
+``overwrite``) or is refused, and never mixes two kinds of features.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 from ..errors import PairGSError, PathLike
 from ..io.cameras.reader import read_cameras
 from ..io.discovery import discover
-from ..io.features import LEVEL_NAMES, META_FILE, image_stem, read_meta, write_meta, write_view
+from ..io.features import LEVEL_NAMES, META_FILE, image_stem, read_meta, write_view
 from ..params import Interval
 from .clip import (
     DEFAULT_MODEL,
@@ -33,6 +34,7 @@ from .clip import (
 )
 from .levels import MaskSet, second_nms, segment_maps
 from .masks import MaskGenerator, SamSettings, check_sam_checkpoint, sam_description
+from .provenance import MetaRecord, checkpoint_hashes, differing, run_id, view_runs
 from .views import (
     ImageFile,
     check_images,
@@ -153,27 +155,47 @@ def _find_images(files, options: PreprocessOptions, progress: bool) -> Tuple[Lis
     return images, 0
 
 
-def _check_existing(folder: str, done: set, expected: Dict, overwrite: bool, stems: set) -> None:
-    """Refuse to add views made with other settings; with ``overwrite`` remove views of images
-    that are no longer there."""
-    if not done:
-        return
+def _check_existing(folder: str, done: set, runs: Dict[str, Optional[str]], meta: Dict, expected: Dict,
+                    overwrite: bool, stems: set) -> None:
+    """Refuse to add views to views another run made (unless ``overwrite``, which redoes them, or
+    the latest run had these settings: it was redoing them); with ``overwrite`` remove views of
+    images that are no longer there."""
     if overwrite:
         stale = sorted(done - stems)
         for stem in stale:
             for suffix in ("_s.npy", "_f.npy"):
                 os.unlink(os.path.join(folder, stem + suffix))
+            runs.pop(stem, None)
         if stale:
             warnings.warn(f"{folder}: removed {len(stale)} view(s) with no image in this run "
                           f"(e.g. {stale[0]!r})", stacklevel=3)
         return
-    meta = read_meta(folder)
-    differs = [key for key in ("encoder", "preprocess") if meta.get(key) != expected[key]]
-    if differs:
-        made = f"made with other {' and '.join(differs)} settings" if "preprocess" in meta else \
-            "not made by pairgs preprocess"
-        raise PairGSError(f"{len(done)} views here were {made}; pass --overwrite to replace them",
-                          os.path.join(folder, META_FILE))
+    current = run_id(expected)
+    other = sorted(stem for stem, run in runs.items() if run != current)
+    # The latest run had these settings and stopped: it was replacing those views, so go on.
+    if other and meta.get("provenance") != current:
+        first = runs[other[0]]
+        made = "not made by pairgs preprocess" if first is None else \
+            f"made with other {' and '.join(differing(meta, first, expected))} settings"
+        raise PairGSError(f"{len(other)} of {len(runs)} views here were {made} (e.g. {other[0]!r}); pass --overwrite "
+                          "to replace them", os.path.join(folder, META_FILE))
+
+
+def _expected(options: PreprocessOptions, masks: Optional[MaskGenerator], encoder: Optional[CropEncoder],
+              checkpoints: Dict[str, dict]) -> Dict:
+    """The settings a run records: the encoder, and how masks and features are made (with the
+    checkpoints' content hashes: two files of one name must not pass for the same weights)."""
+    def weights(description: Dict, path: Optional[str]) -> Dict:
+        return {**description, "sha256": checkpoints[os.path.abspath(path)]["sha256"]} if path else description
+
+    return {"encoder": encoder.name if encoder is not None else f"openclip:{options.clip_model}/"
+                                                               f"{options.clip_pretrained}",
+            "preprocess": {
+                "masks": masks.description if masks is not None else weights(sam_description(
+                    options.sam_model, options.sam_checkpoint, options.sam), options.sam_checkpoint),
+                "clip": encoder.description if encoder is not None else weights(clip_description(
+                    options.clip_model, options.clip_pretrained, options.clip_checkpoint), options.clip_checkpoint),
+                "max_side": options.max_side}}
 
 
 def preprocess(scene: PathLike, options: PreprocessOptions = PreprocessOptions(),
@@ -196,17 +218,15 @@ def preprocess(scene: PathLike, options: PreprocessOptions = PreprocessOptions()
         check_clip_checkpoint(options.clip_model, options.clip_pretrained, options.clip_checkpoint)
     images, rendered = _find_images(files, options, progress)
     folder = os.path.join(files.root, FEATURES_FOLDER)
-    expected = {"encoder": encoder.name if encoder is not None else f"openclip:{options.clip_model}/"
-                                                                    f"{options.clip_pretrained}",
-                "preprocess": {
-                    "masks": masks.description if masks is not None else sam_description(
-                        options.sam_model, options.sam_checkpoint, options.sam),
-                    "clip": encoder.description if encoder is not None else clip_description(
-                        options.clip_model, options.clip_pretrained, options.clip_checkpoint),
-                    "max_side": options.max_side}}
+    meta = read_meta(folder)
+    checkpoints = checkpoint_hashes([options.sam_checkpoint if masks is None else None,
+                                     options.clip_checkpoint if encoder is None else None], meta)
+    expected = _expected(options, masks, encoder, checkpoints)
     done = _done_stems(folder)
-    _check_existing(folder, done, expected, options.overwrite, {image.stem for image in images})
-    todo = images if options.overwrite else [image for image in images if image.stem not in done]
+    runs = view_runs(meta, done)
+    _check_existing(folder, done, runs, meta, expected, options.overwrite, {image.stem for image in images})
+    current = run_id(expected)
+    todo = images if options.overwrite else [image for image in images if runs.get(image.stem) != current]
     report = PreprocessReport(folder=folder, images=len(images), skipped=len(images) - len(todo), rendered=rendered)
     if not todo:
         return report
@@ -222,9 +242,11 @@ def preprocess(scene: PathLike, options: PreprocessOptions = PreprocessOptions()
 
             encoder = OpenCLIPImageEncoder(options.clip_model, options.clip_pretrained, options.clip_checkpoint,
                                            device)
-        write_meta(folder, expected["encoder"], encoder.dim, preprocess=expected["preprocess"])
+        record = MetaRecord(folder, expected, encoder.dim, runs, meta, checkpoints)
+        record.write()
         for image_file in tqdm(todo, desc="preprocess", unit="image", disable=not progress):
             _process(image_file, options.max_side, masks, encoder, folder, report)
+            record.finished(image_file.stem)
     return report
 
 

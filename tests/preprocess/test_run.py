@@ -15,6 +15,7 @@ from PIL import Image
 from preprocess_models import ScriptedMasks
 
 from pairgs_ros.cli import main
+from pairgs_ros.errors import PairGSError
 from pairgs_ros.io.cameras.camera import Camera
 from pairgs_ros.io.cameras.cameras_json import write_cameras_json
 from pairgs_ros.io.cameras.rigs import look_at
@@ -77,6 +78,46 @@ def test_preprocess_writes_langsplat_features(photo_scene, tiny_sam, tiny_clip, 
     assert masks["model"] == "sam:tiny" and masks["checkpoint"] == "tiny_sam.pth"
     assert masks["points_per_side"] == 4 and masks["pred_iou_thresh"] == 0.5 and masks["crop_layers"] == 0
     assert meta["preprocess"]["clip"]["checkpoint"] == "open_clip_pytorch_model.bin"
+
+
+def test_an_interrupted_overwrite_never_mixes_settings(photo_scene, tiny_sam, tiny_clip, capsys, monkeypatch):
+    import pairgs_ros.preprocess.run as run
+
+    models = _models(tiny_sam, tiny_clip)
+    assert _preprocess(photo_scene, models) == 0
+    folder = photo_scene / "language_features"
+    written, real_write = [], run.write_view
+
+    def stop_after_one(*args):
+        if written:
+            raise KeyboardInterrupt
+        written.append(real_write(*args))
+
+    monkeypatch.setattr(run, "write_view", stop_after_one)
+    assert _preprocess(photo_scene, models, "--points-per-side", "3", "--overwrite") == 130
+    monkeypatch.undo()
+    capsys.readouterr()
+    with pytest.raises(PairGSError, match="2 of 3 views were not made by the preprocess run this file names "
+                                          r"\(e.g. 'frame_b':"):
+        read_language_features(folder)  # what a build reads
+    assert _preprocess(photo_scene, models, "--points-per-side", "3") == 0  # resumed: the two old views redone
+    assert "2 processed, 1 already done" in capsys.readouterr().out
+    meta = read_meta(folder)
+    assert set(meta["views"].values()) == {meta["provenance"]} and list(meta["runs"]) == [meta["provenance"]]
+    assert "made with other preprocess settings" in _error(capsys, ["preprocess", str(photo_scene), *models, *SMALL])
+
+
+def test_a_checkpoint_of_the_same_name_with_other_weights_is_refused(photo_scene, tiny_sam, tiny_clip, tmp_path,
+                                                                     capsys):
+    assert _preprocess(photo_scene, _models(tiny_sam, tiny_clip)) == 0
+    capsys.readouterr()
+    other = tmp_path / "other" / os.path.basename(tiny_clip[1])
+    other.parent.mkdir()
+    weights = torch.load(tiny_clip[1])
+    torch.save({name: value + 1 for name, value in weights.items()}, other)
+    models = _models(tiny_sam, (tiny_clip[0], str(other)))
+    assert "3 of 3 views here were made with other preprocess settings" in _error(
+        capsys, ["preprocess", str(photo_scene), *models, *SMALL])
 
 
 def test_images_without_masks_get_empty_levels(photo_scene, tiny_sam, tiny_clip, capsys):
