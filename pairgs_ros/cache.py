@@ -19,6 +19,7 @@ import hashlib
 import json
 import os
 import time
+import zipfile
 from dataclasses import dataclass, field
 from typing import Dict, List, Mapping, Optional, Sequence
 
@@ -208,3 +209,28 @@ def check_cache_dir(cache_dir: str, write: bool = True) -> None:
         raise PairGSError(f"cache folder cannot be created: {probe} is a file", cache_dir)
     if write and not os.access(probe, os.W_OK | os.X_OK):
         raise PairGSError("cache folder is not writable", probe)
+
+
+def scene_models(cache_dir: str, files: SceneFiles) -> List[dict]:
+    """The models of this scene in ``cache_dir``, newest first: per model its ``path``,
+    ``params`` (PairGSParams), ``encoder``, ``bytes`` and ``mtime``. Files that are not whole
+    models, and other scenes' models, are left out."""
+    if not os.path.isdir(cache_dir):
+        return []
+    models = []
+    for name in sorted(os.listdir(cache_dir)):
+        path = os.path.join(cache_dir, name)
+        if not (name.startswith("model-") and name.endswith(".npz") and os.path.isfile(path)):
+            continue
+        try:
+            with np.load(path, allow_pickle=False) as archive:  # reads the metadata only
+                meta = json.loads(str(archive["model_meta"]))
+            params = PairGSParams.from_dict(meta["params"])
+        except (OSError, EOFError, ValueError, KeyError, TypeError, RecursionError, zipfile.BadZipFile, PairGSError):
+            continue
+        if cache_path(cache_dir, files, params) != path:
+            continue
+        stat = os.stat(path)
+        models.append({"path": path, "params": params, "encoder": meta.get("encoder"), "bytes": stat.st_size,
+                       "mtime": stat.st_mtime})
+    return sorted(models, key=lambda model: -model["mtime"])

@@ -14,6 +14,7 @@ import sys
 import warnings
 from typing import List, Optional
 
+from .cli_models import add_commands, add_model_options, given_params, number
 from .errors import PairGSError
 
 
@@ -109,25 +110,12 @@ def _cmd_preprocess(args: argparse.Namespace) -> int:
     return 0
 
 
-def _params(args: argparse.Namespace):
-    from .params import PairGSParams, short_repr
-
-    values = {"variant": args.variant, "feature_level": args.level}
-    for item in args.param or []:
-        key, sep, raw = item.partition("=")
-        if not sep:
-            raise PairGSError(f"--param {short_repr(item)}: expected NAME=VALUE")
-        try:
-            values[key] = json.loads(raw)
-        except (json.JSONDecodeError, RecursionError):
-            values[key] = raw  # a word (edge_mode=mutual); the parameter's check judges it
-    return PairGSParams.from_dict(values)
-
-
 def _cmd_build(args: argparse.Namespace) -> int:
     from .pipeline import build, format_timings
 
-    model = build(args.scene, _params(args), device=args.device, cache_dir=args.cache_dir,
+    from .params import PairGSParams
+
+    model = build(args.scene, PairGSParams.from_dict(given_params(args)), device=args.device, cache_dir=args.cache_dir,
                   use_cache=not args.no_cache, progress=sys.stderr.isatty())
     info = model.info
     print(format_timings(model))
@@ -136,164 +124,11 @@ def _cmd_build(args: argparse.Namespace) -> int:
     return 0
 
 
-def _find_camera(scene: str, name: str):
-    from .io.cameras.reader import read_cameras
-    from .io.discovery import discover
-    from .io.features import image_stem
-
-    files = discover(scene)
-    cameras = read_cameras(files.cameras, files.cameras_format)
-    if name is None:
-        return cameras[0]
-    for camera in cameras:
-        if camera.name == name or image_stem(camera.name) == image_stem(name):
-            return camera
-    raise PairGSError(f"no camera named {name!r} (e.g. {cameras[0].name!r})", scene)
-
-
-def _picture_camera(camera, max_width: int = 1024):
-    if camera.width <= max_width:
-        return camera
-    return camera.scaled(max_width, max(1, round(camera.height * max_width / camera.width)))
-
-
-def _answer_settings(args: argparse.Namespace):
-    from .answer import AnswerSettings
-    from .target import TargetOptions
-
-    target = TargetOptions(target_min_opacity=args.target_min_opacity, target_drop_unseen=not args.keep_unseen,
-                           target_outlier_k=args.outlier_k, target_outlier_std=args.outlier_std,
-                           target_voxel=args.voxel, target_max_points=args.max_points)
-    return AnswerSettings(query_mode=args.mode, margin=args.margin, min_score=args.min_score,
-                          relevancy=args.relevancy, reject_absent=not args.keep_absent, target=target)
-
-
-def _cmd_query(args: argparse.Namespace) -> int:
-    from .answer import load_scene
-    from .query import parse_request
-
-    settings = _answer_settings(args)
-    request = parse_request(args.text, mode=settings.query_mode, min_score=settings.min_score)  # before loading
-    _check_out(args.scene, args.out)
-    loaded = load_scene(args.scene, _params(args), text_encoder=args.encoder or "auto",
-                        clip_checkpoint=args.clip_checkpoint, cache_dir=args.cache_dir, build=False)
-    answer = loaded.answer(request, settings)
-    _write_answer(args, loaded, answer)
-    if args.json:
-        print(json.dumps(answer.to_dict()))
-        return 0
-    result, text = answer.result, request.text
-    print(f"target: {len(answer.split.target)} Gaussians after the target options, of {len(result.indices)} "
-          f"selected (dropped: {answer.split.dropped or 'none'})")
-    if not result.match:
-        print(f"{text!r}: nothing selected ({result.reason})")
-    for node, level, score in zip(result.nodes, result.levels, result.scores):
-        print(f"{text!r}: node {node} (level {level}, score {score:.3f}, {loaded.model.tree.size(node)} Gaussians)")
-    print("top alternatives: " + ", ".join(f"node {c.node} L{c.level} {c.score:.3f} ({c.size})"
-                                           for c in result.alternatives))
-    return 0
-
-
-def _check_out(scene: str, out: Optional[str]) -> None:
-    """Refuse a --out PLY inside the scene folder: the next build would read it as the scene."""
-    import os
-
-    if out is None:
-        return
-    root, target = os.path.realpath(scene), os.path.realpath(out)
-    if os.path.isdir(root) and os.path.commonpath([root, target]) == root:
-        raise PairGSError("is inside the scene folder, where a later build would take it for the scene's splat "
-                          "file; write it elsewhere", out)
-
-
-def _write_answer(args: argparse.Namespace, loaded, answer) -> None:
-    """--out: the target Gaussians as a PLY, with their normals; --png: the target tinted over a render."""
-    from .io.scene import write_ply
-
-    target = answer.split.target
-    if args.out:
-        write_ply(dataclasses.replace(loaded.scene.subset(target), normals=loaded.normals[target]), args.out)
-    if args.png:
-        from .raster import write_overlay_png
-
-        write_overlay_png(args.png, loaded.scene, _picture_camera(_find_camera(args.scene, args.view)), target)
-    reason = answer.empty_reason
-    written = " and ".join(f"{path} ({what})" for path, what in
-                           ((args.out, "0 Gaussians"), (args.png, "nothing tinted")) if path)
-    if reason is not None and written:
-        warnings.warn(f"empty target for {answer.request.text!r} ({reason}); wrote {written}")
-
-
-def _cmd_tree(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from .io.discovery import discover
-    from .io.gaussians import read_gaussians
-    from .pipeline import load_cached
-    from .raster import overlay, render, save_png
-
-    model = load_cached(args.scene, _params(args), cache_dir=args.cache_dir)
-    tree = model.tree
-    print("level  threshold  nodes  members(min/median/max)")
-    for level in sorted(set(tree.level.tolist())):
-        nodes = np.nonzero(tree.level == level)[0]
-        sizes = tree.size()[nodes]
-        print(f"{level:5d}  {tree.thresholds[level - 1]:9.3f}  {len(nodes):5d}  "
-              f"{sizes.min()}/{int(np.median(sizes))}/{sizes.max()}")
-    roots = tree.roots()
-    print(f"{len(tree)} nodes, {len(roots)} top-level clusters covering "
-          f"{sum(tree.size(r) for r in roots)} of {tree.n_points} Gaussians")
-    if args.png:
-        files = discover(args.scene)
-        scene = read_gaussians(files.gaussians, files.gaussians_format)
-        palette = np.random.default_rng(0).uniform(0.15, 1.0, (max(len(roots), 1), 3))
-        colors = np.full((len(scene), 3), 0.35, np.float32)
-        for index, root in enumerate(roots):
-            colors[tree.members(root)] = palette[index]
-        camera = _picture_camera(_find_camera(args.scene, args.view))
-        rgb, alpha = render(scene, camera, colors=colors)
-        save_png(args.png, overlay(rgb, alpha, np.zeros_like(alpha)))
-        print(f"wrote {args.png}")
-    return 0
-
-
-def _add_model_options(parser: argparse.ArgumentParser) -> None:
-    from .io.features import LEVEL_NAMES
-    from .params import VARIANTS
-
-    levels = range(len(LEVEL_NAMES))
-    parser.add_argument("scene", help="scene folder (point_cloud/, cameras.json or sparse/0, language_features/)")
-    parser.add_argument("--variant", choices=VARIANTS, default=VARIANTS[0],
-                        help="full: contribution-weighted lifting (PairGS); fast: centre-based (PairGS-Fast)")
-    parser.add_argument("--level", type=int, choices=levels, default=0, metavar="{" + ",".join(map(str, levels)) + "}",
-                        help=f"SAM level of the masks: 0..{levels[-1]} = {'/'.join(LEVEL_NAMES)}")
-    parser.add_argument("--param", action="append", metavar="NAME=VALUE",
-                        help="any other PairGS parameter, e.g. k=10, rho_min=0.5, edge_mode=mutual")
-    parser.add_argument("--cache-dir", help="where models are cached (default: SCENE/.pairgs_cache)")
-
-
 class _Parser(argparse.ArgumentParser):
     """argparse with usage errors as one line, like every other error of the command."""
 
     def error(self, message: str):
         raise PairGSError(f"{self.prog}: {message} (see {self.prog} --help)")
-
-
-def _number(constraint):
-    """An argparse type: a number checked against ``constraint`` (a params Interval)."""
-    def parse(text: str):
-        try:
-            value = int(text) if constraint.kind == "int" else float(text)
-        except ValueError:
-            what = "an integer" if constraint.kind == "int" else "a number"
-            raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
-        problem = constraint.problem(value)
-        if problem is not None:
-            raise argparse.ArgumentTypeError(f"{text}: {problem}")
-        return value
-
-    parse.__name__ = constraint.kind  # argparse names the type in its messages
-    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -350,43 +185,11 @@ def build_parser() -> argparse.ArgumentParser:
     pre.set_defaults(run=_cmd_preprocess)
 
     build = sub.add_parser("build", help="build (or load from cache) the PairGS cluster tree of a scene")
-    _add_model_options(build)
+    add_model_options(build)
     build.add_argument("--device", default="auto", help="auto (CUDA when available), cpu, cuda or cuda:N")
     build.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     build.set_defaults(run=_cmd_build)
-
-    query = sub.add_parser("query", help="select the Gaussians a text names (needs a built model)")
-    _add_model_options(query)
-    query.add_argument("text", help="the query, e.g. 'red mug'")
-    query.add_argument("--mode", choices=MODES, default="auto",
-                       help="auto (default): plural for a plural noun phrase such as 'red balls'")
-    query.add_argument("--min-score", type=_number(Interval("float")), help="select nothing below this score")
-    query.add_argument("--margin", type=_number(Interval("float", 0, 2)), default=0.05,
-                       help="plural mode: score margin below the best (0..2)")
-    query.add_argument("--relevancy", action="store_true", help="score by LangSplat relevancy, not cosine")
-    query.add_argument("--keep-absent", action="store_true",
-                       help="select the best node even when the absent-object rule says nothing in the scene matches")
-    query.add_argument("--encoder", help="text encoder (default: the one the scene's meta.json names)")
-    query.add_argument("--clip-checkpoint", help="local OpenCLIP checkpoint file")
-    query.add_argument("--json", action="store_true", help="print one JSON object")
-    query.add_argument("--out", help="write the selected Gaussians to this PLY")
-    query.add_argument("--png", help="write an overlay PNG: the selection tinted over a render")
-    query.add_argument("--view", help="camera (image) name for --png (default: the first)")
-    grasp = query.add_argument_group("target options (for --out and --png; scene units)")
-    grasp.add_argument("--target-min-opacity", type=float, default=0.0, help="drop target Gaussians less opaque")
-    grasp.add_argument("--keep-unseen", action="store_true", help="keep target Gaussians that no training view saw")
-    grasp.add_argument("--outlier-k", type=int, default=0, help="statistical outlier removal: neighbours (0: off)")
-    grasp.add_argument("--outlier-std", type=float, default=2.0,
-                       help="statistical outlier removal: standard deviations above the mean distance")
-    grasp.add_argument("--voxel", type=float, default=0.0, help="keep one Gaussian per voxel of this edge (0: off)")
-    grasp.add_argument("--max-points", type=int, default=0, help="uniform deterministic subsample (0: no limit)")
-    query.set_defaults(run=_cmd_query)
-
-    tree = sub.add_parser("tree", help="levels, cluster counts and sizes of a built model")
-    _add_model_options(tree)
-    tree.add_argument("--png", help="write a PNG of the top-level clusters in distinct colours")
-    tree.add_argument("--view", help="camera (image) name for --png (default: the first)")
-    tree.set_defaults(run=_cmd_tree)
+    add_commands(sub)
 
     synth = sub.add_parser("synth", help="generate a tabletop benchmark scene with ground truth (SAM/CLIP emulated)")
     synth.add_argument("out", help="output folder (must not exist unless --force)")
@@ -414,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
                                description="Run a lifecycle transition on a running pairgs_node, or print its state.")
     lifecycle.add_argument("action", choices=TRANSITIONS + ("get",), help="a transition, or get: print the state")
     lifecycle.add_argument("--node", default="/pairgs", help="the node's full name (default: /pairgs)")
-    lifecycle.add_argument("--timeout", type=_number(Interval("float", 0, closed="neither")), default=600.0,
+    lifecycle.add_argument("--timeout", type=number(Interval("float", 0, closed="neither")), default=600.0,
                            help="seconds to wait for the transition (configure waits for the build)")
     lifecycle.set_defaults(run=_cmd_lifecycle)
 

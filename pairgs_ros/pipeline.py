@@ -30,6 +30,7 @@ from .cache import (
     default_cache_dir,
     file_hashes,
     input_files,
+    scene_models,
 )
 from .errors import PairGSError, PathLike, check_cancel
 from .io.cameras.reader import read_cameras
@@ -40,7 +41,7 @@ from .io.scene import GaussianScene
 from .params import STAGES, PairGSParams
 
 __all__ = ["STAGES", "SceneInputs", "Lifted", "build", "check_files", "format_timings", "lift", "load_cached",
-           "load_inputs", "run_pipeline"]
+           "load_inputs", "remembered_params", "run_pipeline"]
 
 # --------------------------------------------------------------------------- inputs
 
@@ -318,8 +319,7 @@ def load_cached(scene: Optional[PathLike], params: Optional[PairGSParams] = None
     if os.path.isdir(path):
         raise PairGSError("a folder is where the model file belongs; remove it and run 'pairgs build'", path)
     if not os.path.exists(path):
-        raise PairGSError(f"no model built for these parameters (expected {path}); run 'pairgs build' first",
-                          files.root or scene)
+        raise PairGSError(_no_model(scene_models(cache_dir, files), params), files.root or scene)
     try:
         model = SegmentationModel.load(path)
     except PairGSError as exc:
@@ -329,6 +329,29 @@ def load_cached(scene: Optional[PathLike], params: Optional[PairGSParams] = None
         raise PairGSError("the cached model is stale (inputs changed); run 'pairgs build' again", path)
     model.info["cache"] = path
     return model
+
+
+def _no_model(models: List[dict], params: PairGSParams) -> str:
+    """Why no model answers: none is built, or which parameters the built ones differ in."""
+    if not models:
+        return "no model built yet; run 'pairgs build' first"
+    asked = params.to_dict()
+    described = []
+    for model in models[:3]:
+        built = model["params"].to_dict()
+        described.append(" ".join(f"{name}={built[name]!r} (asked {asked[name]!r})"
+                                  for name in built if built[name] != asked[name]))
+    return (f"no model built for these parameters; the {len(models)} built differ in: {'; '.join(described)} "
+            "('pairgs models SCENE' lists them; build these with 'pairgs build')")
+
+
+def remembered_params(files: SceneFiles, cache_dir: Optional[str] = None,
+                      given: Optional[Dict] = None) -> PairGSParams:
+    """The parameters a scene was last built with (its newest cached model's), with ``given``
+    (explicit choices) over them; the defaults with ``given`` when no model is cached."""
+    models = scene_models(cache_dir or default_cache_dir(files), files)
+    base = models[0]["params"].to_dict() if models else {}
+    return PairGSParams.from_dict({**base, **(given or {})})
 
 
 def format_timings(model: SegmentationModel) -> str:

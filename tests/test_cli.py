@@ -102,3 +102,29 @@ def test_build_query_tree_commands(toy_scene_dir, tmp_path, capsys):
     assert "no camera named 'nope'" in capsys.readouterr().err
     assert main(["build", str(folder), "--param", "k=0", "--cache-dir", cache]) == 2
     assert "parameter k=0: expected an integer >= 1" in capsys.readouterr().err
+
+
+def test_a_scene_remembers_its_parameters_and_answers_many_queries(toy_scene_dir, tmp_path, capsys):
+    folder, _ = toy_scene_dir
+    cache = ["--cache-dir", str(tmp_path / "cache")]
+    assert main(["models", str(folder), *cache]) == 0
+    assert "no model built" in capsys.readouterr().out
+    assert main(["build", str(folder), "--param", "tau_iou=0.05", *cache]) == 0
+    capsys.readouterr()
+    assert main(["tree", str(folder), *cache]) == 0  # no need to repeat tau_iou
+    assert "top-level clusters" in capsys.readouterr().out
+    assert main(["models", str(folder), *cache]) == 0
+    listed = capsys.readouterr().out
+    assert "tau_iou=0.05" in listed and "MB" in listed and "(newest: used without flags)" in listed
+    # explicit flags win over the remembered ones; the message names what differs
+    assert main(["query", str(folder), "red ball", "--param", "k=5", *cache]) == 2
+    err = capsys.readouterr().err
+    assert "no model built for these parameters; the 1 built differ in: k=10 (asked 5)" in err
+    (tmp_path / "queries.txt").write_text('a white mug\n\n{"text": "red balls", "mode": "plural"}\n')
+    assert main(["query", str(folder), "red ball", "a purple elephant", "--queries", str(tmp_path / "queries.txt"),
+                 *cache]) == 0
+    answers = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [a["query"] for a in answers] == ["red ball", "a purple elephant", "a white mug", "red balls"]
+    assert answers[0]["points"] > 0 and answers[1]["points"] == 0 and answers[3]["mode"] == "plural"
+    assert main(["query", str(folder), "a", "b", "--out", str(tmp_path / "t.ply"), *cache]) == 2
+    assert "--out and --png take one query, not 2" in capsys.readouterr().err

@@ -249,7 +249,7 @@ def _no_temp_files(w: Work, out: str) -> None:
 CASES = [
     # argparse usage
     Case("usage-unknown-flag", ["build", "{scene}", "--bogus"], 2, "error", "unrecognized arguments: --bogus"),
-    Case("usage-missing-argument", ["query", "{scene}"], 2, "error", "required: text"),
+    Case("usage-missing-argument", ["query", "{scene}"], 2, "error", "give a query TEXT or --queries FILE"),
     Case("usage-no-command", [], 2, "error", "required: COMMAND"),
     Case("usage-bad-choice", ["build", "{scene}", "--level", "7"], 2, "error", "invalid choice: 7"),
     # typed parameters: refused before any work

@@ -233,7 +233,8 @@ def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip,
     assert main(["build", str(scene), *relaxed]) == 0
     assert "45624 Gaussians, 4 views" in capsys.readouterr().out
     # random CLIP weights match no text: the absent-object rule would rightly answer nothing
-    assert main(["query", str(scene), "a donut", *relaxed, "--clip-checkpoint", tiny_clip[1], "--json",
+    # the scene remembers tau_iou: the query does not repeat it
+    assert main(["query", str(scene), "a donut", "--clip-checkpoint", tiny_clip[1], "--json",
                  "--keep-absent"]) == 0
     answer = json.loads(capsys.readouterr().out)
     assert answer["nodes"] and answer["points"] > 0
