@@ -110,13 +110,20 @@ def _cmd_preprocess(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stage_line(stage: str) -> None:
+    """On a terminal: which build stage runs now (stages SP to SR have no bar of their own)."""
+    names = {"cache": "looking up the cached model", "load": "reading the inputs"}
+    print(f"build: {names.get(stage, 'stage ' + stage)}", file=sys.stderr, flush=True)
+
+
 def _cmd_build(args: argparse.Namespace) -> int:
+    from .params import PairGSParams
     from .pipeline import build, format_timings
 
-    from .params import PairGSParams
-
-    model = build(args.scene, PairGSParams.from_dict(given_params(args)), device=args.device, cache_dir=args.cache_dir,
-                  use_cache=not args.no_cache, progress=sys.stderr.isatty())
+    terminal = sys.stderr.isatty()
+    model = build(args.scene, PairGSParams.from_dict(given_params(args)), device=args.device,
+                  cache_dir=args.cache_dir, use_cache=not args.no_cache, progress=terminal,
+                  on_stage=_stage_line if terminal else None)
     info = model.info
     print(format_timings(model))
     print(f"{info['gaussians']} Gaussians, {info['views']} views, {info['edges']} edges, "

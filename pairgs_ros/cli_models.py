@@ -195,8 +195,8 @@ def _cmd_models(args: argparse.Namespace) -> int:
     files = discover(args.scene)
     cache_dir = args.cache_dir or default_cache_dir(files)
     models = scene_models(cache_dir, files)
-    if not models:
-        print(f"no model built in {cache_dir}; run 'pairgs build {args.scene}'")
+    print(f"{len(models)} model(s) in {cache_dir}" if models else
+          f"no model built in {cache_dir}; run 'pairgs build {args.scene}'")
     defaults = PairGSParams().to_dict()
     for index, model in enumerate(models):
         params = model["params"].to_dict()

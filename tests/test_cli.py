@@ -128,3 +128,13 @@ def test_a_scene_remembers_its_parameters_and_answers_many_queries(toy_scene_dir
     assert answers[0]["points"] > 0 and answers[1]["points"] == 0 and answers[3]["mode"] == "plural"
     assert main(["query", str(folder), "a", "b", "--out", str(tmp_path / "t.ply"), *cache]) == 2
     assert "--out and --png take one query, not 2" in capsys.readouterr().err
+
+
+def test_build_says_each_stage_on_a_terminal(toy_scene_dir, tmp_path, capsys, monkeypatch):
+    folder, _ = toy_scene_dir
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    assert main(["build", str(folder), "--cache-dir", str(tmp_path / "cache"), "--param", "k=8"]) == 0
+    err = capsys.readouterr().err
+    assert [line for line in err.splitlines() if line.startswith("build: ")] == [
+        "build: looking up the cached model", "build: reading the inputs"] + [f"build: stage {s}" for s in
+                                                                             ("IN", "SP", "PA", "HC", "SR")]

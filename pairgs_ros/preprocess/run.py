@@ -247,7 +247,18 @@ def preprocess(scene: PathLike, options: PreprocessOptions = PreprocessOptions()
         for image_file in tqdm(todo, desc="preprocess", unit="image", disable=not progress):
             _process(image_file, options.max_side, masks, encoder, folder, report)
             record.finished(image_file.stem)
+    _warn_maskless(report)
     return report
+
+
+def _warn_maskless(report: PreprocessReport) -> None:
+    """One warning for the views this run gave no mask at any level: they add nothing to a build."""
+    empty = [stem for stem, counts in zip(report.processed, report.masks) if not any(counts)]
+    if empty:
+        what = f"every one of the {len(empty)} views" if len(empty) == len(report.processed) else \
+            f"{len(empty)} of {len(report.processed)} views (e.g. {empty[0]!r})"
+        warnings.warn(f"{report.folder}: SAM kept no mask in {what}; they add nothing to a build (lower "
+                      "--pred-iou-thresh or --stability-thresh, or check the checkpoint)", stacklevel=3)
 
 
 @contextlib.contextmanager

@@ -123,7 +123,9 @@ def test_a_checkpoint_of_the_same_name_with_other_weights_is_refused(photo_scene
 def test_images_without_masks_get_empty_levels(photo_scene, tiny_sam, tiny_clip, capsys):
     # the tiny model predicts IoU 0.9 for every mask: none passes 0.95
     assert _preprocess(photo_scene, _models(tiny_sam, tiny_clip), "--pred-iou-thresh", "0.95") == 0
-    assert "masks per image (default/s/m/l): 0.0/0.0/0.0/0.0" in capsys.readouterr().out
+    out, err = capsys.readouterr()
+    assert "masks per image (default/s/m/l): 0.0/0.0/0.0/0.0" in out
+    assert "SAM kept no mask in every one of the 3 views; they add nothing to a build" in err
     view = read_language_features(photo_scene / "language_features").views[0]
     assert np.all(np.load(view.segments_path) == -1) and np.load(view.features_path).shape == (0, 512)
 
