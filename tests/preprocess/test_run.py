@@ -6,6 +6,7 @@ import os
 import shutil
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from PIL import Image
 from preprocess_models import ScriptedMasks
 
 from pairgs_ros.cli import main
+from pairgs_ros.errors import PairGSError
 from pairgs_ros.io.cameras.camera import Camera
 from pairgs_ros.io.cameras.cameras_json import write_cameras_json
 from pairgs_ros.io.cameras.rigs import look_at
@@ -78,10 +80,52 @@ def test_preprocess_writes_langsplat_features(photo_scene, tiny_sam, tiny_clip, 
     assert meta["preprocess"]["clip"]["checkpoint"] == "open_clip_pytorch_model.bin"
 
 
+def test_an_interrupted_overwrite_never_mixes_settings(photo_scene, tiny_sam, tiny_clip, capsys, monkeypatch):
+    import pairgs_ros.preprocess.run as run
+
+    models = _models(tiny_sam, tiny_clip)
+    assert _preprocess(photo_scene, models) == 0
+    folder = photo_scene / "language_features"
+    written, real_write = [], run.write_view
+
+    def stop_after_one(*args):
+        if written:
+            raise KeyboardInterrupt
+        written.append(real_write(*args))
+
+    monkeypatch.setattr(run, "write_view", stop_after_one)
+    assert _preprocess(photo_scene, models, "--points-per-side", "3", "--overwrite") == 130
+    monkeypatch.undo()
+    capsys.readouterr()
+    with pytest.raises(PairGSError, match="2 of 3 views were not made by the preprocess run this file names "
+                                          r"\(e.g. 'frame_b':"):
+        read_language_features(folder)  # what a build reads
+    assert _preprocess(photo_scene, models, "--points-per-side", "3") == 0  # resumed: the two old views redone
+    assert "2 processed, 1 already done" in capsys.readouterr().out
+    meta = read_meta(folder)
+    assert set(meta["views"].values()) == {meta["provenance"]} and list(meta["runs"]) == [meta["provenance"]]
+    assert "made with other preprocess settings" in _error(capsys, ["preprocess", str(photo_scene), *models, *SMALL])
+
+
+def test_a_checkpoint_of_the_same_name_with_other_weights_is_refused(photo_scene, tiny_sam, tiny_clip, tmp_path,
+                                                                     capsys):
+    assert _preprocess(photo_scene, _models(tiny_sam, tiny_clip)) == 0
+    capsys.readouterr()
+    other = tmp_path / "other" / os.path.basename(tiny_clip[1])
+    other.parent.mkdir()
+    weights = torch.load(tiny_clip[1])
+    torch.save({name: value + 1 for name, value in weights.items()}, other)
+    models = _models(tiny_sam, (tiny_clip[0], str(other)))
+    assert "3 of 3 views here were made with other preprocess settings" in _error(
+        capsys, ["preprocess", str(photo_scene), *models, *SMALL])
+
+
 def test_images_without_masks_get_empty_levels(photo_scene, tiny_sam, tiny_clip, capsys):
     # the tiny model predicts IoU 0.9 for every mask: none passes 0.95
     assert _preprocess(photo_scene, _models(tiny_sam, tiny_clip), "--pred-iou-thresh", "0.95") == 0
-    assert "masks per image (default/s/m/l): 0.0/0.0/0.0/0.0" in capsys.readouterr().out
+    out, err = capsys.readouterr()
+    assert "masks per image (default/s/m/l): 0.0/0.0/0.0/0.0" in out
+    assert "SAM kept no mask in every one of the 3 views; they add nothing to a build" in err
     view = read_language_features(photo_scene / "language_features").views[0]
     assert np.all(np.load(view.segments_path) == -1) and np.load(view.features_path).shape == (0, 512)
 
@@ -151,6 +195,20 @@ def test_one_line_errors(photo_scene, tiny_sam, tiny_clip, capsys, tmp_path):
     assert "no splat file" in _error(capsys, ["preprocess", str(empty), *models, "--render-views", "2"])
 
 
+def test_render_views_into_a_read_only_scene(real_data, tmp_path, tiny_sam, tiny_clip, capsys, monkeypatch):
+    import pairgs_ros.preprocess.views
+
+    scene = tmp_path / "donut"
+    scene.mkdir()
+    shutil.copy(real_data / "donut_fused.ply", scene / "point_cloud.ply")
+    real_access = os.access  # the suite may run as root, for whom every folder is writable
+    monkeypatch.setattr(pairgs_ros.preprocess.views.os, "access",
+                        lambda path, mode: False if Path(path) == scene else real_access(path, mode))
+    err = _error(capsys, ["preprocess", str(scene), "--render-views", "2", *_models(tiny_sam, tiny_clip)])
+    assert f"{scene}: scene folder is not writable: --render-views writes renders/" in err
+    assert sorted(os.listdir(scene)) == ["point_cloud.ply"]
+
+
 def test_build_without_features_says_to_run_preprocess(photo_scene, capsys):
     from conftest import random_scene
 
@@ -177,7 +235,8 @@ def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip,
     assert main(["build", str(scene), *relaxed]) == 0
     assert "45624 Gaussians, 4 views" in capsys.readouterr().out
     # random CLIP weights match no text: the absent-object rule would rightly answer nothing
-    assert main(["query", str(scene), "a donut", *relaxed, "--clip-checkpoint", tiny_clip[1], "--json",
+    # the scene remembers tau_iou: the query does not repeat it
+    assert main(["query", str(scene), "a donut", "--clip-checkpoint", tiny_clip[1], "--json",
                  "--keep-absent"]) == 0
     answer = json.loads(capsys.readouterr().out)
     assert answer["nodes"] and answer["points"] > 0
