@@ -18,6 +18,7 @@ import threading
 import time
 from concurrent.futures import Future
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Callable, Dict, Optional, Union
 
 import numpy as np
@@ -68,16 +69,20 @@ class Answer:
     split : target and background indices after the target options
     pose : the target's centroid and principal axes (None for an empty target)
     target_points : (K, 3) float32
-    background_points : (B, 3) float32
     """
 
     def __init__(self, loaded: "LoadedScene", request: QueryRequest, result: QueryResult, split: TargetSplit,
                  points: np.ndarray, sim3: Sim3):
         self.request, self.result, self.split = request, result, split
         self.target_points = points[split.target]
-        self.background_points = points[split.background]
         self.pose: Optional[TargetPose] = principal_pose(self.target_points)
-        self._loaded, self._sim3 = loaded, sim3
+        self._loaded, self._sim3, self._points = loaded, sim3, points
+
+    @cached_property
+    def background_points(self) -> np.ndarray:
+        """(B, 3) float32: gathered when first asked for (the node may not publish it; B is most
+        of the scene)."""
+        return self._points[self.split.background]
 
     def target_normals(self) -> np.ndarray:
         """(K, 3) float32 unit normals of the target, rotated into the frame."""
@@ -118,7 +123,6 @@ class LoadedScene:
     scene : the Gaussians
     model : the segmentation model (cluster tree and node features)
     engine : the query engine (the model with its text encoder)
-    normals : (N, 3) float32 oriented normals in scene coordinates
     cache_hit : whether the model came from the cache
     seconds : wall time of loading (and building)
     """
@@ -127,9 +131,14 @@ class LoadedScene:
                  seconds: float = 0.0):
         self.scene, self.model, self.engine = scene, model, engine
         self.cache_hit, self.seconds = cache_hit, seconds
-        self.normals = oriented_normals(scene.quats, scene.log_scales, scene.means, model.view_centres,
-                                        model.gaussian_weight)
         self._frame: tuple = (None, None)  # (sim3, points): one tuple, replaced whole (answers run in threads)
+
+    @cached_property
+    def normals(self) -> np.ndarray:
+        """(N, 3) float32 oriented normals in scene coordinates, computed when first asked for
+        (a query answered without normals never needs them)."""
+        return oriented_normals(self.scene.quats, self.scene.log_scales, self.scene.means, self.model.view_centres,
+                                self.model.gaussian_weight)
 
     def frame_points(self, sim3: Sim3) -> np.ndarray:
         """(N, 3) float32 centres in the frame of ``sim3``, computed once per sim(3)."""

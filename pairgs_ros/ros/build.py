@@ -7,8 +7,8 @@ is set (pairgs_ros.pipeline).
 
 from __future__ import annotations
 
+import concurrent.futures
 import threading
-import time
 from concurrent.futures import Future
 from typing import Any, Callable, Optional
 
@@ -43,6 +43,4 @@ class BuildThread:
         if future is None or future.done():
             return
         self._cancel.set()
-        deadline = time.monotonic() + wait
-        while not future.done() and time.monotonic() < deadline:
-            time.sleep(0.02)
+        concurrent.futures.wait([future], timeout=wait)

@@ -209,6 +209,7 @@ class PairGSNode(LifecycleNodeMixin, Node):
             gc.freeze()
             gc.enable()
         loaded.frame_points(self.parameters.settings.answer.sim3)  # now, not in the first query
+        loaded.normals  # likewise (publish_normals may be switched on at any time)
         self.get_logger().info(f"model ready in {loaded.seconds:.1f} s: {len(loaded.scene)} Gaussians, "
                                f"{len(loaded.model.tree)} tree nodes "
                                f"({'from the cache' if loaded.cache_hit else 'built'})")
