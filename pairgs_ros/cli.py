@@ -8,7 +8,6 @@ Ctrl-C ends a command with ``error: interrupted`` and status 130. See ``docs/bad
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import warnings
@@ -142,7 +141,6 @@ def build_parser() -> argparse.ArgumentParser:
     from .eval.suites import SUITES
     from .io.formats.registry import describe_inputs
     from .params import DEVICES, Interval
-    from .query import MODES
     from .ros import TRANSITIONS
 
     parser = _Parser(
