@@ -2,6 +2,16 @@
 
 Views are composited one at a time (a view's pixels are dropped once its per-Gaussian columns
 are filled), so peak memory is the (N, V) arrays plus one view's buffers.
+
+PairGS-Fast needs of each view only whether a Gaussian's centre is visible, its weight and its
+mask indices, not per-pixel feature sums, so it composites each view at a coarser resolution
+(:func:`fast_resolution`: the largest whole-number reduction that keeps at least
+:data:`FAST_MIN_SIZE`): 960 × 720 views are composited at 320 × 240, a ninth of the pixels.
+The masks are sampled at the coarse pixels' centres (:func:`sample_at`) and the weights
+rescaled to full-resolution pixels; the ID maps stay coarse, and stage SR compares them with
+the masks sampled the same way (ID maps enlarged to the masks, blocky at object edges, lost
+more). Below that size coarser views lose objects: 320 × 240 views composited at 160 × 120
+lost 0.023 mIoU on two benchmark scenes, so such views are composited as they are.
 """
 
 from __future__ import annotations
@@ -24,6 +34,8 @@ LIFT_VARIANTS = ("full", "fast")
 _INT16_MAX = np.iinfo(np.int16).max
 #: views composited before their rows are transposed into the (N, V) arrays
 _BLOCK_VIEWS = 32
+#: PairGS-Fast composites a view at no less than this (width, height), see the module's docstring
+FAST_MIN_SIZE = (320, 240)
 
 
 @dataclass(frozen=True)
@@ -61,7 +73,8 @@ class MultiViewStats:
     m_center : (N, V) int16
         Mask id at the projected centre (−1 none), for the centre-index-only ablation.
     id_maps : list of (H, W) int32
-        Per view the Gaussian of largest weight per pixel (−1 none); empty unless kept.
+        Per view the Gaussian of largest weight per pixel (−1 none), at the resolution composited
+        (PairGS-Fast: :func:`fast_resolution`); empty unless kept.
     names : list of str
     lifted : (N, D) float32 or None
         Lifted mask features (weighted mean; zeros where no view gave one).
@@ -129,6 +142,23 @@ def _check_view(view: ViewInput, lift: Optional[str]) -> Optional[np.ndarray]:
     return mask
 
 
+def fast_resolution(width: int, height: int):
+    """(width, height) PairGS-Fast composites a view of that size at: reduced by the largest
+    whole factor that keeps both sides at least :data:`FAST_MIN_SIZE`."""
+    factor = max(1, min(width // FAST_MIN_SIZE[0], height // FAST_MIN_SIZE[1]))
+    return width // factor, height // factor
+
+
+def sample_at(ids: np.ndarray, height: int, width: int) -> np.ndarray:
+    """An (H, W) map at (height, width): each pixel takes the pixel of ``ids`` under its centre
+    (``ids`` itself when it has that shape)."""
+    if ids.shape == (height, width):
+        return ids
+    rows = np.minimum(((np.arange(height) + 0.5) * ids.shape[0] / height).astype(np.int64), ids.shape[0] - 1)
+    cols = np.minimum(((np.arange(width) + 0.5) * ids.shape[1] / width).astype(np.int64), ids.shape[1] - 1)
+    return ids[rows[:, None], cols[None, :]]
+
+
 def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[ViewInput],
                  lift: Optional[str] = None, backend: str = "auto", device="auto",
                  near: float = DEFAULT_NEAR, keep_id_maps: bool = True, progress: bool = True,
@@ -143,7 +173,8 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
     lift : {None, "full", "fast"}
         ``full`` (PairGS): F_i = Σ_v Σ_p w_ip F_v(M_v(p)) / Σ_v Σ_p w_ip over pixels that have a
         mask. ``fast`` (PairGS-Fast): F_i = Σ_v ω_iv F_v(m_center) / Σ_v ω_iv over views where
-        the centre is visible and has a mask.
+        the centre is visible and has a mask, every statistic from a compositing at
+        :func:`fast_resolution` (see the module's docstring).
     cancel : threading.Event, optional
         When set, the loop stops before the next view with BuildCancelled.
     part_masks : bool
@@ -177,23 +208,29 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
         check_cancel(cancel)
         mask = _check_view(view, lift)
         full = lift == "full"
-        out = composite(prepared, view.camera, backend=backend, near=near, mask_ids=mask if full else None,
+        camera = view.camera
+        if lift == "fast":
+            camera = camera.scaled(*fast_resolution(camera.width, camera.height))
+        sample = lambda ids: sample_at(ids, camera.height, camera.width)  # noqa: E731
+        out = composite(prepared, camera, backend=backend, near=near, mask_ids=mask if full else None,
                         mask_features=view.features if full else None)
         evaluations += out.evaluations
         names.append(view.camera.name)
         if keep_id_maps:
             id_maps.append(out.id_map.astype(np.int32, copy=False))
         r = v % block
-        rows[0][r] = out.weight
+        # In full-resolution pixels: a weight sums over the pixels a Gaussian covers.
+        weight_v = out.weight * np.float32(view.camera.width * view.camera.height / (camera.width * camera.height))
+        rows[0][r] = weight_v
         if m_iv_part is not None:
             if view.part_mask_ids is None:
                 raise PairGSError(f"view {view.camera.name!r}: no part-level mask map (every view needs one)")
-            part = check_mask_shape(view.part_mask_ids, view.camera)
-            rows[3][r] = reconcile_masks(part, out.weight, out.center_px, out.max_px)[2]
+            part = sample(check_mask_shape(view.part_mask_ids, view.camera))
+            rows[3][r] = reconcile_masks(part, weight_v, out.center_px, out.max_px)[2]
         if mask is None:
             rows[1][r], rows[2][r] = INVISIBLE, -1
         else:
-            centre, _, reconciled = reconcile_masks(mask, out.weight, out.center_px, out.max_px)
+            centre, _, reconciled = reconcile_masks(sample(mask), weight_v, out.center_px, out.max_px)
             rows[1][r], rows[2][r] = reconciled, centre
             if lift is not None and lifted is None:
                 lifted = np.zeros((n, np.shape(view.features)[1]), np.float32)
@@ -202,7 +239,7 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
                 lifted += out.feature_sum
                 lifted_weight += out.feature_weight
             elif lift == "fast":
-                _lift_centres(reconciled, centre, out.weight, np.asarray(view.features, np.float32),
+                _lift_centres(reconciled, centre, weight_v, np.asarray(view.features, np.float32),
                               lifted, lifted_weight)
         if r == block - 1 or v == n_views - 1:
             for src, dst in zip(rows, outputs):

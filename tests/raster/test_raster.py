@@ -22,6 +22,7 @@ from pairgs_ros.raster import (
     write_overlay_png,
 )
 from pairgs_ros.raster.conventions import CompositeResult, project, project_cpu
+from pairgs_ros.raster.multiview import fast_resolution, sample_at
 from pairgs_ros.raster.stats import composite
 
 BACKENDS = ["numba", "torch"]
@@ -235,6 +236,33 @@ def test_gather_views_lifts_known_labels(lift):
     visible = a.m_iv >= 0
     agree = a.m_iv == toy.labels[:, None]
     assert (a.weight * (visible & agree)).sum() / (a.weight * visible).sum() > 0.97
+
+
+def test_fast_lift_composites_coarser_views():
+    # 640 × 480 views are composited at 320 × 240: a fraction of the evaluations, and weights
+    # (in full-resolution pixels), mask indices and lifted labels close to the full compositing.
+    toy = make_toy_scene(n_gaussians=8000, n_views=3, width=640, height=480, seed=2)
+    prepared = prepare(toy.scene, "cpu")
+    views = _toy_views(toy, prepared)
+    fast = gather_views(prepared, views, lift="fast", progress=False)
+    full = gather_views(prepared, views, lift="full", progress=False)
+    assert all(ids.shape == (240, 320) for ids in fast.id_maps)
+    assert fast.evaluations < full.evaluations / 2
+    np.testing.assert_allclose(fast.weight.sum(axis=0), full.weight.sum(axis=0), rtol=0.1)
+    assert np.corrcoef(fast.weight.ravel(), full.weight.ravel())[0, 1] > 0.99
+    visible = full.m_iv >= 0
+    assert (fast.m_iv[visible] == full.m_iv[visible]).mean() > 0.95
+    seen = fast.lifted_weight > 0
+    assert seen.mean() > 0.99 and (fast.lifted[seen].argmax(axis=1) == toy.labels[seen]).mean() > 0.95
+
+
+def test_fast_resolution_and_sampling():
+    assert fast_resolution(960, 720) == (320, 240) and fast_resolution(640, 480) == (320, 240)
+    assert fast_resolution(1000, 700) == (500, 350)  # the factor that keeps both sides >= 320 x 240
+    assert fast_resolution(320, 240) == (320, 240) and fast_resolution(100, 900) == (100, 900)
+    ids = np.arange(24).reshape(4, 6)
+    assert sample_at(ids, 4, 6) is ids
+    np.testing.assert_array_equal(sample_at(ids, 2, 3), [[7, 9, 11], [19, 21, 23]])
 
 
 def test_gather_views_bad_input():
