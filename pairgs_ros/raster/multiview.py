@@ -6,12 +6,13 @@ are filled), so peak memory is the (N, V) arrays plus one view's buffers.
 PairGS-Fast needs of each view only whether a Gaussian's centre is visible, its weight and its
 mask indices, not per-pixel feature sums, so it composites each view at a coarser resolution
 (:func:`fast_resolution`: the largest whole-number reduction that keeps at least
-:data:`FAST_MIN_SIZE`): 960 × 720 views are composited at 320 × 240, a ninth of the pixels.
+:data:`FAST_MIN_SIZE`): 960 × 720 views are composited at 480 × 360, a quarter of the pixels.
 The masks are sampled at the coarse pixels' centres (:func:`sample_at`) and the weights
 rescaled to full-resolution pixels; the ID maps stay coarse, and stage SR compares them with
 the masks sampled the same way (ID maps enlarged to the masks, blocky at object edges, lost
-more). Below that size coarser views lose objects: 320 × 240 views composited at 160 × 120
-lost 0.023 mIoU on two benchmark scenes, so such views are composited as they are.
+more). Coarser views lose small objects: on two benchmark scenes, halving 320 × 240 views cost
+0.023 mIoU and halving 640 × 480 views 0.013, so views under twice the minimum are composited
+as they are.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ _INT16_MAX = np.iinfo(np.int16).max
 #: views composited before their rows are transposed into the (N, V) arrays
 _BLOCK_VIEWS = 32
 #: PairGS-Fast composites a view at no less than this (width, height), see the module's docstring
-FAST_MIN_SIZE = (320, 240)
+FAST_MIN_SIZE = (480, 360)
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from pairgs_ros.raster import (
     write_overlay_png,
 )
 from pairgs_ros.raster.conventions import CompositeResult, project, project_cpu
+from pairgs_ros.raster import multiview
 from pairgs_ros.raster.multiview import fast_resolution, sample_at
 from pairgs_ros.raster.stats import composite
 
@@ -238,9 +239,11 @@ def test_gather_views_lifts_known_labels(lift):
     assert (a.weight * (visible & agree)).sum() / (a.weight * visible).sum() > 0.97
 
 
-def test_fast_lift_composites_coarser_views():
-    # 640 × 480 views are composited at 320 × 240: a fraction of the evaluations, and weights
-    # (in full-resolution pixels), mask indices and lifted labels close to the full compositing.
+def test_fast_lift_composites_coarser_views(monkeypatch):
+    # With a minimum of 320 × 240, 640 × 480 views are composited at 320 × 240: a fraction of
+    # the evaluations, and weights (in full-resolution pixels), mask indices and lifted labels
+    # close to the full compositing.
+    monkeypatch.setattr(multiview, "FAST_MIN_SIZE", (320, 240))
     toy = make_toy_scene(n_gaussians=8000, n_views=3, width=640, height=480, seed=2)
     prepared = prepare(toy.scene, "cpu")
     views = _toy_views(toy, prepared)
@@ -257,9 +260,9 @@ def test_fast_lift_composites_coarser_views():
 
 
 def test_fast_resolution_and_sampling():
-    assert fast_resolution(960, 720) == (320, 240) and fast_resolution(640, 480) == (320, 240)
-    assert fast_resolution(1000, 700) == (500, 350)  # the factor that keeps both sides >= 320 x 240
-    assert fast_resolution(320, 240) == (320, 240) and fast_resolution(100, 900) == (100, 900)
+    assert fast_resolution(960, 720) == (480, 360) and fast_resolution(1920, 1080) == (640, 360)
+    assert fast_resolution(1500, 1000) == (750, 500)  # the factor that keeps both sides >= 480 x 360
+    assert fast_resolution(640, 480) == (640, 480) and fast_resolution(100, 900) == (100, 900)
     ids = np.arange(24).reshape(4, 6)
     assert sample_at(ids, 4, 6) is ids
     np.testing.assert_array_equal(sample_at(ids, 2, 3), [[7, 9, 11], [19, 21, 23]])
