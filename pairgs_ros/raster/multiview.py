@@ -10,9 +10,9 @@ mask indices, not per-pixel feature sums, so it composites each view at a coarse
 The masks are sampled at the coarse pixels' centres (:func:`sample_at`) and the weights
 rescaled to full-resolution pixels; the ID maps stay coarse, and stage SR compares them with
 the masks sampled the same way (ID maps enlarged to the masks, blocky at object edges, lost
-more). Coarser views lose small objects: on two benchmark scenes, halving 320 × 240 views cost
-0.023 mIoU and halving 640 × 480 views 0.013, so views under twice the minimum are composited
-as they are.
+more). It costs quality, measured on two benchmark scenes rendered at three sizes: halving
+320 × 240 views lost 0.023 mIoU, halving 640 × 480 or 960 × 720 views 0.013; views under twice
+the minimum (the benchmark's 320 × 240 among them) are composited as they are.
 """
 
 from __future__ import annotations
