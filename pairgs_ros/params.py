@@ -24,6 +24,8 @@ VARIANTS = ("full", "fast")
 EDGE_MODES = ("directed", "undirected", "mutual")
 INDEX_MODES = ("max", "center")
 CLUSTERINGS = ("tree", "dbscan", "hdbscan")
+#: what the view check of stage SR counts (docs/method.md, SR): contributions, or ID-map pixels (the paper's)
+VIEW_CHECKS = ("contribution", "id-map")
 #: where a build runs: auto is CUDA when available
 DEVICES = ("auto", "cpu", "cuda")
 
@@ -143,11 +145,13 @@ def check_values(values: Mapping[str, Any], constraints: Mapping[str, Any]) -> D
 
 @dataclass(frozen=True)
 class PairGSParams:
-    """Every knob of the method, validated on construction; the defaults are the paper's.
+    """Every knob of the method, validated on construction; the defaults are the paper's but one
+    (``view_check``).
 
     ``variant`` full lifts by contribution (PairGS), fast by projected centre (PairGS-Fast).
     The ablation switches (``edge_mode``, ``index_mode``, ``use_contribution``,
-    ``scale_position``, ``clustering``) reproduce the paper's ablation table. ``part_levels`` > 0
+    ``scale_position``, ``clustering``) reproduce the paper's ablation table; ``view_check``
+    ``"id-map"`` is the paper's view check of stage SR (the default deviates). ``part_levels`` > 0
     adds part evidence beyond the paper: the last ``part_levels`` TreeDBSCAN levels also require
     agreement in the masks of SAM level ``part_feature_level`` (1 = s). See ``docs/method.md`` for
     what each one does.
@@ -163,6 +167,7 @@ class PairGSParams:
     levels: int = 10
     rho_min: float = 0.5
     tau_iou: float = 0.5
+    view_check: str = "contribution"
     near: float = 0.01
     edge_mode: str = "directed"
     index_mode: str = "max"
@@ -209,6 +214,7 @@ PARAM_CONSTRAINTS: Dict[str, Any] = {
     "levels": Interval("int", 1),
     "rho_min": Interval("float", 0, 1),
     "tau_iou": Interval("float", 0, 1, closed="right"),
+    "view_check": Options(VIEW_CHECKS),
     "near": Interval("float", 0, closed="neither"),
     "edge_mode": Options(EDGE_MODES),
     "index_mode": Options(INDEX_MODES),

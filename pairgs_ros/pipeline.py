@@ -224,7 +224,8 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     tree = timer.run("HC", _stage_hc, edges, weights, part_weights, len(inputs.scene), params)
     refined = timer.run("SR", refine, tree, stats.m_iv, stats.weight, stats.id_maps,
                         [lv.mask_ids for lv in inputs.levels], lambda v: inputs.levels[v].features,
-                        inputs.scene.opacities, tau=params.tau_iou, progress=progress, cancel=cancel)
+                        inputs.scene.opacities, tau=params.tau_iou,
+                        view_check=params.view_check, progress=progress, cancel=cancel)
     info = {"gaussians": len(inputs.scene), "views": len(inputs.cameras), "edges": int(len(edges.src)),
             "lambda": descriptors.scale, "nodes": len(tree), "device": str(device),
             "evaluations": int(stats.evaluations), "pca_explained": float(pca.explained.sum()),
@@ -254,7 +255,8 @@ def check_usable(model: SegmentationModel, where: str) -> None:
     if not model.node_valid.any():
         raise PairGSError(
             f"the build yields no node with a feature: none of the {len(tree)} tree nodes passes the view check "
-            f"(mask IoU >= tau_iou={model.params.tau_iou:g}) with a non-zero mask feature", where)
+            f"(view_check={model.params.view_check}, mask IoU >= tau_iou={model.params.tau_iou:g}) with a non-zero "
+            "mask feature", where)
 
 
 def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, device="auto",

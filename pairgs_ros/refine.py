@@ -3,7 +3,10 @@
 For cluster C and view v (docs/method.md, SR; the paper's supplement):
 
 - m_major,v: the most frequent valid m_iv over i ∈ C;
-- the view is kept when IoU(pixels whose ID-map Gaussian is in C, pixels of m_major,v) ≥ τ;
+- the view is kept when the IoU of C with m_major,v is at least τ, measured in contributions
+  (``view_check="contribution"``, the default): between C's Gaussians with a valid m_iv and the
+  Gaussians whose m_iv is m_major,v, each counted ω_iv; or in pixels (``"id-map"``, the paper's
+  rule): between the pixels whose ID-map Gaussian is in C and the pixels of m_major,v;
 - W_v = (Σ_{i∈C, m_iv = m_major,v} ω_iv) · |m_major,v|;
 - f_i = Σ_v [m_iv = m_major,v] W_v F_v(m_major,v) / Σ_v [m_iv = m_major,v] W_v;
 - f_C = Σ_i α_i f_i / Σ_i α_i, over the i whose f_i is defined.
@@ -11,8 +14,14 @@ For cluster C and view v (docs/method.md, SR; the paper's supplement):
 f_C is a mix of at most V mask features, so it is formed from per-(node, view) coefficients and
 the views' feature tables: no (N, D) buffer is ever held. Every quantity of a node depends on
 its own members only, so nodes run in parallel (dealt to threads by size), each reading its
-members' rows of the (N, V) statistics and its members' pixels: the ID maps are regrouped once
-into per-Gaussian runs of (view, mask, pixel count), so no pass scans every pixel per level.
+members' rows of the (N, V) statistics and, for the pixel rule, its members' pixels: the ID maps
+are regrouped once into per-Gaussian runs of (view, mask, pixel count), so no pass scans every
+pixel per level.
+
+Why contributions: a Gaussian of a trained capture is often large and overlaps its neighbours,
+so it is the ID-map Gaussian of many pixels beyond its mask, and the pixel IoU of a whole object
+falls below τ in most views. Its contribution ω_iv counts it once, by what it renders, and its
+label m_iv already says which mask its footprint peaks in (docs/method.md, deviations).
 """
 
 from __future__ import annotations
@@ -27,6 +36,7 @@ from tqdm import tqdm
 
 from .cluster_tree import ClusterTree
 from .errors import PairGSError, check_cancel
+from .params import VIEW_CHECKS
 from .raster.numba_backend import deal
 
 
@@ -71,11 +81,13 @@ def _fill_runs(id_flat, mask_flat, view, cursor, run_view, run_mask, run_count):
 
 @numba.njit(parallel=True, cache=True)
 def _node_pass(nodes, worker_start, member_start, member_index, m_nv, w_nv, run_start, run_view, run_mask,
-               run_count, mask_start, mask_area, opacity, tau, major, coef, alpha_sum):
+               run_count, mask_start, mask_area, mask_weight, by_pixels, opacity, tau, major, coef, alpha_sum):
     """Per node c: m_major,v, the IoU check, W_v and the coefficients coef[c, v], alpha_sum[c].
 
-    Sums run over members in increasing index, views in increasing order (as a per-view scan
-    over all Gaussians would form them).
+    ``by_pixels`` checks with the ID-map runs and ``mask_area``, else with contributions and
+    ``mask_weight`` (per mask, Σ ω_iv over the Gaussians labelled with it). Sums run over
+    members in increasing index, views in increasing order (as a per-view scan over all
+    Gaussians would form them).
     """
     n_views = m_nv.shape[1]
     max_masks = 1
@@ -86,6 +98,7 @@ def _node_pass(nodes, worker_start, member_start, member_index, m_nv, w_nv, run_
         area = np.zeros(n_views, np.int64)
         inter = np.zeros(n_views, np.int64)
         matched = np.zeros(n_views, np.float64)
+        labelled = np.zeros(n_views, np.float64)
         weight = np.zeros(n_views, np.float64)
         acc = np.zeros(n_views, np.float64)
         for q in range(worker_start[worker], worker_start[worker + 1]):
@@ -95,6 +108,7 @@ def _node_pass(nodes, worker_start, member_start, member_index, m_nv, w_nv, run_
             area[:] = 0
             inter[:] = 0
             matched[:] = 0.0
+            labelled[:] = 0.0
             acc[:] = 0.0
             for i in members:
                 for v in range(n_views):
@@ -114,14 +128,21 @@ def _node_pass(nodes, worker_start, member_start, member_index, m_nv, w_nv, run_
                     if run_mask[r] >= 0 and run_mask[r] == major[c, v]:
                         inter[v] += run_count[r]
                 for v in range(n_views):
-                    if major[c, v] >= 0 and m_nv[i, v] == major[c, v]:
-                        matched[v] += w_nv[i, v]
+                    if m_nv[i, v] >= 0:
+                        labelled[v] += w_nv[i, v]
+                        if m_nv[i, v] == major[c, v]:
+                            matched[v] += w_nv[i, v]
             for v in range(n_views):
                 weight[v] = 0.0
                 if major[c, v] >= 0:
                     best_area = mask_area[mask_start[v] + major[c, v]]
-                    union = area[v] + best_area - inter[v]
-                    if union > 0 and inter[v] >= tau * union:
+                    if by_pixels:
+                        union = area[v] + best_area - inter[v]
+                        kept = union > 0 and inter[v] >= tau * union
+                    else:
+                        union = labelled[v] + mask_weight[mask_start[v] + major[c, v]] - matched[v]
+                        kept = union > 0 and matched[v] >= tau * union
+                    if kept:
                         weight[v] = matched[v] * best_area
             # share_i = α_i / Σ_v [m_iv = m_major,v] W_v; coef[c, v] = W_v Σ_{m_iv = m_major,v} share_i
             for i in members:
@@ -142,7 +163,8 @@ def _node_pass(nodes, worker_start, member_start, member_index, m_nv, w_nv, run_
 
 def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Sequence[np.ndarray],
            masks: Sequence[np.ndarray], feature_tables: Callable[[int], np.ndarray], opacities: np.ndarray,
-           tau: float = 0.5, progress: bool = True, cancel: Optional[threading.Event] = None) -> NodeFeatures:
+           tau: float = 0.5, view_check: str = "contribution", progress: bool = True,
+           cancel: Optional[threading.Event] = None) -> NodeFeatures:
     """Cluster features for every node of ``tree``.
 
     Parameters
@@ -150,7 +172,7 @@ def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Seq
     m_iv, weight : (N, V)
         Mask codes and contributions from stage IN.
     id_maps : V arrays (H_v, W_v) int
-        Per pixel the Gaussian of maximal weight (−1 none).
+        Per pixel the Gaussian of maximal weight (−1 none); read by the ``"id-map"`` check only.
     masks : V arrays (H_v, W_v) int
         The views' mask-id maps (−1 none) at the level m_iv was computed with.
     feature_tables : callable v -> (M_v, D) array
@@ -158,6 +180,9 @@ def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Seq
     opacities : (N,)
     tau : float
         IoU threshold of the view check.
+    view_check : {"contribution", "id-map"}
+        What the view check's IoU counts: contributions ω_iv of labelled Gaussians, or ID-map
+        pixels (the paper's rule).
     cancel : threading.Event, optional
         When set, stops before the next level with BuildCancelled.
     """
@@ -166,6 +191,9 @@ def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Seq
         raise PairGSError("refinement inputs disagree on the number of Gaussians or views")
     if not 0 < tau <= 1:
         raise PairGSError(f"IoU threshold tau must lie in (0, 1], got {tau}")
+    if view_check not in VIEW_CHECKS:
+        raise PairGSError(f"view check must be one of {', '.join(VIEW_CHECKS)}, got {view_check!r}")
+    by_pixels = view_check == "id-map"
     m_nv = np.ascontiguousarray(m_iv, np.int16)
     w_nv = np.ascontiguousarray(weight, np.float32)
     if any(np.shape(a) != np.shape(b) for a, b in zip(id_maps, masks)):
@@ -180,14 +208,18 @@ def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Seq
     runs = np.zeros(n, np.int64)
     for v, (ids, mask) in enumerate(flat):
         mask_area[mask_start[v]:mask_start[v + 1]] = np.bincount(mask[mask >= 0], minlength=mask_count[v])
-        _count_runs(ids, mask, runs)
+        if by_pixels:
+            _count_runs(ids, mask, runs)
     run_start = np.concatenate([[0], np.cumsum(runs)]).astype(np.int64)
     run_view = np.empty(run_start[-1], np.int16)
     run_mask = np.empty(run_start[-1], np.int16)
     run_count = np.empty(run_start[-1], np.int32)
     cursor = run_start[:-1].copy()
-    for v, (ids, mask) in enumerate(flat):
+    for v, (ids, mask) in enumerate(flat if by_pixels else ()):
         _fill_runs(ids, mask, v, cursor, run_view, run_mask, run_count)
+    labelled = m_nv >= 0
+    views = np.broadcast_to(np.arange(n_views), m_nv.shape)[labelled]
+    mask_weight = np.bincount(mask_start[views] + m_nv[labelled], weights=w_nv[labelled], minlength=mask_start[-1])
     opacity = np.asarray(opacities, np.float64)
 
     m_nodes = len(tree)
@@ -201,7 +233,8 @@ def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Seq
         nodes = np.nonzero(tree.level == level)[0]
         order, worker_start = deal(sizes[nodes], numba.get_num_threads())
         _node_pass(nodes[order], worker_start, tree.member_start, tree.member_index, m_nv, w_nv, run_start,
-                   run_view, run_mask, run_count, mask_start, mask_area, opacity, float(tau), major, coef, alpha_sum)
+                   run_view, run_mask, run_count, mask_start, mask_area, mask_weight, by_pixels, opacity, float(tau),
+                   major, coef, alpha_sum)
 
     features = None
     for v in range(n_views):

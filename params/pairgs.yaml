@@ -42,6 +42,7 @@
     levels: 10
     rho_min: 0.5
     tau_iou: 0.5
+    view_check: "contribution"    # contribution | id-map (the paper's view check: ID-map pixels)
     edge_mode: "directed"         # directed | undirected | mutual (ablations)
     index_mode: "max"             # max | center (ablation: centre index only)
     use_contribution: true        # false: ω ≡ 1 (ablation)

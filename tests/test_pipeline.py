@@ -45,9 +45,8 @@ def test_objects_are_tree_nodes(built):
     assert "total" in format_timings(model)
 
 
-@pytest.mark.parametrize("text, name", [("red ball", "red ball"), pytest.param("a green cup", "green mug", marks=pytest.mark.xfail(
-    strict=True, reason="a deep carried fragment of the mug (226 of 709 Gaussians) outscores the whole mug by 0.035")),
-                                        ("a blue cube", "blue box"), ("a book", "book"), ("mug handle", "mug handle")])
+@pytest.mark.parametrize("text, name", [("red ball", "red ball"), ("a green cup", "green mug"), ("a blue cube", "blue box"),
+                                        ("a book", "book"), ("mug handle", "mug handle")])
 def test_queries_find_the_object(built, minilm, text, name):
     model, toy, _, _ = built
     result = QueryEngine(model, minilm).query(text)

@@ -19,6 +19,7 @@ ABLATIONS = {
     "no-scaled-position": {"scale_position": False},
     "single-level-dbscan": {"clustering": "dbscan"},
     "hdbscan": {"clustering": "hdbscan"},
+    "id-map-view-check": {"view_check": "id-map"},
 }
 
 

@@ -71,7 +71,7 @@ NODE_PARAMETERS: Dict[str, ParameterSpec] = {
                                    "absent-object rule", True),
 }
 PAIRGS_NODE_PARAMETERS = ("feature_level", "pca_dim", "k", "theta_min", "theta_max", "levels", "rho_min", "tau_iou",
-                          "edge_mode", "index_mode", "use_contribution", "scale_position", "clustering")
+                          "view_check", "edge_mode", "index_mode", "use_contribution", "scale_position", "clustering")
 _ROS_TYPES = {"int": ParameterType.PARAMETER_INTEGER, "float": ParameterType.PARAMETER_DOUBLE,
               "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,
               "floats": ParameterType.PARAMETER_DOUBLE_ARRAY}

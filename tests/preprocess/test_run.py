@@ -220,7 +220,7 @@ def test_build_without_features_says_to_run_preprocess(photo_scene, capsys):
 
 
 def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip, capsys):
-    """PLY-only: render views, segment them, build, query (random masks: refinement relaxed)."""
+    """PLY-only: render views, segment them, build, query, all with the default parameters."""
     scene = tmp_path / "donut"
     scene.mkdir()
     shutil.copy(real_data / "donut_fused.ply", scene / "point_cloud.ply")
@@ -230,18 +230,17 @@ def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip,
     assert "rendered 4 views" in capsys.readouterr().out
     assert sorted(os.listdir(scene / "renders")) == [f"view_000{k}.png" for k in range(4)]
     assert (scene / "cameras.json").is_file()
-    # the tiny model's masks are random blobs that barely overlap the donut's projection
-    relaxed = ["--param", "tau_iou=0.05"]
-    assert main(["build", str(scene), *relaxed]) == 0
+    # the tiny model's masks are random blobs: the paper's pixel view check keeps no node of this
+    # trained capture (view_check=id-map needs tau_iou=0.05 here), the default keeps some
+    assert main(["build", str(scene)]) == 0
     assert "45624 Gaussians, 4 views" in capsys.readouterr().out
     # random CLIP weights match no text: the absent-object rule would rightly answer nothing
-    # the scene remembers tau_iou: the query does not repeat it
     assert main(["query", str(scene), "a donut", "--clip-checkpoint", tiny_clip[1], "--json",
                  "--keep-absent"]) == 0
     answer = json.loads(capsys.readouterr().out)
     assert answer["nodes"] and answer["points"] > 0
     assert time.perf_counter() - started < 60
-    _node_answers(scene, tiny_clip, "a donut", answer["points"], ["-p", "tau_iou:=0.05", "-p", "reject_absent:=false"])
+    _node_answers(scene, tiny_clip, "a donut", answer["points"], ["-p", "reject_absent:=false"])
 
 
 def _node_answers(scene, clip, text, points, ros_args):
