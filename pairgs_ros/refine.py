@@ -79,6 +79,15 @@ def _fill_runs(id_flat, mask_flat, view, cursor, run_view, run_mask, run_count):
         previous_g, previous_m = g, m
 
 
+@numba.njit(cache=True)
+def _mask_weights(m_nv, w_nv, mask_start, mask_weight):
+    """mask_weight[mask_start[v] + m] = Σ ω_iv over the Gaussians i with m_iv = m."""
+    for i in range(m_nv.shape[0]):
+        for v in range(m_nv.shape[1]):
+            if m_nv[i, v] >= 0:
+                mask_weight[mask_start[v] + m_nv[i, v]] += w_nv[i, v]
+
+
 @numba.njit(parallel=True, cache=True)
 def _node_pass(nodes, worker_start, member_start, member_index, m_nv, w_nv, run_start, run_view, run_mask,
                run_count, mask_start, mask_area, mask_weight, by_pixels, opacity, tau, major, coef, alpha_sum):
@@ -217,9 +226,8 @@ def refine(tree: ClusterTree, m_iv: np.ndarray, weight: np.ndarray, id_maps: Seq
     cursor = run_start[:-1].copy()
     for v, (ids, mask) in enumerate(flat if by_pixels else ()):
         _fill_runs(ids, mask, v, cursor, run_view, run_mask, run_count)
-    labelled = m_nv >= 0
-    views = np.broadcast_to(np.arange(n_views), m_nv.shape)[labelled]
-    mask_weight = np.bincount(mask_start[views] + m_nv[labelled], weights=w_nv[labelled], minlength=mask_start[-1])
+    mask_weight = np.zeros(mask_start[-1], np.float64)
+    _mask_weights(m_nv, w_nv, mask_start, mask_weight)
     opacity = np.asarray(opacities, np.float64)
 
     m_nodes = len(tree)
