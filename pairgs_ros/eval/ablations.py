@@ -30,6 +30,6 @@ def run_pairgs(scene: BenchmarkScene, encoder, overrides: Dict, lifted_by_varian
     if key not in lifted_by_variant:
         lifted_by_variant[key] = lift(scene.inputs, params, device="cpu", progress=False)
     model = run_pipeline(scene.inputs, params, device="cpu", progress=False, lifted=lifted_by_variant[key])
-    indices, records = answer_queries(scene, model, encoder, scores_for_oracle=True)
-    return Selections(indices, sum(model.timings.values()), model.node_features.shape[1], records,
+    indices, targets, records = answer_queries(scene, model, encoder, scores_for_oracle=True)
+    return Selections(indices, targets, sum(model.timings.values()), model.node_features.shape[1], records,
                       {"nodes": len(model.tree)})

@@ -5,7 +5,8 @@ their full dimension, per-Gaussian cosine with the query, the threshold chosen b
 scene's own 3D IoU — a generous, ground-truth-tuned threshold, reported. ``point-cluster`` (a
 weak geometric reference): k-means on centres and colours, cluster features by averaging, the
 same selection and rejection rules as PairGS. Both share one lifting per scene
-(:func:`per_gaussian_features`).
+(:func:`per_gaussian_features`), and both publish their selections through the answer path's
+default target options, as PairGS does.
 """
 
 from __future__ import annotations
@@ -21,9 +22,10 @@ from .benchmark import BenchmarkScene, Selections, answer_queries
 BASELINES = ("lang-per-gaussian", "point-cluster")
 
 
-def per_gaussian_features(scene: BenchmarkScene) -> Tuple[np.ndarray, float]:
+def per_gaussian_features(scene: BenchmarkScene) -> Tuple[np.ndarray, np.ndarray, float]:
     """(N, D) float32 mask features lifted to every Gaussian in their full dimension (the
-    PairGS-full lifting without any PCA), L2-normalised; zeros where no mask was seen."""
+    PairGS-full lifting without any PCA), L2-normalised, zeros where no mask was seen; (N,)
+    each Gaussian's total contribution to the training views (what drops unseen targets); seconds."""
     from ..raster import ViewInput, gather_views, prepare
 
     started = time.perf_counter()
@@ -33,10 +35,13 @@ def per_gaussian_features(scene: BenchmarkScene) -> Tuple[np.ndarray, float]:
     features = stats.lifted
     features /= np.maximum(np.linalg.norm(features, axis=1, keepdims=True), 1e-12)
     features[stats.lifted_weight <= 0] = 0.0
-    return features, time.perf_counter() - started
+    return features, stats.weight.sum(axis=1, dtype=np.float64).astype(np.float32), time.perf_counter() - started
 
 
-def lang_per_gaussian(scene: BenchmarkScene, encoder, features, seconds) -> Selections:
+def lang_per_gaussian(scene: BenchmarkScene, encoder, features, seen, seconds) -> Selections:
+    from ..target import make_target
+
+    gaussians = scene.inputs.scene
     texts = encoder.encode([q["text"] for q in scene.queries])
     cosines = features @ texts.T  # (N, Q)
     thresholds = np.round(np.linspace(0.2, 0.9, 15), 3)
@@ -53,10 +58,12 @@ def lang_per_gaussian(scene: BenchmarkScene, encoder, features, seconds) -> Sele
     best = float(thresholds[int(np.argmax(mean_iou))])
     indices = [np.nonzero(cosines[:, q] >= best)[0] for q in range(len(scene.queries))]
     records = [{"rejected": len(index) == 0} for index in indices]
-    return Selections(indices, seconds, features.shape[1], records, {"threshold": best})
+    targets = [make_target(index, gaussians.means, gaussians.opacities, seen_weight=seen).target for index in indices]
+    return Selections(indices, targets, seconds, features.shape[1], records, {"threshold": best})
 
 
-def point_cluster(scene: BenchmarkScene, encoder, features, seconds, clusters: int = 128, seed: int = 0) -> Selections:
+def point_cluster(scene: BenchmarkScene, encoder, features, seen, seconds, clusters: int = 128,
+                  seed: int = 0) -> Selections:
     from sklearn.cluster import MiniBatchKMeans
 
     from ..cache import SegmentationModel
@@ -76,10 +83,10 @@ def point_cluster(scene: BenchmarkScene, encoder, features, seconds, clusters: i
                        threshold=np.zeros(clusters), member_start=np.concatenate([[0], np.cumsum(counts)]),
                        member_index=np.argsort(labels, kind="stable"))
     features_c = np.where(norms > 0, sums / np.maximum(norms, 1e-12), 0.0).astype(np.float32)
-    # Queries read only the tree and its features; the per-Gaussian target data stays empty.
+    # Queries read the tree, its features and the seen weight (the target options); no normal is asked for.
     model = SegmentationModel(tree=flat, node_features=features_c, node_valid=norms[:, 0] > 0, encoder=encoder.name,
-                              params=PairGSParams(), gaussian_weight=np.zeros(len(labels), np.float32),
+                              params=PairGSParams(), gaussian_weight=seen,
                               view_centres=np.zeros((len(labels), 3), np.float32))
-    indices, records = answer_queries(scene, model, encoder, scores_for_oracle=False)
-    return Selections(indices, seconds + time.perf_counter() - started, features.shape[1], records,
+    indices, targets, records = answer_queries(scene, model, encoder, scores_for_oracle=False)
+    return Selections(indices, targets, seconds + time.perf_counter() - started, features.shape[1], records,
                       {"clusters": clusters})

@@ -2,8 +2,9 @@
 
 A generated scene with its ground truth (:class:`BenchmarkScene`, read by :func:`load_benchmark`
 from a folder ``pairgs synth`` wrote), and a method's answers to its queries
-(:class:`Selections`), asked through the library's :class:`~pairgs_ros.query.QueryEngine` by
-:func:`answer_queries`, which also records how well the tree's best node would have done.
+(:class:`Selections`), asked through the library's answer path
+(:meth:`~pairgs_ros.answer.LoadedScene.answer`, default settings) by :func:`answer_queries`,
+which also records how well the tree's best node would have done.
 """
 
 from __future__ import annotations
@@ -71,10 +72,12 @@ def load_benchmark(path: PathLike) -> BenchmarkScene:
 
 @dataclass
 class Selections:
-    """One method's answers on one scene: the selected Gaussians per query, in query order,
-    the seconds it took, and what else it reports per query and per scene."""
+    """One method's answers on one scene, in query order: the selected Gaussians per query
+    (``indices``, rendered for the 2D score), the published target (``targets``, the target
+    metrics' cloud), the seconds it took, and what else it reports per query and per scene."""
 
     indices: List[np.ndarray]
+    targets: List[np.ndarray]
     seconds: float
     feature_dim: int
     per_query: List[Dict] = field(default_factory=list)
@@ -98,16 +101,20 @@ def tree_oracle(tree, truth: np.ndarray, valid: np.ndarray):
     return np.where(union > 0, inter / np.maximum(union, 1), 0.0)
 
 
-def answer_queries(scene, model, encoder, scores_for_oracle: bool) -> Tuple[List[np.ndarray], List[Dict]]:
-    """Every query of ``scene`` through one QueryEngine: selections, and per query whether it was
-    rejected and (for trees) the oracle node's 3D IoU and its rank in the score order."""
+def answer_queries(scene, model, encoder, scores_for_oracle: bool
+                   ) -> Tuple[List[np.ndarray], List[np.ndarray], List[Dict]]:
+    """Every query of ``scene`` through one LoadedScene: selections, published targets, and per
+    query whether it was rejected and (for trees) the oracle node's 3D IoU and its rank in the
+    score order."""
+    from ..answer import LoadedScene
     from ..query import score_nodes
 
-    engine = QueryEngine(model, encoder)
+    loaded = LoadedScene(scene.inputs.scene, model, QueryEngine(model, encoder))
     valid = ~scene.noise
-    selections, records = [], []
+    selections, targets, records = [], [], []
     for query in scene.queries:
-        result = engine.query(query["text"])
+        answer = loaded.answer(query["text"])
+        result = answer.result
         record = {"rejected": not result.match, "match_score": result.match_score, "nodes": result.nodes,
                   "levels": result.levels}
         if scores_for_oracle and query["targets"]:
@@ -118,5 +125,6 @@ def answer_queries(scene, model, encoder, scores_for_oracle: bool) -> Tuple[List
                            "oracle_rank": int((scores > scores[oracle]).sum()) if oracle >= 0 else -1,
                            "oracle_level": int(model.tree.level[oracle]) if oracle >= 0 else -1})
         selections.append(result.indices)
+        targets.append(answer.split.target)
         records.append(record)
-    return selections, records
+    return selections, targets, records

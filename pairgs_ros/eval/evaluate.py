@@ -1,8 +1,8 @@
 """``pairgs eval``: PairGS, its ablations and two baselines on generated scenes with ground truth.
 
 Every method runs on every scene from the same inputs (:mod:`.benchmark`), its selections are
-scored by :mod:`.scoring` (OpenGaussian's LERF-OVS 3D protocol) and :mod:`.report` writes the
-tables and figures. No method sees a query's kind: the selection mode comes from the query text
+scored by :mod:`.scoring` (OpenGaussian's LERF-OVS 3D protocol), their published target clouds by
+:mod:`.targets`, and :mod:`.report` writes the tables and figures. No method sees a query's kind: the selection mode comes from the query text
 (a plural noun phrase selects several nodes) and absent objects are rejected by the method's own
 rule.
 
@@ -22,8 +22,9 @@ from ..io.atomic import atomic_write_text
 from .ablations import ABLATIONS, run_pairgs
 from .baselines import BASELINES, lang_per_gaussian, per_gaussian_features, point_cluster
 from .benchmark import load_benchmark
-from .report import write_gallery, write_report
+from .report import write_cloud_gallery, write_gallery, write_report
 from .scoring import ALPHA_MASK, MethodResult, bootstrap_miou, score_selection
+from .targets import target_metrics
 
 METHODS = tuple(ABLATIONS) + BASELINES
 
@@ -64,10 +65,13 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
             result.seconds.append(answer.seconds)
             result.feature_dim = answer.feature_dim
             result.extra.setdefault("scenes", []).append({"scene": os.fspath(path), **answer.extra})
-            for query, selected, record in zip(scene.queries, answer.indices, answer.per_query):
+            for query, selected, target, record in zip(scene.queries, answer.indices, answer.targets,
+                                                       answer.per_query):
                 scored = score_selection(scene, query, selected, prepared)
+                if query["targets"]:
+                    scored.update(target_metrics(scene, query, target))
                 result.per_query.append({"scene": os.fspath(path), **scored, **record})
-            selections_by_method[name] = answer.indices
+            selections_by_method[name] = answer
             if progress:
                 print(f"  {os.path.basename(os.fspath(path))}: {name} in {answer.seconds:.1f} s", flush=True)
         if gallery and gallery_data is None:
@@ -86,4 +90,5 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
     write_report(report, out)
     if gallery_data is not None:
         write_gallery(os.path.join(out, "gallery.png"), *gallery_data)
+        write_cloud_gallery(os.path.join(out, "targets.png"), gallery_data[0], gallery_data[2])
     return report

@@ -1,5 +1,6 @@
 """The report of ``pairgs eval``: report.md (the paper's Table 1, the ablations, mIoU by query
-kind, tree or selection), miou.png and the gallery of selections beside the ground truth."""
+kind, the published target clouds, tree or selection), miou.png, the gallery of selections
+beside the ground truth (gallery.png) and that of target clouds beside the truth (targets.png)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,9 @@ import numpy as np
 from ..io.atomic import atomic_path, atomic_write_text
 from .ablations import ABLATIONS
 from .baselines import BASELINES
-from .benchmark import BenchmarkScene
+from .benchmark import BenchmarkScene, Selections
 from .scoring import ALPHA_MASK
+from .targets import BASE_SHARE, COVERAGE_M
 
 MAIN_TABLE = ("pairgs", "pairgs-fast") + BASELINES
 
@@ -54,6 +56,18 @@ def _oracle_rows(method: Dict) -> List[str]:
     return rows
 
 
+def _target_rows(methods: Dict) -> List[str]:
+    """Per method and kind (and all kinds): the target metrics of :mod:`.targets`."""
+    rows = ["| method | kind | precision | 3D IoU | coverage | base coverage | centroid error (mm) | empty |",
+            "|---|---|---|---|---|---|---|---|"]
+    for name, m in methods.items():
+        for kind, t in m.get("targets", {}).items():
+            cells = [_rate(t[k]) for k in ("precision", "target_iou3d", "coverage", "base_coverage")]
+            centroid = "—" if t["centroid_mm"] is None else f"{t['centroid_mm']:.1f}"
+            rows.append(f"| {name} | {kind} | " + " | ".join(cells) + f" | {centroid} | {_rate(t['empty'])} |")
+    return rows
+
+
 def write_report(report: Dict, out: str) -> None:
     import matplotlib
 
@@ -77,6 +91,13 @@ def write_report(report: Dict, out: str) -> None:
     for name, m in methods.items():
         lines.append(f"| {name} | " + " | ".join(f"{m['by_kind'][k]:.3f}" if k in m["by_kind"] else "—"
                                                  for k in kinds) + " |")
+    lines += ["", "## Target clouds (as published)", "",
+              "The cloud `pairgs query --out` writes (default target options) against the truth's Gaussians: "
+              "precision is the share of target points on the named object or part (boundary noise counts as "
+              f"wrong), coverage the share of the truth within {1000 * COVERAGE_M:g} mm of a target point (base: "
+              f"its lowest {100 * BASE_SHARE:g} % of height), the centroid error the distance between the two "
+              "centroids; precision and centroid over answered queries, empty the share answered with nothing.",
+              ""] + _target_rows(methods) + ["", "![target clouds](targets.png)"]
     if "pairgs" in methods:
         lines += ["", "## Tree or selection (pairgs)", "",
                   "The oracle node is the single tree node with the best 3D IoU: when it is poor the tree has no "
@@ -102,7 +123,17 @@ def write_report(report: Dict, out: str) -> None:
     plt.close(fig)
 
 
-def write_gallery(path: str, scene: BenchmarkScene, prepared, selections: Dict[str, List[np.ndarray]],
+def _gallery_rows(scene: BenchmarkScene) -> List[Tuple[int, int]]:
+    """(query, the first eval view where its target is visible) for every query with one."""
+    rows = []
+    for q, query in enumerate(scene.queries):
+        views = [v for v in range(len(scene.eval_cameras)) if scene.truth_mask(query, v).any()]
+        if views:
+            rows.append((q, views[0]))
+    return rows
+
+
+def write_gallery(path: str, scene: BenchmarkScene, prepared, selections: Dict[str, Selections],
                   columns: Sequence[str] = ("pairgs",) + BASELINES) -> None:
     """Per query one row: ground truth, then each method's selection, on the first eval view
     where the target is visible."""
@@ -114,11 +145,7 @@ def write_gallery(path: str, scene: BenchmarkScene, prepared, selections: Dict[s
     from ..raster import overlay, render
 
     columns = [c for c in columns if c in selections]
-    rows = []
-    for q, query in enumerate(scene.queries):
-        views = [v for v in range(len(scene.eval_cameras)) if scene.truth_mask(query, v).any()]
-        if views:
-            rows.append((q, views[0]))
+    rows = _gallery_rows(scene)
     if not rows or not scene.eval_cameras:
         return
     fig, axes = plt.subplots(len(rows), len(columns) + 1, figsize=(2.2 * (len(columns) + 1), 1.8 * len(rows)),
@@ -129,7 +156,7 @@ def write_gallery(path: str, scene: BenchmarkScene, prepared, selections: Dict[s
         images = [overlay(rgb, alpha, scene.truth_mask(scene.queries[q], view).astype(np.float32),
                           color=(0.1, 0.9, 0.2))]
         for name in columns:
-            selected = selections[name][q]
+            selected = selections[name].indices[q]
             sel_alpha = render(prepared, camera, subset=selected)[1] if len(selected) else np.zeros_like(alpha)
             images.append(overlay(rgb, alpha, sel_alpha))
         titles = ["ground truth"] + list(columns)
@@ -139,6 +166,44 @@ def write_gallery(path: str, scene: BenchmarkScene, prepared, selections: Dict[s
             axes[r, c].set_yticks([])
             if r == 0:
                 axes[r, c].set_title(titles[c], fontsize=8)
+        axes[r, 0].set_ylabel(scene.queries[q]["text"], fontsize=7)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+
+
+def write_cloud_gallery(path: str, scene: BenchmarkScene, selections: Dict[str, Selections],
+                        columns: Sequence[str] = ("pairgs",) + BASELINES) -> None:
+    """Per present query one row: each method's published target (red) over the truth's
+    Gaussians (green), seen from the side (x, z) so that a missing base or handle shows."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    columns = [c for c in columns if c in selections]
+    rows = [q for q, query in enumerate(scene.queries) if query["targets"] and scene.truth(query).any()]
+    if not rows or not columns:
+        return
+    means = scene.inputs.scene.means
+    fig, axes = plt.subplots(len(rows), len(columns), figsize=(2.4 * len(columns), 1.9 * len(rows)), squeeze=False)
+    for r, q in enumerate(rows):
+        truth = means[scene.truth(scene.queries[q])]
+        low, high = truth.min(0), truth.max(0)
+        pad = 0.15 * (high - low).max() + 0.005
+        for c, name in enumerate(columns):
+            ax = axes[r, c]
+            target = means[selections[name].targets[q]]
+            ax.scatter(truth[:, 0], truth[:, 2], s=0.2, c="#3cb44b", linewidths=0)
+            ax.scatter(target[:, 0], target[:, 2], s=0.2, c="#e6194b", linewidths=0)
+            ax.set_xlim(low[0] - pad, high[0] + pad)
+            ax.set_ylim(low[2] - pad, high[2] + pad)
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.set_title(f"{name} (red) / truth (green)", fontsize=7)
         axes[r, 0].set_ylabel(scene.queries[q]["text"], fontsize=7)
     fig.tight_layout()
     with atomic_path(path) as tmp:

@@ -18,6 +18,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from .benchmark import BenchmarkScene
+from .targets import summarize_targets
 
 ALPHA_MASK = 0.7
 
@@ -95,6 +96,6 @@ class MethodResult:
                 "iou3d": float(np.mean([q["iou3d"] for q in present])) if present else 0.0,
                 "absent_rejection": float(np.mean([q["rejected"] for q in absent])) if absent else None,
                 "present_false_rejection": float(np.mean([q["rejected"] for q in present])) if present else 0.0,
-                "by_kind": by_kind, "feature_dim": self.feature_dim,
+                "by_kind": by_kind, "targets": summarize_targets(self.per_query), "feature_dim": self.feature_dim,
                 "seconds": float(np.mean(self.seconds)) if self.seconds else 0.0,
                 "per_query": self.per_query, **self.extra}

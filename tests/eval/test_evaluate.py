@@ -18,9 +18,18 @@ def test_ci_suite_end_to_end(ci_scene, tmp_path, minilm):
         assert {"miou", "macc25", "macc50", "iou3d", "seconds", "per_query"} <= set(method)
         assert 0 <= method["miou"] <= 1 and method["macc50"] <= method["macc25"]
         assert len(method["per_query"]) == n_queries
+        targets = method["targets"]
+        assert {"all", "object", "plural"} <= set(targets)
+        assert set(targets["all"]) == {"precision", "target_iou3d", "coverage", "base_coverage", "centroid_mm",
+                                       "empty"}
+        present = [q for q in method["per_query"] if q["kind"] != "absent"]
+        assert all("target_iou3d" in q and "base_coverage" in q for q in present)
+    pairgs = written["methods"]["pairgs"]["targets"]["object"]
+    assert pairgs["precision"] > 0.5 and 0 < pairgs["coverage"] <= 1  # the ci scene is too sparse for more
     text = (tmp_path / "out" / "report.md").read_text()
     assert "## Methods" in text and "## Ablations" in text and "emulated SAM" in text
-    for png in ("miou.png", "gallery.png"):
+    assert "## Target clouds (as published)" in text and "| lang-per-gaussian | object |" in text
+    for png in ("miou.png", "gallery.png", "targets.png"):
         assert (tmp_path / "out" / png).stat().st_size > 1000
 
 

@@ -1,0 +1,74 @@
+"""The target metrics of ``pairgs eval``: the cloud a robot receives, against the ground truth.
+
+Every method's answer is scored as published — PairGS's through
+:meth:`~pairgs_ros.answer.LoadedScene.answer`, the baselines' selections through the same
+:func:`~pairgs_ros.target.make_target`, both with the default target options — so that the
+figures are those of the cloud ``pairgs query --out`` writes. Per present query:
+
+- ``precision``: the share of target points on the named object or part (boundary noise counts
+  as wrong: a planner cannot tell it apart);
+- ``target_iou3d``: IoU of the target with the truth's Gaussians, boundary noise left out of the
+  union (as the selection's 3D IoU);
+- ``coverage``: the share of the truth's Gaussians with a target point within
+  :data:`COVERAGE_M`, over the whole truth and over its lowest :data:`BASE_SHARE` of height
+  (``base_coverage``: where a grasp meets the table);
+- ``centroid_mm``: distance of the target's centroid from the truth's, in millimetres.
+
+Scenes are z-up and in metres (:mod:`pairgs_ros.synthetic.layout`). An empty target has no
+precision and no centroid: those are averaged over answered queries and ``empty`` says how many
+were not.
+"""
+
+from __future__ import annotations
+
+from typing import Dict, List
+
+import numpy as np
+
+from .benchmark import BenchmarkScene
+
+#: A truth Gaussian is covered when a target point lies within this (metres).
+COVERAGE_M = 0.005
+#: The base of an object: this share of its height, from its lowest point.
+BASE_SHARE = 0.2
+METRICS = ("precision", "target_iou3d", "coverage", "base_coverage", "centroid_mm")
+
+
+def target_metrics(scene: BenchmarkScene, query: Dict, target: np.ndarray) -> Dict:
+    """The metrics of the module docstring for one present query's target indices (K,)."""
+    from scipy.spatial import cKDTree
+
+    truth = scene.truth(query)
+    means = scene.inputs.scene.means
+    chosen = np.zeros(len(truth), bool)
+    chosen[target] = True
+    union = (truth | (chosen & ~scene.noise)).sum()
+    out = {"target_points": int(chosen.sum()), "target_iou3d": float((truth & chosen).sum() / union) if union else 0.0,
+           "precision": None, "centroid_mm": None, "coverage": 0.0, "base_coverage": 0.0}
+    if not chosen.any() or not truth.any():
+        return out
+    truth_points = means[truth]
+    near = cKDTree(means[chosen]).query(truth_points, distance_upper_bound=COVERAGE_M)[0] <= COVERAGE_M
+    low, high = truth_points[:, 2].min(), truth_points[:, 2].max()
+    base = truth_points[:, 2] <= low + BASE_SHARE * (high - low)
+    out.update(precision=float(truth[chosen].mean()), coverage=float(near.mean()), base_coverage=float(near[base].mean()),
+               centroid_mm=float(1000 * np.linalg.norm(means[chosen].mean(0) - truth_points.mean(0))))
+    return out
+
+
+def summarize_targets(per_query: List[Dict]) -> Dict:
+    """Per kind and ``all``: the mean of each metric over the present queries that have it, and
+    ``empty``, the share of present queries answered with an empty target."""
+    present = [q for q in per_query if q["kind"] != "absent" and "target_iou3d" in q]
+    groups = {"all": present}
+    for kind in sorted({q["kind"] for q in present}):
+        groups[kind] = [q for q in present if q["kind"] == kind]
+    summary = {}
+    for kind, items in groups.items():
+        row = {}
+        for metric in METRICS:
+            values = [q[metric] for q in items if q[metric] is not None]
+            row[metric] = float(np.mean(values)) if values else None
+        row["empty"] = float(np.mean([q["target_points"] == 0 for q in items])) if items else None
+        summary[kind] = row
+    return summary
