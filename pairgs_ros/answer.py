@@ -9,7 +9,8 @@ the demo — so that they all hand out the same clouds for the same request::
     answer.target_points            # (K, 3) float32, in the frame of settings.sim3
 
 A request is checked once, where it is made (:class:`~pairgs_ros.query.QueryRequest`); the
-selection (stage Q), the target options (:mod:`pairgs_ros.target`) and the pose follow.
+selection (stage Q), its completion (:mod:`pairgs_ros.completion`, unless the target options
+switch it off), the target options (:mod:`pairgs_ros.target`) and the pose follow.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import Any, Callable, Dict, Optional, Union
 
 import numpy as np
 
+from .completion import Completion, complete
 from .errors import BuildCancelled, PathLike
 from .io.discovery import SceneFiles, discover
 from .io.features import read_meta
@@ -66,14 +68,17 @@ class Answer:
     ----------
     request : the checked request
     result : the tree nodes selected (stage Q)
+    completion : the selection completed (None when switched off or the model has no
+        completion graph); ``completion.instance`` says which selected node each of its
+        Gaussians belongs to
     split : target and background indices after the target options
     pose : the target's centroid and principal axes (None for an empty target)
     target_points : (K, 3) float32
     """
 
-    def __init__(self, loaded: "LoadedScene", request: QueryRequest, result: QueryResult, split: TargetSplit,
-                 points: np.ndarray, sim3: Sim3):
-        self.request, self.result, self.split = request, result, split
+    def __init__(self, loaded: "LoadedScene", request: QueryRequest, result: QueryResult,
+                 completion: Optional[Completion], split: TargetSplit, points: np.ndarray, sim3: Sim3):
+        self.request, self.result, self.completion, self.split = request, result, completion, split
         self.target_points = points[split.target]
         self.pose: Optional[TargetPose] = principal_pose(self.target_points)
         self._loaded, self._sim3, self._points = loaded, sim3, points
@@ -94,6 +99,12 @@ class Answer:
         return np.asarray(self._loaded.scene.colors[self.split.target], np.float32)
 
     @property
+    def selected(self) -> np.ndarray:
+        """(K,) int64 sorted: the selection the target options start from (completed, or the
+        tree nodes' union when completion is off)."""
+        return self.result.indices if self.completion is None else self.completion.indices
+
+    @property
     def empty_reason(self) -> Optional[str]:
         """Why the target is empty (None when it is not): nothing matched, or the target options
         dropped every selected Gaussian."""
@@ -101,14 +112,17 @@ class Answer:
             return None
         if not len(self.result.indices):
             return self.result.reason or "nothing selected"
-        return f"the target options dropped all {len(self.result.indices)} selected Gaussians"
+        return f"the target options dropped all {len(self.selected)} selected Gaussians"
 
     def to_dict(self) -> Dict[str, Any]:
         """JSON-ready: the selection (:meth:`QueryResult.to_dict`) with ``selected`` (Gaussians
-        selected), ``points`` (Gaussians in the target), ``dropped`` (per target option),
-        ``score`` (the best node's, None without a node) and ``pose``."""
-        pose = self.pose
-        return {**self.result.to_dict(), "selected": int(len(self.result.indices)),
+        selected, after completion), ``completed`` (Gaussians completion ``added`` and
+        ``removed``; None when it is off), ``points`` (Gaussians in the target), ``dropped``
+        (per target option), ``score`` (the best node's, None without a node) and ``pose``."""
+        pose, completion = self.pose, self.completion
+        return {**self.result.to_dict(), "selected": int(len(self.selected)),
+                "completed": None if completion is None else {"added": int(len(completion.added)),
+                                                              "removed": int(len(completion.removed))},
                 "points": int(len(self.split.target)), "dropped": self.split.dropped,
                 "score": self.result.score if self.result.nodes else None,
                 "pose": None if pose is None else {"position": pose.centroid.tolist(),
@@ -155,10 +169,13 @@ class LoadedScene:
             request = parse_request(request, mode=settings.query_mode, min_score=settings.min_score)
         result = self.engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
                                    reject_absent=settings.reject_absent)
+        completion = None
+        if settings.target.target_complete and self.model.completion is not None:
+            completion = complete(self.model.completion, self.model.tree, result.nodes, self.scene.opacities)
         points = self.frame_points(settings.sim3)
-        split = make_target(result.indices, points, self.scene.opacities, settings.target,
-                            self.model.gaussian_weight)
-        return Answer(self, request, result, split, points, settings.sim3)
+        selected = result.indices if completion is None else completion.indices
+        split = make_target(selected, points, self.scene.opacities, settings.target, self.model.gaussian_weight)
+        return Answer(self, request, result, completion, split, points, settings.sim3)
 
     def summary(self) -> Dict[str, Any]:
         """What was loaded: Gaussians, tree nodes, cache hit, seconds, per-stage timings."""

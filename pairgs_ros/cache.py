@@ -26,6 +26,7 @@ from typing import Dict, List, Mapping, Optional, Sequence
 import numpy as np
 
 from .cluster_tree import ClusterTree
+from .completion import CompletionGraph
 from .errors import PairGSError, PathLike
 from .io.atomic import atomic_path
 from .io.cameras.reader import camera_files
@@ -36,7 +37,7 @@ from .params import PairGSParams
 
 MODEL_FORMAT = "pairgs-model/4"  # 3: per-Gaussian view weight and view centre; 4: input hashes
 #: Bumped whenever a change to the method changes the model built from the same inputs.
-ALGORITHM_VERSION = "2"
+ALGORITHM_VERSION = "3"  # 3: the completion graph
 #: A kept hash is trusted only for a file last changed at least this long before it was hashed:
 #: file timestamps advance in ticks (FAT's are 2 s long), and a same-size write in the tick of
 #: the hash would leave the stat unchanged (git's "racy" files).
@@ -61,6 +62,8 @@ class SegmentationModel:
     view_centres : (N, 3) float32
         The ω-weighted mean centre of the cameras that saw each Gaussian (zeros where none did):
         the side a Gaussian was seen from, which orients its normal.
+    completion : what target completion reads (:mod:`.completion`); None for a model built
+        without a relation graph, whose answers are not completed
     key : the cache key of the inputs and parameters
     input_hashes : {absolute path: {"stat", "hashed_ns", "sha256"}} of the input files, as
         :func:`file_hashes` returns them
@@ -75,6 +78,7 @@ class SegmentationModel:
     view_centres: np.ndarray
     timings: Dict[str, float] = field(default_factory=dict)
     info: Dict = field(default_factory=dict)
+    completion: Optional[CompletionGraph] = None
     key: str = ""
     input_hashes: Dict[str, dict] = field(default_factory=dict)
 
@@ -84,7 +88,8 @@ class SegmentationModel:
         with atomic_path(path) as tmp:
             np.savez(tmp, model_meta=np.array(json.dumps(meta)), node_features=self.node_features,
                      node_valid=self.node_valid, gaussian_weight=self.gaussian_weight,
-                     view_centres=self.view_centres, **self.tree.to_arrays("tree_"))
+                     view_centres=self.view_centres, **self.tree.to_arrays("tree_"),
+                     **(self.completion.to_arrays("completion_") if self.completion is not None else {}))
 
     @classmethod
     def load(cls, path: PathLike) -> "SegmentationModel":
@@ -99,7 +104,9 @@ class SegmentationModel:
             model = cls(tree=tree, node_features=arrays["node_features"], node_valid=arrays["node_valid"],
                         encoder=meta["encoder"], params=PairGSParams.from_dict(meta["params"]),
                         gaussian_weight=arrays["gaussian_weight"], view_centres=arrays["view_centres"],
-                        timings=meta["timings"], info=meta["info"], key=meta["key"], input_hashes=meta["inputs"])
+                        timings=meta["timings"], info=meta["info"], key=meta["key"], input_hashes=meta["inputs"],
+                        completion=CompletionGraph.from_arrays(arrays, "completion_")
+                        if "completion_loose" in arrays else None)
         except PairGSError as exc:
             raise exc.with_path(path) from None
         except (KeyError, ValueError, TypeError, AttributeError, RecursionError) as exc:

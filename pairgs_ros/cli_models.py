@@ -72,7 +72,7 @@ def _answer_settings(args: argparse.Namespace):
     from .answer import AnswerSettings
     from .target import TargetOptions
 
-    target = TargetOptions(target_min_opacity=args.target_min_opacity, target_drop_unseen=not args.keep_unseen,
+    target = TargetOptions(target_complete=not args.no_complete, target_min_opacity=args.target_min_opacity, target_drop_unseen=not args.keep_unseen,
                            target_outlier_k=args.outlier_k, target_outlier_std=args.outlier_std,
                            target_voxel=args.voxel, target_max_points=args.max_points)
     return AnswerSettings(query_mode=args.mode, margin=args.margin, min_score=args.min_score,
@@ -265,6 +265,9 @@ def add_commands(sub) -> None:
     query.add_argument("--png", help="write an overlay PNG: the selection tinted over a render")
     query.add_argument("--view", help="camera (image) name for --png (default: the first)")
     grasp = query.add_argument_group("target options (for --out and --png; scene units)")
+    grasp.add_argument("--no-complete", action="store_true",
+                       help="publish the tree's selection as it is, without the Gaussians the tree left out that "
+                            "belong with it")
     grasp.add_argument("--target-min-opacity", type=float, default=0.0, help="drop target Gaussians less opaque")
     grasp.add_argument("--keep-unseen", action="store_true", help="keep target Gaussians that no training view saw")
     grasp.add_argument("--outlier-k", type=int, default=0, help="statistical outlier removal: neighbours (0: off)")

@@ -209,6 +209,7 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     """All stages on loaded inputs (no cache). ``lifted`` reuses a stage IN run with the same
     variant and feature level; its time is reported as IN. Setting ``cancel`` stops the run
     with BuildCancelled at the next view, level or stage."""
+    from .completion import completion_graph
     from .device import resolve_device
     from .refine import refine
 
@@ -232,9 +233,11 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     seen = stats.weight.sum(axis=1, dtype=np.float64)
     centres = np.stack([camera.center for camera in inputs.cameras]).astype(np.float32)
     view_centres = (stats.weight @ centres) / np.maximum(seen, 1e-30)[:, None]
+    completion = completion_graph(tree, refined.valid, edges.src, edges.dst, weights, stats.lifted)
     return SegmentationModel(tree=tree, node_features=refined.features, node_valid=refined.valid,
                              encoder=inputs.encoder, params=params, gaussian_weight=seen.astype(np.float32),
-                             view_centres=view_centres.astype(np.float32), timings=timer.timings, info=info)
+                             view_centres=view_centres.astype(np.float32), timings=timer.timings, info=info,
+                             completion=completion)
 
 
 def check_usable(model: SegmentationModel, where: str) -> None:

@@ -3,6 +3,9 @@
 Kept apart from the node (no ROS here) so that ``pairgs query`` and the node publish the same
 points. The steps, each an option of :class:`TargetOptions`:
 
+0. ``target_complete`` (on by default; applied by the answer path, which holds the model): the
+   selection is completed first (:mod:`pairgs_ros.completion`: the Gaussians the tree left out
+   that belong with it, less its faint members);
 1. ``min_opacity`` keeps only Gaussians at least this opaque, in the target and the background;
 2. ``target_min_opacity`` drops faint Gaussians from the target alone;
 3. ``target_drop_unseen`` (on by default) drops target Gaussians no training view saw: they
@@ -15,7 +18,7 @@ points. The steps, each an option of :class:`TargetOptions`:
    mean), in the output frame's units (metres of ``frame_id`` on the node);
 6. ``target_max_points`` > 0 keeps at most that many, a uniform subsample with a fixed seed.
 
-Everything but step 3 is off by default: outlier removal can cut thin parts (a handle), and
+Everything but steps 0 and 3 is off by default: outlier removal can cut thin parts (a handle), and
 the voxel size and point budget are the consumer's to choose. Each step works on indices, so
 colours and normals follow the points. Normals are each Gaussian's shortest axis, flipped
 towards the cameras that saw it; the pose is the target's centroid with its principal axes.
@@ -33,6 +36,7 @@ from .params import BOOLEAN, Interval, check_values
 
 #: The target options and their constraints (the node declares its parameters from these).
 TARGET_CONSTRAINTS = {
+    "target_complete": BOOLEAN,
     "min_opacity": Interval("float", 0, 1),
     "target_min_opacity": Interval("float", 0, 1),
     "target_drop_unseen": BOOLEAN,
@@ -49,6 +53,7 @@ SUBSAMPLE_SEED = 0
 class TargetOptions:
     """How a selection becomes the published target (see the module docstring); validated."""
 
+    target_complete: bool = True
     min_opacity: float = 0.0
     target_min_opacity: float = 0.0
     target_drop_unseen: bool = True
@@ -64,6 +69,7 @@ class TargetOptions:
 
 #: One line per option, for the node's parameter descriptions and the CLI's help.
 TARGET_DESCRIPTIONS = {
+    "target_complete": "complete the selection with the Gaussians the tree left out that belong with it",
     "min_opacity": "publish only Gaussians at least this opaque (target and background)",
     "target_min_opacity": "drop target Gaussians less opaque than this",
     "target_drop_unseen": "drop target Gaussians that no training view saw",

@@ -21,6 +21,7 @@
     publish_colored: false        # ~/target_colored: x, y, z + packed rgb
     publish_normals: false        # ~/target_normals: x, y, z, normal_x, normal_y, normal_z (point_step 24)
     # --- grasp-ready target
+    target_complete: true         # add the Gaussians the tree left out that belong with the selection (base, handle)
     target_min_opacity: 0.0       # drop target Gaussians less opaque than this
     target_drop_unseen: true      # drop target Gaussians no training view saw (nothing supports them)
     target_outlier_k: 0           # statistical outlier removal: neighbours (0: off)

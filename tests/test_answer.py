@@ -33,10 +33,12 @@ def test_answer_selects_the_object_and_reports_it(loaded):
     answer = scene.answer("red ball")
     balls = np.isin(toy.labels, [label for label, name in enumerate(toy.names) if name == "red ball"])
     assert answer.request == QueryRequest("red ball") and answer.result.mode == "best"
-    assert np.mean(balls[answer.split.target]) > 0.9
+    assert np.mean(balls[answer.result.indices]) > 0.9
+    # Completion adds a few Gaussians of the toy's table where the ball stands on it.
+    assert np.mean(balls[answer.split.target]) > 0.85
     np.testing.assert_array_equal(answer.target_points, scene.scene.means[answer.split.target].astype(np.float32))
     report = json.loads(json.dumps(answer.to_dict()))
-    assert report["points"] == len(answer.target_points) <= report["selected"] == len(answer.result.indices)
+    assert report["points"] == len(answer.target_points) <= report["selected"] == len(answer.selected)
     assert report["score"] == answer.result.scores[0] and report["pose"]["position"] == pytest.approx(
         answer.target_points.mean(axis=0), abs=1e-5)
     assert len(answer.background_points) == len(toy.scene) - report["selected"]
@@ -63,6 +65,21 @@ def test_settings_are_the_defaults_a_json_request_overrides(loaded):
     assert scene.answer("red ball", AnswerSettings(min_score=0.999)).result.nodes == []
     with pytest.raises(PairGSError, match="unknown JSON query field"):
         scene.answer('{"text": "red ball", "colour": "red"}')
+
+
+def test_completion_is_on_by_default_and_switched_off_by_the_target_options(loaded):
+    scene, toy = loaded
+    completed = scene.answer("red ball")
+    plain = scene.answer("red ball", AnswerSettings(target=TargetOptions(target_complete=False)))
+    assert plain.completion is None and plain.to_dict()["completed"] is None
+    np.testing.assert_array_equal(plain.selected, plain.result.indices)
+    done = completed.completion
+    assert done is not None and completed.to_dict()["completed"] == {"added": len(done.added),
+                                                                     "removed": len(done.removed)}
+    expected = np.union1d(np.setdiff1d(completed.result.indices, done.removed), done.added)
+    np.testing.assert_array_equal(completed.selected, expected)
+    np.testing.assert_array_equal(done.instance, np.zeros(len(done.indices)))  # one node, one instance
+    assert np.all(scene.scene.opacities[completed.split.target] >= 0.5)
 
 
 @pytest.mark.parametrize("text, settings, reason", [

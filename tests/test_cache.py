@@ -10,6 +10,7 @@ from pairgs_ros.io.discovery import discover
 from pairgs_ros.params import PairGSParams
 from pairgs_ros.pipeline import build
 from pairgs_ros.cluster_tree import ClusterTree
+from pairgs_ros.completion import CompletionGraph
 
 
 def _model():
@@ -19,6 +20,11 @@ def _model():
                              encoder="minilm:all-MiniLM-L6-v2", params=PairGSParams(),
                              gaussian_weight=np.arange(4, dtype=np.float32),
                              view_centres=np.ones((4, 3), np.float32), key="abc",
+                             completion=CompletionGraph(loose=np.array([3]), features=np.eye(4, 2, dtype=np.float16),
+                                                        edge_a=np.array([2], np.int32), edge_b=np.array([3], np.int32),
+                                                        affinity=np.array([0.5], np.float16),
+                                                        anchor=np.array([2], np.int32),
+                                                        anchor_affinity=np.array([0.5], np.float16)),
                              input_hashes={"/scene/a.ply": {"stat": [1, 2, 3, 4, 5], "hashed_ns": 6, "sha256": "f"}})
 
 
@@ -29,6 +35,8 @@ def test_save_load_round_trip(tmp_path):
     assert again.input_hashes == _model().input_hashes
     np.testing.assert_array_equal(again.node_features, np.eye(2, 3))
     np.testing.assert_array_equal(again.gaussian_weight, np.arange(4))
+    assert again.completion.loose.tolist() == [3] and again.completion.affinity.tolist() == [0.5]
+    np.testing.assert_array_equal(again.completion.features, np.eye(4, 2))
 
 
 @pytest.mark.parametrize("damage, reason", [

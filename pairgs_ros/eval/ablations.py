@@ -1,17 +1,21 @@
-"""PairGS and its ablations in ``pairgs eval``: the paper's pipeline with one setting changed each."""
+"""PairGS and its ablations in ``pairgs eval``: the paper's pipeline with one setting changed each,
+and the answer path with target completion switched off."""
 
 from __future__ import annotations
 
 from typing import Dict
 
+from ..answer import AnswerSettings
 from ..params import PairGSParams
 from ..pipeline import lift, run_pipeline
+from ..target import TargetOptions
 from .benchmark import BenchmarkScene, Selections, answer_queries
 
 ABLATIONS = {
     "pairgs": {},
     "pairgs-fast": {"variant": "fast"},
     "pairgs-parts": {"part_levels": 3},
+    "no-completion": {},
     "centre-index-only": {"index_mode": "center"},
     "no-contribution": {"use_contribution": False},
     "undirected-knn": {"edge_mode": "undirected"},
@@ -20,16 +24,21 @@ ABLATIONS = {
     "single-level-dbscan": {"clustering": "dbscan"},
     "hdbscan": {"clustering": "hdbscan"},
 }
+#: Ablations of the answer path rather than of the build: their target options.
+TARGET_ABLATIONS = {"no-completion": TargetOptions(target_complete=False)}
 
 
-def run_pairgs(scene: BenchmarkScene, encoder, overrides: Dict, lifted_by_variant: Dict) -> Selections:
-    """PairGS with ``overrides`` of its parameters on ``scene``; stage IN is shared through
-    ``lifted_by_variant`` by the runs that lift alike."""
-    params = PairGSParams(**overrides)
+def run_pairgs(scene: BenchmarkScene, encoder, name: str, shared: Dict) -> Selections:
+    """The ablation ``name`` on ``scene``; ``shared`` holds the stage IN runs and the models of
+    the runs that lift or build alike (each reports its own build time)."""
+    params = PairGSParams(**ABLATIONS[name])
     key = (params.variant, params.part_levels > 0)  # variants with part evidence also reconcile part masks
-    if key not in lifted_by_variant:
-        lifted_by_variant[key] = lift(scene.inputs, params, device="cpu", progress=False)
-    model = run_pipeline(scene.inputs, params, device="cpu", progress=False, lifted=lifted_by_variant[key])
-    indices, targets, records = answer_queries(scene, model, encoder, scores_for_oracle=True)
+    if key not in shared:
+        shared[key] = lift(scene.inputs, params, device="cpu", progress=False)
+    if params not in shared:
+        shared[params] = run_pipeline(scene.inputs, params, device="cpu", progress=False, lifted=shared[key])
+    model = shared[params]
+    settings = AnswerSettings(target=TARGET_ABLATIONS.get(name, TargetOptions()))
+    indices, targets, records = answer_queries(scene, model, encoder, scores_for_oracle=True, settings=settings)
     return Selections(indices, targets, sum(model.timings.values()), model.node_features.shape[1], records,
                       {"nodes": len(model.tree)})

@@ -101,19 +101,19 @@ def tree_oracle(tree, truth: np.ndarray, valid: np.ndarray):
     return np.where(union > 0, inter / np.maximum(union, 1), 0.0)
 
 
-def answer_queries(scene, model, encoder, scores_for_oracle: bool
+def answer_queries(scene, model, encoder, scores_for_oracle: bool, settings=None
                    ) -> Tuple[List[np.ndarray], List[np.ndarray], List[Dict]]:
-    """Every query of ``scene`` through one LoadedScene: selections, published targets, and per
-    query whether it was rejected and (for trees) the oracle node's 3D IoU and its rank in the
-    score order."""
-    from ..answer import LoadedScene
+    """Every query of ``scene`` through one LoadedScene with ``settings`` (AnswerSettings, the
+    defaults when None): selections, published targets, and per query whether it was rejected
+    and (for trees) the oracle node's 3D IoU and its rank in the score order."""
+    from ..answer import AnswerSettings, LoadedScene
     from ..query import score_nodes
 
     loaded = LoadedScene(scene.inputs.scene, model, QueryEngine(model, encoder))
     valid = ~scene.noise
     selections, targets, records = [], [], []
     for query in scene.queries:
-        answer = loaded.answer(query["text"])
+        answer = loaded.answer(query["text"], settings or AnswerSettings())
         result = answer.result
         record = {"rejected": not result.match, "match_score": result.match_score, "nodes": result.nodes,
                   "levels": result.levels}
@@ -124,7 +124,7 @@ def answer_queries(scene, model, encoder, scores_for_oracle: bool
             record.update({"oracle_iou3d": float(ious[oracle]) if oracle >= 0 else 0.0,
                            "oracle_rank": int((scores > scores[oracle]).sum()) if oracle >= 0 else -1,
                            "oracle_level": int(model.tree.level[oracle]) if oracle >= 0 else -1})
-        selections.append(result.indices)
+        selections.append(answer.selected)
         targets.append(answer.split.target)
         records.append(record)
     return selections, targets, records

@@ -34,7 +34,8 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
     """Run ``methods`` on every scene, write ``out``/results.json, report.md and the PNGs.
 
     ``progress`` prints one line per scene and method. Seconds are a method's own build time
-    (stage IN included; the ablations share one IN run per variant and each reports its time;
+    (stage IN included; the ablations share one IN run per variant, and one build per parameter
+    set, and each reports its time;
     both baselines share one lifting and each reports its time).
     """
     from ..raster import prepare
@@ -50,12 +51,12 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
     for path in scene_paths:
         scene = load_benchmark(path)
         prepared = prepare(scene.inputs.scene, "cpu")
-        lifted_by_variant: Dict = {}
+        shared: Dict = {}
         baseline_features = None
         selections_by_method = {}
         for name in methods:
             if name in ABLATIONS:
-                answer = run_pairgs(scene, encoder, ABLATIONS[name], lifted_by_variant)
+                answer = run_pairgs(scene, encoder, name, shared)
             else:
                 if baseline_features is None:
                     baseline_features = per_gaussian_features(scene)

@@ -1,0 +1,189 @@
+"""Target completion (beyond the paper): the Gaussians the tree left out that belong with a selection.
+
+TreeDBSCAN makes a Gaussian core only when every one of its relation-graph edges is strong, so
+where an object meets the table, along a thin part (a handle, a strap) and in an instance its
+masks cut into fragments, whole patches end up in no tree node with a feature. The rendered mask
+barely shows them; a grasp planner reading the cloud does (the base sits too high, the handle is
+missing, one of two stacked blocks is absent). After the selection (stage Q):
+
+1. **grow** into *loose* Gaussians — those in no node with a feature — over the relation graph's
+   edges (stage SP's kNN edges with stage PA's affinity e_ij ≥ ``min_affinity``): a loose
+   Gaussian joins when it is connected to the selection through loose Gaussians that each pass
+   both tests below;
+2. a loose Gaussian must be **opaque enough** (``min_opacity``), its **lifted feature** (stage
+   IN's, PCA-reduced, L2-normalised) must agree with the selection's mean lifted feature
+   (cosine ≥ ``min_cosine``), and its **anchor** — the node member it is most strongly tied to —
+   must be selected, or its tie weaker than ``min_affinity``: a loose Gaussian goes with the
+   cluster its masks bind it to most, so growth stops at the table's and a sibling part's edge;
+3. **drop** selected Gaussians less opaque than ``min_opacity``: the faint fuzz that straddles
+   silhouettes and contacts, which a planner would take as surface.
+
+Growth never enters another node with a feature, so a part query stays on its part. Each added
+Gaussian is attributed to the selected node (instance) its connected component reached first,
+so that plural answers stay separable. Everything is reused from the build (no new feature
+pass): the model keeps the edges with a loose end, their affinities and the reduced lifted
+features (:class:`CompletionGraph`); a query costs one pass over those edges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .cluster_tree import ClusterTree
+
+
+@dataclass(frozen=True)
+class CompletionGraph:
+    """What completion reads, kept in the model.
+
+    Attributes
+    ----------
+    loose : (U,) int64, sorted
+        Gaussians in no tree node with a feature.
+    features : (N, d) float16
+        Lifted features (stage IN, PCA-reduced), L2-normalised; zeros where none was lifted.
+    edge_a, edge_b : (E,) int32
+        Relation-graph edges (either direction) with at least one loose end.
+    affinity : (E,) float16
+        Their affinity e_ij (stage PA).
+    anchor, anchor_affinity : (U,) int32 and float16
+        Per loose Gaussian the member of a node with a feature it has its strongest edge with
+        (−1 and 0 when it has none), and that edge's affinity.
+    """
+
+    loose: np.ndarray
+    features: np.ndarray
+    edge_a: np.ndarray
+    edge_b: np.ndarray
+    affinity: np.ndarray
+    anchor: np.ndarray
+    anchor_affinity: np.ndarray
+
+    FIELDS = ("loose", "features", "edge_a", "edge_b", "affinity", "anchor", "anchor_affinity")
+
+    def to_arrays(self, prefix: str = "") -> dict:
+        return {prefix + name: getattr(self, name) for name in self.FIELDS}
+
+    @classmethod
+    def from_arrays(cls, arrays, prefix: str = "") -> "CompletionGraph":
+        return cls(**{name: arrays[prefix + name] for name in cls.FIELDS})
+
+
+def in_valid_node(tree: ClusterTree, node_valid: np.ndarray) -> np.ndarray:
+    """(N,) bool: the Gaussian is a member of at least one node with a feature."""
+    member_valid = np.repeat(np.asarray(node_valid, bool), np.diff(tree.member_start))
+    out = np.zeros(tree.n_points, bool)
+    out[tree.member_index[member_valid]] = True
+    return out
+
+
+def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray, dst: np.ndarray,
+                     affinity: np.ndarray, lifted: np.ndarray) -> CompletionGraph:
+    """The :class:`CompletionGraph` of a build: its tree and node validity, the relation graph's
+    edges ``src`` → ``dst`` (E,) with their ``affinity`` (E,), and the (N, d) lifted features."""
+    loose = ~in_valid_node(tree, node_valid)
+    src, dst, affinity = np.asarray(src), np.asarray(dst), np.asarray(affinity, np.float32)
+    keep = loose[src] | loose[dst]
+    features = np.asarray(lifted, np.float32)
+    norms = np.linalg.norm(features, axis=1, keepdims=True)
+    features = np.where(norms > 0, features / np.maximum(norms, 1e-12), 0.0)
+    loose_index = np.flatnonzero(loose)
+    # Each loose Gaussian's strongest edge, either direction, to a member of a node.
+    ties = keep & (loose[src] != loose[dst])
+    own = np.where(loose[src[ties]], src[ties], dst[ties])
+    other = np.where(loose[src[ties]], dst[ties], src[ties])
+    order = np.lexsort((-affinity[ties], own))
+    first = np.ones(len(order), bool)
+    first[1:] = own[order[1:]] != own[order[:-1]]
+    slot = np.searchsorted(loose_index, own[order[first]])
+    anchor = np.full(len(loose_index), -1, np.int32)
+    anchor_affinity = np.zeros(len(loose_index), np.float16)
+    anchor[slot] = other[order[first]]
+    anchor_affinity[slot] = affinity[ties][order[first]]
+    return CompletionGraph(loose=loose_index, features=features.astype(np.float16),
+                           edge_a=src[keep].astype(np.int32), edge_b=dst[keep].astype(np.int32),
+                           affinity=affinity[keep].astype(np.float16), anchor=anchor,
+                           anchor_affinity=anchor_affinity)
+
+
+@dataclass(frozen=True)
+class CompletionSettings:
+    """The thresholds of the module docstring."""
+
+    min_affinity: float = 0.3
+    min_cosine: float = 0.8
+    min_opacity: float = 0.5
+
+
+@dataclass(frozen=True)
+class Completion:
+    """A completed selection.
+
+    Attributes
+    ----------
+    indices : (K,) int64, sorted
+        The selection's Gaussians after completion.
+    instance : (K,) int32
+        Per Gaussian of ``indices`` the selected node it belongs to (its position in the
+        selection's node list): the instance of a plural answer.
+    added, removed : (A,) and (R,) int64, sorted
+        Gaussians grown into and members dropped.
+    """
+
+    indices: np.ndarray
+    instance: np.ndarray
+    added: np.ndarray
+    removed: np.ndarray
+
+
+def selection_instances(tree: ClusterTree, nodes: Sequence[int]) -> np.ndarray:
+    """(N,) int32: per Gaussian the position in ``nodes`` of the selected node holding it, −1
+    for the rest (selected nodes are not nested in one another)."""
+    instance = np.full(tree.n_points, -1, np.int32)
+    for position, node in enumerate(nodes):
+        instance[tree.members(node)] = position
+    return instance
+
+
+def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], opacities: np.ndarray,
+             settings: CompletionSettings = CompletionSettings()) -> Completion:
+    """The selection of tree ``nodes`` completed over ``graph`` (see the module docstring);
+    ``opacities`` (N,) in [0, 1]."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    instance = selection_instances(tree, nodes)
+    selected = instance >= 0
+    opaque = np.asarray(opacities) >= settings.min_opacity
+    removed = np.flatnonzero(selected & ~opaque)
+    added = np.zeros(0, np.int64)
+    if selected.any() and len(graph.edge_a):
+        features = graph.features
+        centre = features[selected].astype(np.float32).sum(axis=0)
+        centre /= max(float(np.linalg.norm(centre)), 1e-12)
+        loose = graph.loose
+        anchored = np.where(graph.anchor >= 0, selected[np.maximum(graph.anchor, 0)], False)
+        free = anchored | (graph.anchor_affinity < settings.min_affinity)
+        agrees = (features[loose].astype(np.float32) @ centre >= settings.min_cosine) & opaque[loose] & free
+        active = selected.copy()
+        active[loose[agrees]] = True
+        keep = (graph.affinity >= settings.min_affinity) & active[graph.edge_a] & active[graph.edge_b]
+        a, b = graph.edge_a[keep], graph.edge_b[keep]
+        if len(a):
+            # Components over the few Gaussians these edges touch, numbered compactly.
+            touched, local = np.unique(np.concatenate([a, b]), return_inverse=True)
+            n = len(touched)
+            matrix = coo_matrix((np.ones(len(a), np.int8), (local[:len(a)], local[len(a):])), shape=(n, n))
+            _, component = connected_components(matrix, directed=False)
+            owner = np.full(component.max() + 1, -1, np.int32)
+            seeds = np.flatnonzero(selected[touched])[::-1]  # reversed: the lowest index is written last
+            owner[component[seeds]] = instance[touched[seeds]]
+            joins = ~selected[touched] & (owner[component] >= 0)
+            added = touched[joins].astype(np.int64)
+            instance[added] = owner[component[joins]]
+    instance[removed] = -1
+    indices = np.flatnonzero(instance >= 0)
+    return Completion(indices=indices, instance=instance[indices], added=added, removed=removed)

@@ -1,0 +1,93 @@
+import dataclasses
+
+import numpy as np
+
+from pairgs_ros.cluster_tree import ClusterTree
+from pairgs_ros.completion import (
+    CompletionGraph,
+    CompletionSettings,
+    complete,
+    completion_graph,
+    in_valid_node,
+    selection_instances,
+)
+
+E1, E2 = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]
+
+
+def _scene(table_tie: float = 0.2):
+    """Twelve Gaussians: node 0 (an object: 0-3), node 1 (the table: 6, 7), node 2 (a second
+    object: 10, 11); the rest are in no node. Edges: 3-4-5 grow from the object into two loose
+    Gaussians that agree with it, 5-6 a weak tie to the table (a node: never grown into), 5-8 a
+    loose Gaussian whose feature is the table's, 2-9 an agreeing loose Gaussian on a weak edge."""
+    tree = ClusterTree(12, parent=[-1, -1, -1], level=[1, 1, 1], threshold=[0.6] * 3, member_start=[0, 4, 6, 8],
+                       member_index=[0, 1, 2, 3, 6, 7, 10, 11], thresholds=[0.6])
+    features = np.array([E1] * 6 + [E2] * 3 + [E1] * 3, np.float32) * 0.5  # lifted features need not be unit
+    src = np.array([3, 4, 5, 5, 2, 0, 11])
+    dst = np.array([4, 5, 6, 8, 9, 1, 10])
+    affinity = np.array([0.9, 0.8, table_tie, 0.9, 0.1, 0.9, 0.9])
+    graph = completion_graph(tree, np.ones(3, bool), src, dst, affinity, features)
+    opacities = np.full(12, 0.9)
+    opacities[1] = 0.2  # a faint member of the object
+    return tree, graph, opacities
+
+
+def test_the_graph_keeps_loose_gaussians_their_edges_and_unit_features():
+    tree, graph, _ = _scene()
+    assert graph.loose.tolist() == [4, 5, 8, 9]
+    assert in_valid_node(tree, np.array([True, False, True])).nonzero()[0].tolist() == [0, 1, 2, 3, 10, 11]
+    # Edges with a loose end only: 0-1 and 11-10 join two members of nodes.
+    assert list(zip(graph.edge_a.tolist(), graph.edge_b.tolist())) == [(3, 4), (4, 5), (5, 6), (5, 8), (2, 9)]
+    np.testing.assert_allclose(np.linalg.norm(graph.features.astype(np.float32), axis=1), 1, atol=1e-3)
+    # The strongest edge of each loose Gaussian to a node's member: 8 and 9 have none but 9's 2.
+    assert graph.anchor.tolist() == [3, 6, -1, 2]
+    np.testing.assert_allclose(graph.anchor_affinity.astype(np.float32), [0.9, 0.2, 0.0, 0.1], atol=1e-3)
+    again = CompletionGraph.from_arrays(graph.to_arrays("c_"), "c_")
+    np.testing.assert_array_equal(again.edge_b, graph.edge_b)
+
+
+def test_growth_follows_strong_edges_into_agreeing_loose_gaussians_and_drops_faint_members():
+    tree, graph, opacities = _scene()
+    done = complete(graph, tree, [0], opacities)
+    assert done.added.tolist() == [4, 5] and done.removed.tolist() == [1]
+    assert done.indices.tolist() == [0, 2, 3, 4, 5] and done.instance.tolist() == [0] * 5
+
+
+def test_each_threshold_stops_growth():
+    tree, graph, opacities = _scene()
+    assert complete(graph, tree, [0], opacities, CompletionSettings(min_affinity=0.95)).added.tolist() == []
+    assert complete(graph, tree, [0], opacities, CompletionSettings(min_affinity=0.85)).added.tolist() == [4]
+    # At 0.05 the weak edge 2-9 counts, and so does 5's tie to the table, which then claims it.
+    assert complete(graph, tree, [0], opacities, CompletionSettings(min_affinity=0.05)).added.tolist() == [4, 9]
+    faint = opacities.copy()
+    faint[4] = 0.3  # the first loose Gaussian is too faint: nothing behind it is reached either
+    assert complete(graph, tree, [0], faint).added.tolist() == []
+    assert complete(graph, tree, [0], opacities, CompletionSettings(min_cosine=1.01)).added.tolist() == []
+
+
+def test_a_loose_gaussian_tied_more_strongly_to_another_node_is_left_to_it():
+    tree, graph, opacities = _scene(table_tie=0.9)
+    assert complete(graph, tree, [0], opacities).added.tolist() == [4]
+
+
+def test_a_table_query_does_not_grow_into_the_object_side():
+    tree, graph, opacities = _scene()
+    # Selecting the table: 5 is reached through 5-6, but its feature is the object's, not the table's.
+    done = complete(graph, tree, [1], opacities)
+    assert done.added.tolist() == [] and done.indices.tolist() == [6, 7]
+
+
+def test_plural_growth_is_attributed_to_the_instance_it_grew_from():
+    tree, graph, opacities = _scene()
+    done = complete(graph, tree, [2, 0], opacities)
+    assert done.indices.tolist() == [0, 2, 3, 4, 5, 10, 11]
+    assert done.instance.tolist() == [1, 1, 1, 1, 1, 0, 0]
+    assert selection_instances(tree, [2, 0])[[0, 10, 4]].tolist() == [1, 0, -1]
+
+
+def test_an_empty_selection_or_graph_completes_to_nothing_new():
+    tree, graph, opacities = _scene()
+    assert len(complete(graph, tree, [], opacities).indices) == 0
+    bare = dataclasses.replace(graph, edge_a=np.zeros(0, np.int32), edge_b=np.zeros(0, np.int32),
+                               affinity=np.zeros(0, np.float16))
+    assert complete(bare, tree, [0], opacities).indices.tolist() == [0, 2, 3]
