@@ -159,6 +159,18 @@ def is_plural_phrase(text: str) -> bool:
     return bool(lemmas) and noun not in lemmas
 
 
+def compound_modifier(text: str) -> Optional[str]:
+    """The words before the head noun of a compound noun phrase ("mug" of "the mug handle",
+    "bath toy" of "a bath toy bird"), None for one content word or a phrase with a preposition
+    or relative pronoun ("the handle of the mug" names its part another way)."""
+    words = [w.strip(".,;:!?\"'()").lower() for w in text.split()]
+    words = [w for w in words if w and w not in _SINGULAR_DETERMINERS and w not in _PLURAL_DETERMINERS
+             and w != "the"]
+    if len(words) < 2 or any(w in _HEAD_ENDS for w in words):
+        return None
+    return " ".join(words[:-1])
+
+
 # --------------------------------------------------------------------------- selection
 
 
@@ -314,9 +326,12 @@ class QueryEngine:
         self._negatives = None
 
     def query(self, request: Union[QueryRequest, str], mode: Optional[str] = None, min_score: Optional[float] = None,
-              relevancy: bool = False, margin: float = 0.05, reject_absent: bool = True) -> QueryResult:
+              relevancy: bool = False, margin: float = 0.05, reject_absent: bool = True,
+              check_parts: bool = True) -> QueryResult:
         """Select the node(s) a request names; ``reject_absent`` answers nothing when the best of
-        them fails the encoder's ``absent_rule`` (the object is not in the scene).
+        them fails the encoder's ``absent_rule`` (the object is not in the scene);
+        ``check_parts`` answers nothing, with a ``reason``, when a compound phrase ("mug handle")
+        selects what its modifier names (the tree has no node for the part).
 
         ``request`` is a :class:`QueryRequest`, or its text with ``mode`` (default ``auto``) and
         ``min_score`` beside it (made into a request, which checks them).
@@ -338,7 +353,25 @@ class QueryEngine:
         if result.nodes:
             value, reason = check(result.nodes[0])
             result = result.checked(value, reason if reject_absent else None)
-        return result
+        return self._part_check(result, embedding) if check_parts and result.nodes else result
+
+    def _part_check(self, result: QueryResult, embedding: np.ndarray) -> QueryResult:
+        """``result`` answered with nothing, saying why, when its node is what the phrase's
+        modifier names rather than the phrase: "mug handle" selects the mug node, which the
+        modifier "mug" alone selects too (or a node nested with it) and scores higher than the
+        phrase — the tree has no node for the handle, and the whole mug is not the answer."""
+        modifier = compound_modifier(result.text)
+        if modifier is None:
+            return result
+        node = result.nodes[0]
+        scores = score_nodes(self.model.node_features, self.model.node_valid, self.encoder.encode([modifier])[0])
+        named = select(self.model.tree, scores, modifier).nodes
+        phrase = float(self.model.node_features[node] @ embedding)  # cosine, as the modifier's (not relevancy)
+        if not named or not self.model.tree.nested(node, named[0]) or scores[node] < phrase:
+            return result
+        return QueryResult(result.text, result.mode, [], [], [], np.zeros(0, np.int64), result.alternatives, True,
+                           f"no tree node for {result.text!r} apart from {modifier!r}: its best node's cosine is "
+                           f"{scores[node]:.3f} with {modifier!r}, {phrase:.3f} with the phrase", result.match_score)
 
     @property
     def negatives(self) -> np.ndarray:

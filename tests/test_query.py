@@ -4,7 +4,15 @@ import pytest
 from pairgs_ros.cluster_tree import ClusterTree
 from pairgs_ros.encoders import MINILM, check_encoder, make_encoder
 from pairgs_ros.errors import PairGSError
-from pairgs_ros.query import QueryRequest, check_query, parse_request, score_nodes, select
+from pairgs_ros.query import (
+    QueryEngine,
+    QueryRequest,
+    check_query,
+    compound_modifier,
+    parse_request,
+    score_nodes,
+    select,
+)
 
 
 def _tree():
@@ -137,3 +145,28 @@ def test_unknown_encoder_and_mismatch(minilm):
     with pytest.raises(PairGSError, match="made with 'openclip"):
         check_encoder(minilm, "openclip:ViT-B-16/laion2b_s34b_b88k", 384)
     check_encoder(minilm, MINILM, 384)
+
+
+def test_compound_modifier_is_the_words_before_the_head_noun():
+    assert compound_modifier("The mug handle!") == "mug" and compound_modifier("a bath toy bird") == "bath toy"
+    assert compound_modifier("two jenga blocks") == "jenga"
+    assert compound_modifier("mug") is None and compound_modifier("a cup") is None
+    assert compound_modifier("the handle of the mug") is None
+
+
+def test_a_part_the_tree_has_no_node_for_is_answered_with_nothing_and_why(minilm):
+    from types import SimpleNamespace
+
+    # Roots "a mug" {0..3} and "a camera" {4..7}, under the camera "camera body" {4, 5}; one
+    # more root "teddy bear" {8, 9}. Node features are the captions' embeddings.
+    tree = ClusterTree(10, parent=[-1, -1, 1, -1], level=[1, 1, 2, 1], threshold=[0.6, 0.6, 0.7, 0.6],
+                       member_start=[0, 4, 8, 10, 12], member_index=[0, 1, 2, 3, 4, 5, 6, 7, 4, 5, 8, 9])
+    model = SimpleNamespace(tree=tree, node_features=minilm.encode(["a mug", "a camera", "camera body", "teddy bear"]),
+                            node_valid=np.ones(4, bool), encoder=minilm.name)
+    engine = QueryEngine(model, minilm)
+    handle = engine.query("mug handle")
+    assert handle.nodes == [] and len(handle.indices) == 0 and handle.match
+    assert "no tree node for 'mug handle' apart from 'mug'" in handle.reason
+    assert engine.query("mug handle", check_parts=False).nodes == [0]
+    assert engine.query("camera body").nodes == [2]  # the part has its node: it scores above "camera"
+    assert engine.query("teddy bear").nodes == [3] and engine.query("a mug").nodes == [0]

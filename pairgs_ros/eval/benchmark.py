@@ -115,8 +115,8 @@ def answer_queries(scene, model, encoder, scores_for_oracle: bool, settings=None
     for query in scene.queries:
         answer = loaded.answer(query["text"], settings or AnswerSettings())
         result = answer.result
-        record = {"rejected": not result.match, "match_score": result.match_score, "nodes": result.nodes,
-                  "levels": result.levels}
+        record = {"rejected": not result.match, "reason": result.reason, "match_score": result.match_score,
+                  "nodes": result.nodes, "levels": result.levels}
         if scores_for_oracle and query["targets"]:
             ious = tree_oracle(model.tree, scene.truth(query), valid)
             scores = score_nodes(model.node_features, model.node_valid, encoder.encode([query["text"]])[0])

@@ -2,11 +2,12 @@
 
 Every method runs on every scene from the same inputs (:mod:`.benchmark`), its selections are
 scored by :mod:`.scoring` (OpenGaussian's LERF-OVS 3D protocol), their published target clouds by
-:mod:`.targets`, and :mod:`.report` writes the tables and figures. No method sees a query's kind: the selection mode comes from the query text
-(a plural noun phrase selects several nodes) and absent objects are rejected by the method's own
-rule.
+:mod:`.targets`, and :mod:`.report` writes the tables and figures. No method sees a query's
+kind: the selection mode comes from the query text (a plural noun phrase selects several nodes)
+and absent objects are rejected by the method's own rule.
 
-Methods: ``pairgs`` (full), ``pairgs-fast`` and the paper's ablations (:mod:`.ablations`), and
+Methods: ``pairgs`` (full), ``pairgs-fast``, the paper's ablations and ``no-completion`` (the
+answer path without target completion) (:mod:`.ablations`), and
 the baselines ``lang-per-gaussian`` and ``point-cluster`` (:mod:`.baselines`).
 """
 

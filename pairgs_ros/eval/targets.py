@@ -43,8 +43,8 @@ def target_metrics(scene: BenchmarkScene, query: Dict, target: np.ndarray) -> Di
     chosen = np.zeros(len(truth), bool)
     chosen[target] = True
     union = (truth | (chosen & ~scene.noise)).sum()
-    out = {"target_points": int(chosen.sum()), "target_iou3d": float((truth & chosen).sum() / union) if union else 0.0,
-           "precision": None, "centroid_mm": None, "coverage": 0.0, "base_coverage": 0.0}
+    out = {"target_points": int(chosen.sum()),
+           "target_iou3d": float((truth & chosen).sum() / union) if union else 0.0, "precision": None, "centroid_mm": None, "coverage": 0.0, "base_coverage": 0.0}
     if not chosen.any() or not truth.any():
         return out
     truth_points = means[truth]

@@ -17,6 +17,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from visualization_msgs.msg import Marker
 
 from msg_adapters import pointcloud2_to_normals, pointcloud2_to_xyz
+from pairgs_ros.completion import complete
 from pairgs_ros.ros.client import QueryClient
 from pairgs_ros.ros.outputs import OUTPUTS
 from pairgs_ros.ros.qos import latched_qos
@@ -97,7 +98,7 @@ def test_target_layout_and_points(running):
     assert message.header.frame_id == "robot_base"
     raw = np.frombuffer(bytes(message.data), dtype="<f4").reshape(-1, 3)  # what GraspGen-style consumers do
     np.testing.assert_array_equal(raw, points)
-    indices = np.unique(np.concatenate([model.tree.members(n) for n in last["nodes"]]))
+    indices = complete(model.completion, model.tree, last["nodes"], toy.scene.opacities).indices  # target_complete
     indices = indices[model.gaussian_weight[indices] > 0]  # target_drop_unseen (on by default)
     expected = Sim3(**SIM3).apply(toy.scene.means[indices])
     np.testing.assert_allclose(np.sort(raw, axis=0), np.sort(expected, axis=0), atol=1e-5)
