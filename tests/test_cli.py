@@ -85,9 +85,13 @@ def test_build_query_tree_commands(toy_scene_dir, tmp_path, capsys):
     balls = [label for label, name in enumerate(toy.names) if name == "red ball"]
     assert len(selected) == result["points"] and 0 < result["points"] <= result["selected"]
     np.testing.assert_allclose(np.linalg.norm(selected.normals, axis=1), 1, atol=1e-5)  # oriented normals
-    assert np.mean(np.isin(selected.means.view([("", "f4")] * 3), toy.scene.means[np.isin(toy.labels, balls)].view(
-        [("", "f4")] * 3))) > 0.9
+    on_balls = np.mean(np.isin(selected.means.view([("", "f4")] * 3), toy.scene.means[np.isin(toy.labels, balls)].view(
+        [("", "f4")] * 3)))
+    assert on_balls > 0.85 and result["completed"]["added"] > 0  # completion takes a few of the toy table's
     assert np.asarray(Image.open(tmp_path / "o.png")).shape == (120, 160, 3)
+    assert main(args + ["--no-complete"]) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert plain["completed"] is None and plain["selected"] == plain["points"] + plain["dropped"]["unseen"]
     assert main(args + ["--max-points", "50", "--voxel", "0.002", "--outlier-k", "8"]) == 0
     cleaned = json.loads(capsys.readouterr().out)
     assert cleaned["points"] == len(read_ply(tmp_path / "t.ply")) == 50
