@@ -173,10 +173,16 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
         keep = (graph.affinity >= settings.min_affinity) & active[graph.edge_a] & active[graph.edge_b]
         a, b = graph.edge_a[keep], graph.edge_b[keep]
         if len(a):
-            # Components over the few Gaussians these edges touch, numbered compactly.
-            touched, local = np.unique(np.concatenate([a, b]), return_inverse=True)
+            # Components over the Gaussians these edges touch, numbered compactly (a lookup, not
+            # np.unique: no sort of the endpoints).
+            mark = np.zeros(len(instance), bool)
+            mark[a] = True
+            mark[b] = True
+            touched = np.flatnonzero(mark)
+            lookup = np.empty(len(instance), np.int32)
+            lookup[touched] = np.arange(len(touched), dtype=np.int32)
             n = len(touched)
-            matrix = coo_matrix((np.ones(len(a), np.int8), (local[:len(a)], local[len(a):])), shape=(n, n))
+            matrix = coo_matrix((np.ones(len(a), np.int8), (lookup[a], lookup[b])), shape=(n, n))
             _, component = connected_components(matrix, directed=False)
             owner = np.full(component.max() + 1, -1, np.int32)
             seeds = np.flatnonzero(selected[touched])[::-1]  # reversed: the lowest index is written last
