@@ -1,12 +1,13 @@
 """``pairgs eval``: PairGS, its ablations and two baselines on generated scenes with ground truth.
 
 Every method runs on every scene from the same inputs (:mod:`.benchmark`), its selections are
-scored by :mod:`.scoring` (OpenGaussian's LERF-OVS 3D protocol) and :mod:`.report` writes the
-tables and figures. No method sees a query's kind: the selection mode comes from the query text
-(a plural noun phrase selects several nodes) and absent objects are rejected by the method's own
-rule.
+scored by :mod:`.scoring` (OpenGaussian's LERF-OVS 3D protocol), their published target clouds by
+:mod:`.targets`, and :mod:`.report` writes the tables and figures. No method sees a query's
+kind: the selection mode comes from the query text (a plural noun phrase selects several nodes)
+and absent objects are rejected by the method's own rule.
 
-Methods: ``pairgs`` (full), ``pairgs-fast`` and the paper's ablations (:mod:`.ablations`), and
+Methods: ``pairgs`` (full), ``pairgs-fast``, the paper's ablations and ``no-completion`` (the
+answer path without target completion) (:mod:`.ablations`), and
 the baselines ``lang-per-gaussian`` and ``point-cluster`` (:mod:`.baselines`).
 """
 
@@ -22,8 +23,9 @@ from ..io.atomic import atomic_write_text
 from .ablations import ABLATIONS, run_pairgs
 from .baselines import BASELINES, lang_per_gaussian, per_gaussian_features, point_cluster
 from .benchmark import load_benchmark
-from .report import write_gallery, write_report
+from .report import write_cloud_gallery, write_gallery, write_report
 from .scoring import ALPHA_MASK, MethodResult, bootstrap_miou, score_selection
+from .targets import target_metrics
 
 METHODS = tuple(ABLATIONS) + BASELINES
 
@@ -33,7 +35,8 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
     """Run ``methods`` on every scene, write ``out``/results.json, report.md and the PNGs.
 
     ``progress`` prints one line per scene and method. Seconds are a method's own build time
-    (stage IN included; the ablations share one IN run per variant and each reports its time;
+    (stage IN included; the ablations share one IN run per variant, and one build per parameter
+    set, and each reports its time;
     both baselines share one lifting and each reports its time).
     """
     from ..raster import prepare
@@ -49,12 +52,12 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
     for path in scene_paths:
         scene = load_benchmark(path)
         prepared = prepare(scene.inputs.scene, "cpu")
-        lifted_by_variant: Dict = {}
+        shared: Dict = {}
         baseline_features = None
         selections_by_method = {}
         for name in methods:
             if name in ABLATIONS:
-                answer = run_pairgs(scene, encoder, ABLATIONS[name], lifted_by_variant)
+                answer = run_pairgs(scene, encoder, name, shared)
             else:
                 if baseline_features is None:
                     baseline_features = per_gaussian_features(scene)
@@ -64,10 +67,13 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
             result.seconds.append(answer.seconds)
             result.feature_dim = answer.feature_dim
             result.extra.setdefault("scenes", []).append({"scene": os.fspath(path), **answer.extra})
-            for query, selected, record in zip(scene.queries, answer.indices, answer.per_query):
+            for query, selected, target, record in zip(scene.queries, answer.indices, answer.targets,
+                                                       answer.per_query):
                 scored = score_selection(scene, query, selected, prepared)
+                if query["targets"]:
+                    scored.update(target_metrics(scene, query, target))
                 result.per_query.append({"scene": os.fspath(path), **scored, **record})
-            selections_by_method[name] = answer.indices
+            selections_by_method[name] = answer
             if progress:
                 print(f"  {os.path.basename(os.fspath(path))}: {name} in {answer.seconds:.1f} s", flush=True)
         if gallery and gallery_data is None:
@@ -86,4 +92,5 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
     write_report(report, out)
     if gallery_data is not None:
         write_gallery(os.path.join(out, "gallery.png"), *gallery_data)
+        write_cloud_gallery(os.path.join(out, "targets.png"), gallery_data[0], gallery_data[2])
     return report
