@@ -41,6 +41,15 @@ class SynthOptions:
     no_mask_rate: float = 0.02       # share of pixels left without a mask (in blobs)
     feature_noise: float = 0.08      # view-dependent noise on mask features
     objects: Tuple[str, ...] = ()    # objects to place (their parts come along); empty: all
+    # --- the Gaussians (emulation v2, docs/eval/emulation.md; these defaults keep v1's)
+    gaussian_model: int = 1          # 1: evenly spaced opaque points (v1); 2: as a trained 3DGS leaves them
+    detail_contrast: float = 1.0     # density on edges, texture and curvature over flat surfaces (2)
+    overlap: float = 1.0             # median largest scale per 8th-neighbour distance (2)
+    size_jitter: float = 0.0         # std of the log size of a Gaussian about its spacing's (2)
+    anisotropy: float = 0.0          # median log ratio of in-plane size to thickness (2)
+    transparent_fraction: float = 0.0  # near-transparent fuzz and Gaussians under the surface (2)
+    floater_fraction: float = 0.0    # floaters in free space in front of the cameras (2)
+    room_fraction: float = 0.0       # floor and walls around the table (2)
 
     @classmethod
     def from_json(cls, path: PathLike, **overrides) -> "SynthOptions":
@@ -83,6 +92,25 @@ class SynthOptions:
             raise PairGSError("views out of range: train 1..1000, eval 0..100")
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
             raise PairGSError("image size out of range 16..4096")
-        for name in ("noise_fraction", "part_split_rate", "merge_rate", "miss_rate", "no_mask_rate"):
+        for name in ("noise_fraction", "part_split_rate", "merge_rate", "miss_rate", "no_mask_rate",
+                     *_V2_FRACTIONS):
             if not 0 <= getattr(self, name) <= 1:
                 raise PairGSError(f"{name} must lie in [0, 1]")
+        if self.gaussian_model not in (1, 2):
+            raise PairGSError(f"gaussian_model {self.gaussian_model}: expected 1 or 2")
+        if self.gaussian_model == 1:
+            changed = [f.name for f in dataclasses.fields(self) if f.name in _V2_FIELDS
+                       and getattr(self, f.name) != f.default]
+            if changed:
+                raise PairGSError(f"option(s) {', '.join(changed)} need gaussian_model 2")
+        elif not (self.detail_contrast >= 1 and self.overlap > 0 and self.size_jitter >= 0 and self.anisotropy >= 0):
+            raise PairGSError("gaussian_model 2 needs detail_contrast >= 1, overlap > 0, "
+                              "size_jitter >= 0 and anisotropy >= 0")
+        elif sum(getattr(self, name) for name in _V2_FRACTIONS) + self.noise_fraction > 0.8:
+            raise PairGSError("noise, transparent, floater and room fractions together exceed 0.8")
+
+
+#: fields only emulation v2's Gaussians read, and those of them that are shares of all Gaussians
+_V2_FIELDS = ("detail_contrast", "overlap", "size_jitter", "anisotropy", "transparent_fraction", "floater_fraction",
+              "room_fraction")
+_V2_FRACTIONS = ("transparent_fraction", "floater_fraction", "room_fraction")

@@ -29,13 +29,15 @@ from ..io.scene import GaussianScene, logit, write_ply
 from .emulation import emulate_sam, mask_tables
 from .layout import NO_LABEL, Layout, build_layout, select_objects
 from .options import SynthOptions
+from .splats import trained_gaussians
 from .surface import concatenate, raycaster, visible_surface
 
 # --------------------------------------------------------------------------- Gaussians
 
 
 def sample_gaussians(layout: Layout, cameras: Sequence[Camera], options: SynthOptions, rng: np.random.Generator):
-    """(scene, entity per Gaussian (−1 noise), noise flag): visible-surface Gaussians plus noise."""
+    """(scene, entity per Gaussian (−1 noise), noise flag): visible-surface Gaussians plus noise
+    (``gaussian_model`` 1; model 2 is :func:`.splats.trained_gaussians`)."""
     caster = raycaster([piece.mesh for piece in layout.pieces])
     centres = np.array([c.center for c in cameras[:: max(1, len(cameras) // 16)]])
     n_surface = int(round(options.n_gaussians * (1 - options.noise_fraction)))
@@ -65,7 +67,7 @@ def sample_gaussians(layout: Layout, cameras: Sequence[Camera], options: SynthOp
                               opacity_logits=logit(rng.uniform(0.15, 0.4, n_noise)), sh=surface.sh[pick])
         surface = concatenate([surface, noise])
         entity = np.concatenate([entity, np.full(n_noise, NO_LABEL, np.int32)])
-    return surface, entity, caster
+    return surface, entity, entity < 0
 
 
 # --------------------------------------------------------------------------- ground truth
@@ -141,7 +143,10 @@ def generate(out: PathLike, seed: int = 0, options: Optional[SynthOptions] = Non
                             fov_x_deg=55, prefix="train")
     eval_cameras = orbit_cameras((0.0, 0.0, 0.05), 0.95, (35, 55), options.eval_views, options.width, options.height,
                                  fov_x_deg=55, prefix="eval", phase_deg=17) if options.eval_views else []
-    scene, entity, caster = sample_gaussians(layout, cameras, options, rng)
+    sample = trained_gaussians if options.gaussian_model == 2 else sample_gaussians
+    scene, entity, noise = sample(layout, cameras, options, rng)
+    # the room never hides an object from a camera inside it: the label maps need only the objects
+    caster = raycaster([piece.mesh for piece in layout.pieces])
     encoder = encoder or make_encoder("minilm")
     entity_features = {e.id: encoder.encode(list(e.captions)) for e in layout.entities}
     write_ply(scene, os.path.join(out, "point_cloud", "iteration_0", "point_cloud.ply"))
@@ -159,7 +164,7 @@ def generate(out: PathLike, seed: int = 0, options: Optional[SynthOptions] = Non
     os.makedirs(gt, exist_ok=True)
     with atomic_path(os.path.join(gt, "gaussians.npz")) as tmp:
         np.savez_compressed(tmp, entity=entity, object=np.where(entity >= 0, parent[np.maximum(entity, 0)], NO_LABEL),
-                            noise=entity < 0)
+                            noise=noise)
     if eval_cameras:
         write_cameras_json(eval_cameras, os.path.join(gt, "eval_cameras.json"))
     for camera in eval_cameras:
@@ -170,5 +175,5 @@ def generate(out: PathLike, seed: int = 0, options: Optional[SynthOptions] = Non
     queries = _queries(layout)
     atomic_write_text(os.path.join(out, "queries.json"), json.dumps(queries, indent=1))
     atomic_write_text(os.path.join(gt, "options.json"), json.dumps({"seed": int(seed), **asdict(options)}, indent=1))
-    return {"out": out, "gaussians": len(scene), "noise": int((entity < 0).sum()), "train_views": len(cameras),
+    return {"out": out, "gaussians": len(scene), "noise": int(noise.sum()), "train_views": len(cameras),
             "eval_views": len(eval_cameras), "entities": len(layout.entities), "queries": len(queries)}

@@ -66,7 +66,7 @@ def test_shipped_v1_gives_todays_scene_bit_for_bit(tmp_path, minilm, capsys):
     assert default == v1
     assert "v1" in shipped_options()
     assert main(["synth", str(tmp_path / "t"), "--options", "v0"]) == 2
-    assert "error: v0: no such file (shipped options: v1)" in capsys.readouterr().err
+    assert "error: v0: no such file (shipped options: v1, v2)" in capsys.readouterr().err
 
     # the v1 emulation's Gaussians are unlike a trained capture's: one opacity, no transparent
     # population, sizes of a narrow spread (docs/eval/emulation.md)
@@ -75,3 +75,15 @@ def test_shipped_v1_gives_todays_scene_bit_for_bit(tmp_path, minilm, capsys):
     shape = json.loads(capsys.readouterr().out)["shape"]
     assert shape["opacity"]["below_0.1"] == 0 and shape["log_max_scale_per_extent"]["spread"] < 1.7
     assert shape["up_axis"]["nearest"] == "+z" and shape["unseen_gaussians"] < 0.05 * 10000
+
+
+def test_v2_gaussian_options_need_gaussian_model_2():
+    with pytest.raises(PairGSError, match="room_fraction need gaussian_model 2"):
+        SynthOptions(room_fraction=0.1)
+    with pytest.raises(PairGSError, match="gaussian_model 3: expected 1 or 2"):
+        SynthOptions(gaussian_model=3)
+    with pytest.raises(PairGSError, match="fractions together exceed 0.8"):
+        SynthOptions(gaussian_model=2, room_fraction=0.5, transparent_fraction=0.4)
+    v1, v2 = SynthOptions.from_json("v1"), SynthOptions.from_json("v2")
+    assert v1.gaussian_model == 1 and v2.gaussian_model == 2 and v2.room_fraction > 0
+    assert shipped_options() == ("v1", "v2")

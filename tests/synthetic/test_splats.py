@@ -1,0 +1,109 @@
+"""Emulation v2's Gaussians against the shape statistics of trained captures."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pairgs_ros.io.scene import read_ply
+from pairgs_ros.io.shape import shape_statistics
+from pairgs_ros.synthetic.options import SynthOptions
+from pairgs_ros.synthetic.splats import Candidates, detail, thin
+from pairgs_ros.synthetic.tabletop import generate
+
+REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "real"
+#: the range over four public trained captures of each statistic (docs/eval/emulation.md)
+CAPTURES = {"log-size spread": (1.7, 2.9), "anisotropy q50": (1.2, 3.5), "anisotropy q90": (2.2, 5.8),
+            "opacity q50": (0.17, 0.65), "opacity < 0.1": (0.12, 0.35)}
+#: the kNN rows, over the three complete captures
+CAPTURES_KNN = {"kNN-distance spread": (1.4, 1.9), "max scale per kNN distance q50": (1.2, 1.5)}
+
+
+def _statistics(scene):
+    shape = shape_statistics(scene)
+    return {"log-size spread": shape["log_max_scale_per_extent"]["spread"],
+            "anisotropy q50": shape["log_anisotropy"]["q10_q50_q90"][1],
+            "anisotropy q90": shape["log_anisotropy"]["q10_q50_q90"][2],
+            "opacity q50": shape["opacity"]["q10_q50_q90"][1], "opacity < 0.1": shape["opacity"]["below_0.1"],
+            "kNN-distance spread": shape["log_knn8_distance"]["spread"],
+            "max scale per kNN distance q50": shape["max_scale_per_knn8"]["q10_q50_q90"][1]}
+
+
+def _outside(statistics, ranges):
+    return {name: round(statistics[name], 3) for name, (low, high) in ranges.items()
+            if not low <= statistics[name] <= high}
+
+
+# 20,000 Gaussians and 8 views: every statistic within 0.1 of a 200,000-Gaussian, 100-view scene's
+# (measured: log-size spread 1.86 against 1.93, kNN spread 1.58 against 1.67, the others equal)
+SMALL_V2 = SynthOptions.from_json("v2", n_gaussians=20000, train_views=8, eval_views=1, width=64, height=48)
+
+
+@pytest.fixture(scope="module")
+def v2_scene(tmp_path_factory, minilm):
+    folder = tmp_path_factory.mktemp("v2") / "scene"
+    generate(folder, seed=11, options=SMALL_V2, encoder=minilm)
+    gt = np.load(folder / "gt" / "gaussians.npz")
+    return read_ply(folder / "point_cloud" / "iteration_0" / "point_cloud.ply"), gt
+
+
+def test_v2_statistics_lie_in_the_captures_range(v2_scene):
+    scene, _ = v2_scene
+    assert len(scene) == 20000
+    assert _outside(_statistics(scene), {**CAPTURES, **CAPTURES_KNN}) == {}
+
+
+@pytest.mark.parametrize("name, ranges", [("donut_fused.ply", {**CAPTURES, **CAPTURES_KNN}),
+                                          ("train-1000.ply", CAPTURES)])  # its 1,000 records are scattered
+def test_the_shared_captures_lie_in_the_range(name, ranges):
+    path = REAL / name
+    if not path.exists():
+        pytest.skip(f"{path} is absent")
+    assert _outside(_statistics(read_ply(path)), ranges) == {}
+
+
+def test_v2_labels(v2_scene):
+    scene, gt = v2_scene
+    entity, noise = gt["entity"], gt["noise"]
+    # straddling Gaussians carry the entity they were spawned on and are the only boundary noise
+    assert 0 < noise.mean() <= 0.031 and (entity[noise] >= 0).all()
+    # the room and the floaters: background, about 6 % of the Gaussians, the largest ones
+    background = entity < 0
+    assert 0.055 <= background.mean() <= 0.065 and not noise[background].any()
+    largest = np.exp(scene.log_scales.max(axis=1))
+    assert np.median(largest[background]) > 4 * np.median(largest[~background])
+    # the transparent population holds surface Gaussians of objects too, not only background
+    assert (scene.opacities[entity > 0] < 0.1).mean() > 0.1
+
+
+def test_sizes_follow_detail(v2_scene):
+    scene, gt = v2_scene
+    largest = np.exp(scene.log_scales.max(axis=1))
+    table, objects = gt["entity"] == 0, gt["entity"] > 0
+    # the flat, uniform table gets fewer, larger Gaussians than the objects on it
+    assert np.median(largest[table]) > 1.25 * np.median(largest[objects])  # measured: 1.39
+
+
+def test_detail_marks_edges_and_texture():
+    rng = np.random.default_rng(0)
+    # a flat square in z = 0, its left half plain and its right half of random colours, with a
+    # vertical face along its far edge
+    flat = rng.uniform(0, 0.1, (4000, 2))
+    points = np.vstack([np.column_stack([flat, np.zeros(4000)]),
+                        np.column_stack([rng.uniform(0, 0.1, 1000), np.full(1000, 0.1), rng.uniform(0, 0.02, 1000)])])
+    normals = np.vstack([np.tile([0.0, 0, 1], (4000, 1)), np.tile([0.0, 1, 0], (1000, 1))])
+    colors = np.full((5000, 3), 0.5)
+    textured = np.nonzero(points[:4000, 0] > 0.06)[0]
+    colors[textured] = rng.uniform(0, 1, (len(textured), 3))
+    score = detail(Candidates(points, normals, colors, np.zeros(5000, np.int32)), rng)
+    plain = (points[:4000, 0] < 0.04) & (points[:4000, 1] < 0.08)
+    edge = (points[:4000, 1] > 0.098) & (points[:4000, 0] < 0.04)
+    assert score[:4000][plain].max() == 0 and score[:4000][edge].mean() > 0.5 and score[textured].mean() > 0.9
+
+
+def test_thin_keeps_density_proportional_to_the_weight():
+    rng = np.random.default_rng(1)
+    weight = np.where(np.arange(100000) < 50000, 1.0, 4.0)
+    kept = thin(weight, 10000, rng)
+    assert len(kept) == 10000 and len(np.unique(kept)) == 10000
+    assert 3.6 < (kept >= 50000).sum() / (kept < 50000).sum() < 4.4
