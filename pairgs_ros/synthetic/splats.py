@@ -41,8 +41,8 @@ JITTER_COLOR_STD = 0.04 * np.sqrt(3)
 TRANSPARENT_OPACITY = (0.005, 0.1)
 #: straddling Gaussians: size per 8th-neighbour distance and opacity, uniform in these ranges
 STRADDLE_SIZE, STRADDLE_OPACITY = (2.5, 6.0), (0.05, 0.5)
-#: floaters: size (m) log-uniform, opacity uniform
-FLOATER_SIZE, FLOATER_OPACITY = (0.003, 0.03), (0.01, 0.4)
+#: floaters: size per distance to the nearest camera (radians) and opacity, both log-uniform
+FLOATER_ANGLE, FLOATER_OPACITY = (0.005, 0.03), (0.01, 0.3)
 
 
 @dataclass
@@ -182,12 +182,15 @@ def trained_gaussians(layout: Layout, cameras: Sequence[Camera], options: SynthO
         entity.append(surface.entity[rows])
         noise.append(np.ones(len(rows), bool))
 
+    # Floaters explain a few pixels of some training views: a size that subtends a small angle
+    # from the nearest camera, the colour of some surface behind them, mostly faint.
     floaters = floater_centres(cameras, n_float, rng)
+    depth = cKDTree([c.center for c in cameras]).query(floaters, workers=-1)[0] if n_float else np.zeros(0)
     means.append(floaters)
     normals.append(_random_quats(n_float, rng)[:, 1:])
-    colors.append(rng.uniform(0.1, 0.9, (n_float, 3)))
-    scales.append(_flat_scales(np.exp(rng.uniform(*np.log(FLOATER_SIZE), n_float)), options, rng))
-    opacity.append(rng.uniform(*FLOATER_OPACITY, n_float))
+    colors.append(surface.colors[rng.integers(len(surface.colors), size=n_float)])
+    scales.append(_flat_scales(depth * np.exp(rng.uniform(*np.log(FLOATER_ANGLE), n_float)), options, rng))
+    opacity.append(np.exp(rng.uniform(*np.log(FLOATER_OPACITY), n_float)))
     entity.append(np.full(n_float, NO_LABEL, np.int32))
     noise.append(np.zeros(n_float, bool))
 
