@@ -58,12 +58,30 @@ class Candidates:
         return Candidates(self.points[index], self.normals[index], self.colors[index], self.entity[index])
 
 
-def _visible_samples(meshes, colors, entities, counts, caster, centres, rng) -> Candidates:
-    """Area-uniform samples of each mesh (``counts`` each), those some camera centre sees."""
+def _in_image(camera: Camera, points: np.ndarray) -> np.ndarray:
+    """(N,) bool: the points project into the camera's image, in front of it."""
+    x, y, z = (points @ camera.rotation.T + camera.translation).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u, v = camera.fx * x / z + camera.cx, camera.fy * y / z + camera.cy
+    return (z > 0) & (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height)
+
+
+def _seen(caster, points: np.ndarray, normals: np.ndarray, cameras: Sequence[Camera]) -> np.ndarray:
+    """(N,) bool: some camera has the point in its image with nothing in between (the room
+    behind a camera is in no image, though nothing hides it from the camera's centre)."""
+    seen = np.zeros(len(points), bool)
+    for camera in cameras:
+        rows = np.nonzero(~seen & _in_image(camera, points))[0]
+        seen[rows] = visible_points(caster, points[rows], normals[rows], camera.center[None])
+    return seen
+
+
+def _visible_samples(meshes, colors, entities, counts, caster, cameras, rng) -> Candidates:
+    """Area-uniform samples of each mesh (``counts`` each), those some camera sees."""
     parts = []
     for mesh, color, entity, count in zip(meshes, colors, entities, counts):
         points, normals, sampled = sample_points(mesh, int(count), rng, color)
-        seen = visible_points(caster, points, normals, centres)
+        seen = _seen(caster, points, normals, cameras)
         parts.append(Candidates(points[seen], normals[seen], sampled[seen],
                                 np.full(int(seen.sum()), entity, np.int32)))
     return Candidates(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("points", "normals", "colors",
@@ -120,7 +138,8 @@ def trained_gaussians(layout: Layout, cameras: Sequence[Camera], options: SynthO
     """(scene, entity per Gaussian (−1 background), boundary-noise flag) of emulation v2."""
     room = room_meshes()
     caster = raycaster([piece.mesh for piece in layout.pieces] + [mesh for mesh, _ in room])
-    centres = np.array([c.center for c in cameras[:: max(1, len(cameras) // 16)]])
+    probes = cameras[:: max(1, len(cameras) // 16)]
+    centres = np.array([c.center for c in probes])
     total = options.n_gaussians
     n_room, n_float = int(round(total * options.room_fraction)), int(round(total * options.floater_fraction))
     n_straddle = int(round(total * options.noise_fraction))
@@ -131,13 +150,13 @@ def trained_gaussians(layout: Layout, cameras: Sequence[Camera], options: SynthO
     counts = np.maximum(200, np.round(OVERSAMPLE * n_surface * areas / areas.sum()))
     pieces = layout.pieces
     objects = _visible_samples([p.mesh for p in pieces], [None if p.textured else p.color for p in pieces],
-                               [p.entity for p in pieces], counts, caster, centres, rng)
+                               [p.entity for p in pieces], counts, caster, probes, rng)
     object_detail = detail(objects, rng)
     kept = thin(options.detail_contrast ** object_detail * _footprint(objects.points, centres), n_surface, rng)
     objects, object_detail = objects.take(kept), object_detail[kept]
     room_areas = np.array([mesh.area for mesh, _ in room])
     walls = _visible_samples([m for m, _ in room], [c for _, c in room], [NO_LABEL] * len(room),
-                             np.round(OVERSAMPLE * n_room * room_areas / room_areas.sum()), caster, centres, rng)
+                             np.round(OVERSAMPLE * n_room * room_areas / room_areas.sum()), caster, probes, rng)
     walls = walls.take(thin(_footprint(walls.points, centres), n_room, rng))
     surface = Candidates(*(np.concatenate([getattr(objects, f), getattr(walls, f)])
                            for f in ("points", "normals", "colors", "entity")))

@@ -5,8 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pairgs_ros.io.cameras.cameras_json import read_cameras_json
 from pairgs_ros.io.scene import read_ply
-from pairgs_ros.io.shape import shape_statistics
+from pairgs_ros.io.shape import shape_statistics, unseen
 from pairgs_ros.synthetic.options import SynthOptions
 from pairgs_ros.synthetic.splats import Candidates, detail, thin
 from pairgs_ros.synthetic.tabletop import generate
@@ -44,12 +45,14 @@ def v2_scene(tmp_path_factory, minilm):
     folder = tmp_path_factory.mktemp("v2") / "scene"
     generate(folder, seed=11, options=SMALL_V2, encoder=minilm)
     gt = np.load(folder / "gt" / "gaussians.npz")
-    return read_ply(folder / "point_cloud" / "iteration_0" / "point_cloud.ply"), gt
+    return read_ply(folder / "point_cloud" / "iteration_0" / "point_cloud.ply"), gt, \
+        read_cameras_json(folder / "cameras.json")
 
 
 def test_v2_statistics_lie_in_the_captures_range(v2_scene):
-    scene, _ = v2_scene
+    scene, _, cameras = v2_scene
     assert len(scene) == 20000
+    assert unseen(scene.means, cameras) == 0  # no Gaussian where no camera looked, the room's neither
     assert _outside(_statistics(scene), {**CAPTURES, **CAPTURES_KNN}) == {}
 
 
@@ -63,7 +66,7 @@ def test_the_shared_captures_lie_in_the_range(name, ranges):
 
 
 def test_v2_labels(v2_scene):
-    scene, gt = v2_scene
+    scene, gt, _ = v2_scene
     entity, noise = gt["entity"], gt["noise"]
     # straddling Gaussians carry the entity they were spawned on and are the only boundary noise
     assert 0 < noise.mean() <= 0.031 and (entity[noise] >= 0).all()
@@ -77,7 +80,7 @@ def test_v2_labels(v2_scene):
 
 
 def test_sizes_follow_detail(v2_scene):
-    scene, gt = v2_scene
+    scene, gt, _ = v2_scene
     largest = np.exp(scene.log_scales.max(axis=1))
     table, objects = gt["entity"] == 0, gt["entity"] > 0
     # the flat, uniform table gets fewer, larger Gaussians than the objects on it
