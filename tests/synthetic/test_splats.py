@@ -35,8 +35,9 @@ def _outside(statistics, ranges):
             if not low <= statistics[name] <= high}
 
 
-# 20,000 Gaussians and 8 views: every statistic within 0.1 of a 200,000-Gaussian, 100-view scene's
-# (measured: log-size spread 1.86 against 1.93, kNN spread 1.58 against 1.67, the others equal)
+# 20,000 Gaussians and 8 views: every statistic within 0.07 of a 200,000-Gaussian, 100-view scene's
+# (measured on seeds 0-5: log-size spread 1.92-1.98 against 1.92-1.93, kNN spread 1.64-1.68
+# against 1.67-1.68, largest scale per kNN distance 1.32-1.34 against 1.31, the others equal)
 SMALL_V2 = SynthOptions.from_json("v2", n_gaussians=20000, train_views=8, eval_views=1, width=64, height=48)
 
 
