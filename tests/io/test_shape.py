@@ -10,24 +10,6 @@ from pairgs_ros.io.gaussians import read_gaussians
 from pairgs_ros.io.scene import GaussianScene, logit
 from pairgs_ros.io.shape import knn_distances, shape_statistics, unseen, up_axis
 
-#: The ranges of four public trained captures (kNN rows: of the three complete ones, which
-#: train-1000's scattered first records are not); the bounds are given to two digits.
-CAPTURE_RANGES = {"log_max_scale_spread": (1.7, 2.9), "log_anisotropy_q50": (1.2, 3.5),
-                  "log_anisotropy_q90": (2.2, 5.8), "opacity_q50": (0.17, 0.65), "opacity_below_0.1": (0.12, 0.35),
-                  "log_knn8_spread": (1.4, 1.9), "max_scale_per_knn8_q50": (1.2, 1.5)}
-KNN_ROWS = ("log_knn8_spread", "max_scale_per_knn8_q50")
-
-
-def table_row(shape):
-    """The statistics of the captures' table, from a ``shape`` object."""
-    return {"log_max_scale_spread": shape["log_max_scale_per_extent"]["spread"],
-            "log_anisotropy_q50": shape["log_anisotropy"]["q10_q50_q90"][1],
-            "log_anisotropy_q90": shape["log_anisotropy"]["q10_q50_q90"][2],
-            "opacity_q50": shape["opacity"]["q10_q50_q90"][1], "opacity_below_0.1": shape["opacity"]["below_0.1"],
-            "log_knn8_spread": shape["log_knn8_distance"]["spread"],
-            "max_scale_per_knn8_q50": shape["max_scale_per_knn8"]["q10_q50_q90"][1]}
-
-
 def lattice(n=12, h=0.1):
     """n³ centres on a cubic lattice of spacing h; σ = (0.05, 0.02, 0.01); opacity 0.05 or 0.5."""
     axis = np.arange(n) * h
@@ -88,10 +70,7 @@ def test_up_axis_and_unseen_gaussians_from_cameras():
 
 
 @pytest.mark.parametrize("name", ["donut_fused.ply", "train-1000.ply"])
-def test_trained_captures_lie_in_the_table_ranges(real_data, name):
+def test_trained_captures_lie_in_the_table_ranges(real_data, outside_captures, name):
     scene = read_gaussians(real_data / name, "ply")
-    row = table_row(shape_statistics(scene))
-    rows = CAPTURE_RANGES if name == "donut_fused.ply" else set(CAPTURE_RANGES) - set(KNN_ROWS)
-    outside = {key: round(row[key], 3) for key in rows
-               if not CAPTURE_RANGES[key][0] <= round(row[key], 2) <= CAPTURE_RANGES[key][1]}
+    outside = outside_captures(shape_statistics(scene), knn=name == "donut_fused.ply")
     assert not outside, f"{name}: outside the captures' range: {outside}"

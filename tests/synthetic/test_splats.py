@@ -1,7 +1,5 @@
 """Emulation v2's Gaussians against the shape statistics of trained captures."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -11,29 +9,6 @@ from pairgs_ros.io.shape import shape_statistics, unseen
 from pairgs_ros.synthetic.options import SynthOptions
 from pairgs_ros.synthetic.splats import Candidates, detail, thin
 from pairgs_ros.synthetic.tabletop import generate
-
-REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "real"
-#: the range over four public trained captures of each statistic (docs/eval/emulation.md)
-CAPTURES = {"log-size spread": (1.7, 2.9), "anisotropy q50": (1.2, 3.5), "anisotropy q90": (2.2, 5.8),
-            "opacity q50": (0.17, 0.65), "opacity < 0.1": (0.12, 0.35)}
-#: the kNN rows, over the three complete captures
-CAPTURES_KNN = {"kNN-distance spread": (1.4, 1.9), "max scale per kNN distance q50": (1.2, 1.5)}
-
-
-def _statistics(scene):
-    shape = shape_statistics(scene)
-    return {"log-size spread": shape["log_max_scale_per_extent"]["spread"],
-            "anisotropy q50": shape["log_anisotropy"]["q10_q50_q90"][1],
-            "anisotropy q90": shape["log_anisotropy"]["q10_q50_q90"][2],
-            "opacity q50": shape["opacity"]["q10_q50_q90"][1], "opacity < 0.1": shape["opacity"]["below_0.1"],
-            "kNN-distance spread": shape["log_knn8_distance"]["spread"],
-            "max scale per kNN distance q50": shape["max_scale_per_knn8"]["q10_q50_q90"][1]}
-
-
-def _outside(statistics, ranges):
-    return {name: round(statistics[name], 3) for name, (low, high) in ranges.items()
-            if not low <= statistics[name] <= high}
-
 
 # 20,000 Gaussians and 8 views: every statistic within 0.07 of a 200,000-Gaussian, 100-view scene's
 # (measured on seeds 0-5: log-size spread 1.92-1.98 against 1.92-1.93, kNN spread 1.64-1.68
@@ -50,20 +25,12 @@ def v2_scene(tmp_path_factory, minilm):
         read_cameras_json(folder / "cameras.json")
 
 
-def test_v2_statistics_lie_in_the_captures_range(v2_scene):
+def test_v2_statistics_lie_in_the_captures_range(v2_scene, outside_captures):
+    # (the captures themselves lie in it: tests/io/test_shape.py)
     scene, _, cameras = v2_scene
     assert len(scene) == 20000
     assert unseen(scene.means, cameras) == 0  # no Gaussian where no camera looked, the room's neither
-    assert _outside(_statistics(scene), {**CAPTURES, **CAPTURES_KNN}) == {}
-
-
-@pytest.mark.parametrize("name, ranges", [("donut_fused.ply", {**CAPTURES, **CAPTURES_KNN}),
-                                          ("train-1000.ply", CAPTURES)])  # its 1,000 records are scattered
-def test_the_shared_captures_lie_in_the_range(name, ranges):
-    path = REAL / name
-    if not path.exists():
-        pytest.skip(f"{path} is absent")
-    assert _outside(_statistics(read_ply(path)), ranges) == {}
+    assert outside_captures(shape_statistics(scene)) == {}
 
 
 def test_v2_labels(v2_scene):
