@@ -205,8 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--seed", type=int, default=0)
     synth.add_argument("--options", metavar="FILE|NAME",
                        help="JSON object of SynthOptions fields (the emulation's rates), or the name of one shipped "
-                            "with the package: v1 (the first emulation, its scenes bit for bit); the flags below win "
-                            "over it")
+                            "with the package: v1 (the first emulation, its scenes bit for bit), v2 (Gaussians as a "
+                            "trained 3DGS leaves them, a room, floaters); the flags below win over it")
     synth.add_argument("--size", type=int, help="Gaussians (10000..5000000; default 200000)")
     synth.add_argument("--views", type=int, help="training views (default 100)")
     synth.add_argument("--eval-views", type=int, help="held-out evaluation views (default 8)")
