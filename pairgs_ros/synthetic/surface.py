@@ -1,10 +1,11 @@
 """Gaussians on mesh surfaces, the way a converged 3DGS reconstruction covers them.
 
-The one recipe of every generated scene (the toy tabletop, ``pairgs synth``): area-uniform
+The recipe of the toy tabletop and of ``pairgs synth``'s first emulation (v1): area-uniform
 samples on the surfaces some training camera sees (ray cast with open3d: a trained
 reconstruction has no Gaussians where no camera looked), each Gaussian flat along the surface
 normal, its in-plane size set by the sample spacing over the visible area, its colour the
-mesh's texture or a base colour with a little variation.
+mesh's texture or a base colour with a little variation. Emulation v2 (:mod:`.splats`) samples
+and sees the surfaces with the same functions.
 """
 
 from __future__ import annotations

@@ -1,10 +1,11 @@
 """``pairgs synth``: a tabletop benchmark scene with ground truth, from real object meshes.
 
 The objects and their contacts are :mod:`.layout`'s. Gaussians cover the surfaces a training
-camera sees (checked by ray casting with open3d), flat along the normal and sized by the sample
-spacing, coloured from the mesh texture where there is one; a few per cent are boundary noise:
-larger, semi-transparent Gaussians straddling contacts and silhouettes, as trained
-reconstructions have. Ground truth (per-view object and part maps, per-Gaussian labels) comes
+camera sees (checked by ray casting with open3d), coloured from the mesh texture where there is
+one. With ``gaussian_model`` 1 (v1) they are flat along the normal and sized by the sample
+spacing, and a few per cent are boundary noise: larger, semi-transparent Gaussians straddling
+contacts and silhouettes; with 2 they are as a trained reconstruction leaves them, in a room
+(:mod:`.splats`). Ground truth (per-view object and part maps, per-Gaussian labels) comes
 from ray casting the meshes. SAM and CLIP are **emulated** on the true maps (:mod:`.emulation`);
 every rate is an option of :class:`.options.SynthOptions`.
 """
