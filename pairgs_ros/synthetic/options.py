@@ -41,6 +41,18 @@ class SynthOptions:
     no_mask_rate: float = 0.02       # share of pixels left without a mask (in blobs)
     feature_noise: float = 0.08      # view-dependent noise on mask features
     objects: Tuple[str, ...] = ()    # objects to place (their parts come along); empty: all
+    # SAM's and CLIP's further traits (docs/eval/emulation.md); these defaults leave them out, as v1
+    thin_miss_rate: float = 0.0      # masks that lose their thin structures ...
+    thin_px: int = 2                 # ... those an opening of this many pixels removes
+    fragment_rate: float = 0.0       # masks of a textured entity cut into 2-4 fragments
+    leak_rate: float = 0.0           # masks that leak over one side ...
+    leak_px: int = 8                 # ... by up to this many pixels
+    clip_content: float = 1.0        # weight of the captions in a mask feature ...
+    clip_shared: float = 0.0         # ... of the direction all captions share ...
+    clip_gap: float = 0.0            # ... and of the image-side offset (CLIP's modality gap)
+    part_confusion: float = 0.0      # share of a part mask's caption taken from its object's
+    colour_confusion: float = 0.0    # share of a caption's embedding taken from its colourless one
+    salience_power: float = 1.0      # pixel shares raised to this power mix a merged mask's feature
 
     @classmethod
     def from_json(cls, path: PathLike, **overrides) -> "SynthOptions":
@@ -83,6 +95,11 @@ class SynthOptions:
             raise PairGSError("views out of range: train 1..1000, eval 0..100")
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
             raise PairGSError("image size out of range 16..4096")
-        for name in ("noise_fraction", "part_split_rate", "merge_rate", "miss_rate", "no_mask_rate"):
+        for name in ("noise_fraction", "part_split_rate", "merge_rate", "miss_rate", "no_mask_rate",
+                     "thin_miss_rate", "fragment_rate", "leak_rate", "part_confusion", "colour_confusion"):
             if not 0 <= getattr(self, name) <= 1:
                 raise PairGSError(f"{name} must lie in [0, 1]")
+        if self.thin_px < 1 or self.leak_px < 1:
+            raise PairGSError("thin_px and leak_px must be at least 1")
+        if self.clip_content <= 0 or min(self.clip_shared, self.clip_gap, self.salience_power) < 0:
+            raise PairGSError("clip_content must be > 0; clip_shared, clip_gap and salience_power >= 0")

@@ -5,8 +5,8 @@ camera sees (checked by ray casting with open3d), flat along the normal and size
 spacing, coloured from the mesh texture where there is one; a few per cent are boundary noise:
 larger, semi-transparent Gaussians straddling contacts and silhouettes, as trained
 reconstructions have. Ground truth (per-view object and part maps, per-Gaussian labels) comes
-from ray casting the meshes. SAM and CLIP are **emulated** on the true maps (:mod:`.emulation`);
-every rate is an option of :class:`.options.SynthOptions`.
+from ray casting the meshes. SAM and CLIP are **emulated** on the true maps (:mod:`.sam_like`,
+:mod:`.clip_like`); every rate is an option of :class:`.options.SynthOptions`.
 """
 
 from __future__ import annotations
@@ -26,9 +26,10 @@ from ..io.cameras.cameras_json import write_cameras_json
 from ..io.cameras.rigs import orbit_cameras
 from ..io.features import write_meta, write_view
 from ..io.scene import GaussianScene, logit, write_ply
-from .emulation import emulate_sam, mask_tables
+from .clip_like import caption_space, mask_tables
 from .layout import NO_LABEL, Layout, build_layout, select_objects
 from .options import SynthOptions
+from .sam_like import emulate_sam
 from .surface import concatenate, raycaster, visible_surface
 
 # --------------------------------------------------------------------------- Gaussians
@@ -143,15 +144,14 @@ def generate(out: PathLike, seed: int = 0, options: Optional[SynthOptions] = Non
                                  fov_x_deg=55, prefix="eval", phase_deg=17) if options.eval_views else []
     scene, entity, caster = sample_gaussians(layout, cameras, options, rng)
     encoder = encoder or make_encoder("minilm")
-    entity_features = {e.id: encoder.encode(list(e.captions)) for e in layout.entities}
+    space = caption_space(layout, encoder, options)
     write_ply(scene, os.path.join(out, "point_cloud", "iteration_0", "point_cloud.ply"))
     write_cameras_json(cameras, os.path.join(out, "cameras.json"))
     features_dir = os.path.join(out, "language_features")
     for camera in cameras:
         objects, entities = label_maps(caster, layout, camera)
         levels = emulate_sam(objects, entities, layout, options, rng, level_rng)
-        segments, rows = mask_tables(levels, entities, entity_features, [rng] + 3 * [level_rng],
-                                     options.feature_noise)
+        segments, rows = mask_tables(levels, entities, space, [rng] + 3 * [level_rng], options)
         write_view(features_dir, camera.name, segments, rows)
     write_meta(features_dir, encoder.name, encoder.dim)
     gt = os.path.join(out, "gt")

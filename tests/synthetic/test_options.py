@@ -66,7 +66,7 @@ def test_shipped_v1_gives_todays_scene_bit_for_bit(tmp_path, minilm, capsys):
     assert default == v1
     assert "v1" in shipped_options()
     assert main(["synth", str(tmp_path / "t"), "--options", "v0"]) == 2
-    assert "error: v0: no such file (shipped options: v1)" in capsys.readouterr().err
+    assert "error: v0: no such file (shipped options: v1, v2)" in capsys.readouterr().err
 
     # the v1 emulation's Gaussians are unlike a trained capture's: one opacity, no transparent
     # population, sizes of a narrow spread (docs/eval/emulation.md)
