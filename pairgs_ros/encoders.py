@@ -39,7 +39,12 @@ class TextEncoder(ABC):
     #: How a query naming nothing in the scene is told apart (see ``query.QueryEngine``):
     #: ("cosine", τ) rejects when the chosen node's cosine with the query is below τ;
     #: ("relevancy", r) when its LangSplat relevancy against the canonical negatives is below r.
-    absent_rule: Tuple[str, float] = ("relevancy", 0.5)
+    #: Relevancy compares the query with generic phrases on the node's own feature, so one floor
+    #: serves CLIP's cosine scale (0.2–0.35) and caption embeddings' (0.9) alike. 0.40: one step
+    #: below the largest floor that rejects at most 3 % of the present-object queries of the
+    #: development scenes with emulated CLIP features (docs/eval/emulation.md, "The absent-object
+    #: rule"); LangSplat's own boundary, 0.5, rejects 16 % there.
+    absent_rule: Tuple[str, float] = ("relevancy", 0.40)
 
     @abstractmethod
     def token_count(self, text: str) -> int:
@@ -75,9 +80,6 @@ class MiniLMEncoder(TextEncoder):
 
     name = MINILM
     dim = 384
-    # Calibrated on the generated dev scenes (docs/eval/report.md, "Absent objects"): the largest
-    # cosine floor that rejects at most 5 % of the queries naming a present object.
-    absent_rule = ("cosine", 0.46)
 
     def __init__(self):
         try:
@@ -179,12 +181,7 @@ class _NumpyBert:
 class OpenCLIPEncoder(TextEncoder):
     """OpenCLIP text tower with weights from a local checkpoint or the local open_clip/HF cache.
 
-    Absent objects are rejected with LangSplat's own decision boundary: the chosen node must
-    resemble the query more than every canonical negative (relevancy ≥ 0.5). No CLIP weights were
-    available to calibrate a cosine floor as for MiniLM.
     """
-
-    absent_rule = ("relevancy", 0.5)
 
     def __init__(self, model: str = "ViT-B-16", pretrained: str = "laion2b_s34b_b88k",
                  checkpoint: Optional[str] = None, device: str = "cpu"):

@@ -137,3 +137,30 @@ def test_unknown_encoder_and_mismatch(minilm):
     with pytest.raises(PairGSError, match="made with 'openclip"):
         check_encoder(minilm, "openclip:ViT-B-16/laion2b_s34b_b88k", 384)
     check_encoder(minilm, MINILM, 384)
+
+
+@pytest.mark.parametrize("preset", ["v1", "v2"])
+def test_the_absent_rule_holds_at_both_cosine_scales(minilm, preset):
+    """One relevancy floor for caption-embedding features (cosines near 0.9) and emulated CLIP
+    ones (near 0.3): every object's name passes on its features, far-off things do not."""
+    from pairgs_ros.encoders import TextEncoder
+    from pairgs_ros.query import CANONICAL_NEGATIVES, absent_check
+    from pairgs_ros.synthetic.clip_like import caption_space, mask_feature
+    from pairgs_ros.synthetic.layout import build_layout
+    from pairgs_ros.synthetic.options import SynthOptions
+
+    layout = build_layout(np.random.default_rng(0))
+    options = SynthOptions.from_json(preset)
+    space, rng = caption_space(layout, minilm, options), np.random.default_rng(0)
+    negatives = minilm.encode(list(CANONICAL_NEGATIVES))
+    features = {}
+    for e in layout.entities:
+        if e.parent < 0 and e.name != "table":  # an object's node feature: the mean of its masks'
+            mean = np.mean([mask_feature(np.array([e.id]), np.array([100]), space, options, rng) for _ in range(30)], 0)
+            features[e.name] = mean / np.linalg.norm(mean)
+    for name, feature in features.items():
+        assert absent_check(feature, minilm.encode([name])[0], negatives, TextEncoder.absent_rule)[1] is None, name
+    for text in ("banana", "screwdriver", "a pair of scissors"):
+        query = minilm.encode([text])[0]
+        best = max(features.values(), key=lambda feature: feature @ query)
+        assert absent_check(best, query, negatives, TextEncoder.absent_rule)[1] is not None, text
