@@ -7,7 +7,8 @@ query) pairs of the queries naming something present, mAcc@t the share of pairs 
 the 3D score is the IoU of the selected Gaussians with the targets' Gaussians, boundary noise
 excluded. Queries of kind ``absent`` name nothing in the scene: the right answer is an empty
 selection (``absent_rejection``); an empty answer to a present query counts in
-``present_false_rejection``. Intervals are bootstrapped over queries.
+``present_false_rejection``, also per scene size (Gaussians). Intervals are bootstrapped over
+queries.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ def score_selection(scene: BenchmarkScene, query: Dict, selected: np.ndarray, pr
             mask = np.zeros_like(target)
         ious.append(float((mask & target).sum() / (mask | target).sum()))
     return {"text": query["text"], "kind": query["kind"], "iou3d": iou3d, "ious": ious,
-            "points": int(len(selected))}
+            "points": int(len(selected)), "gaussians": int(len(scene.entity))}
 
 
 BOOTSTRAP_SAMPLES = 2000
@@ -72,6 +73,14 @@ def bootstrap_miou(per_query: List[Dict], other: Optional[List[Dict]] = None,
     return float(low), float(high)
 
 
+def _rejection_by_size(present: List[Dict]) -> Dict[str, float]:
+    """Share of the present-object queries answered with nothing, per scene size (Gaussians):
+    the absent-object rule's false rejections grow as a smaller scene's node features get noisier."""
+    sizes = sorted({q["gaussians"] for q in present if "gaussians" in q})
+    return {str(size): float(np.mean([q["rejected"] for q in present if q.get("gaussians") == size]))
+            for size in sizes}
+
+
 @dataclass
 class MethodResult:
     """One method's scored queries and build seconds over all scenes; :meth:`summary` sums them up."""
@@ -95,6 +104,7 @@ class MethodResult:
                 "iou3d": float(np.mean([q["iou3d"] for q in present])) if present else 0.0,
                 "absent_rejection": float(np.mean([q["rejected"] for q in absent])) if absent else None,
                 "present_false_rejection": float(np.mean([q["rejected"] for q in present])) if present else 0.0,
+                "present_false_rejection_by_size": _rejection_by_size(present),
                 "by_kind": by_kind, "feature_dim": self.feature_dim,
                 "seconds": float(np.mean(self.seconds)) if self.seconds else 0.0,
                 "per_query": self.per_query, **self.extra}

@@ -1,7 +1,7 @@
 import numpy as np
 
 from pairgs_ros.eval.benchmark import load_benchmark
-from pairgs_ros.eval.scoring import bootstrap_miou, score_selection
+from pairgs_ros.eval.scoring import MethodResult, bootstrap_miou, score_selection
 from pairgs_ros.raster import prepare
 
 
@@ -14,6 +14,18 @@ def test_scoring_the_truth_and_nothing(ci_scene):
     assert perfect["iou3d"] == 1.0 and perfect["ious"] and min(perfect["ious"]) > 0.6
     empty = score_selection(scene, query, np.zeros(0, np.int64), prepared)
     assert empty["iou3d"] == 0.0 and max(empty["ious"]) == 0.0
+    assert perfect["gaussians"] == len(scene.entity)
+
+
+def test_false_rejections_are_reported_per_scene_size():
+    def query(kind, size, rejected):
+        return {"kind": kind, "gaussians": size, "rejected": rejected, "ious": [0.5], "iou3d": 0.5}
+
+    result = MethodResult(per_query=[query("object", 20000, True), query("part", 20000, False),
+                                     query("object", 200000, False), query("absent", 20000, True)])
+    summary = result.summary()
+    assert summary["present_false_rejection_by_size"] == {"20000": 0.5, "200000": 0.0}
+    assert summary["present_false_rejection"] == 1 / 3 and summary["absent_rejection"] == 1.0
 
 
 def test_bootstrap_interval_pools_view_ious_and_ignores_absent_queries():
