@@ -71,13 +71,14 @@ def mask_feature(truth, count, space: CaptionSpace, options: SynthOptions, rng) 
         weight = np.where(share >= 0.1, share, 0) ** options.salience_power
         weight = weight / max(weight.sum(), 1e-12)
     feature = rng.normal(0, options.feature_noise, space.dim)
-    for entity, part_share, w in zip(truth, share, weight):
-        if entity >= 0 and part_share >= 0.1:
+    for entity, pixel_share, w in zip(truth, share, weight):
+        if entity >= 0 and pixel_share >= 0.1:
             captions = space.captions[int(entity)]
             content = captions[rng.integers(len(captions))]
             if options.part_confusion > 0 and int(entity) in space.parent:
                 whole = space.captions[space.parent[int(entity)]]
-                content = (1 - options.part_confusion) * content + options.part_confusion * whole[rng.integers(len(whole))]
+                content = (1 - options.part_confusion) * content \
+                    + options.part_confusion * whole[rng.integers(len(whole))]
             feature += (options.clip_content * w) * content
     if space.shared is not None:
         feature += options.clip_shared * space.shared

@@ -16,6 +16,12 @@ def test_out_of_range_options_are_errors_naming_them():
         SynthOptions(n_gaussians=10)
     with pytest.raises(PairGSError, match="merge_rate must lie in"):
         SynthOptions(merge_rate=1.5)
+    with pytest.raises(PairGSError, match="leak_rate must lie in"):
+        SynthOptions(leak_rate=-0.1)
+    with pytest.raises(PairGSError, match="thin_px and leak_px must be at least 1"):
+        SynthOptions(thin_px=0)
+    with pytest.raises(PairGSError, match="clip_content must be > 0"):
+        SynthOptions(clip_gap=-1.0)
 
 
 def test_options_file_pins_the_emulation(tmp_path, minilm, capsys):
