@@ -50,6 +50,18 @@ class SynthOptions:
     transparent_fraction: float = 0.0  # near-transparent fuzz and Gaussians under the surface (2)
     floater_fraction: float = 0.0    # floaters in free space in front of the cameras (2)
     room_fraction: float = 0.0       # floor and walls around the table (2)
+    # SAM's and CLIP's further traits (docs/eval/emulation.md); these defaults leave them out, as v1
+    thin_miss_rate: float = 0.0      # masks that lose their thin structures ...
+    thin_px: int = 2                 # ... those an opening of this many pixels removes
+    fragment_rate: float = 0.0       # masks of a textured entity cut into 2-4 fragments
+    leak_rate: float = 0.0           # masks that leak over one side ...
+    leak_px: int = 8                 # ... by up to this many pixels
+    clip_content: float = 1.0        # weight of the captions in a mask feature ...
+    clip_shared: float = 0.0         # ... of the direction all captions share ...
+    clip_gap: float = 0.0            # ... and of the image-side offset (CLIP's modality gap)
+    part_confusion: float = 0.0      # share of a part mask's caption taken from its object's
+    colour_confusion: float = 0.0    # share of a caption's embedding taken from its colourless one
+    salience_power: float = 1.0      # pixel shares raised to this power mix a merged mask's feature
 
     @classmethod
     def from_json(cls, path: PathLike, **overrides) -> "SynthOptions":
@@ -93,6 +105,7 @@ class SynthOptions:
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
             raise PairGSError("image size out of range 16..4096")
         for name in ("noise_fraction", "part_split_rate", "merge_rate", "miss_rate", "no_mask_rate",
+                     "thin_miss_rate", "fragment_rate", "leak_rate", "part_confusion", "colour_confusion",
                      *_V2_FRACTIONS):
             if not 0 <= getattr(self, name) <= 1:
                 raise PairGSError(f"{name} must lie in [0, 1]")
@@ -108,6 +121,10 @@ class SynthOptions:
                               "size_jitter >= 0 and anisotropy >= 0")
         elif sum(getattr(self, name) for name in _V2_FRACTIONS) + self.noise_fraction > 0.8:
             raise PairGSError("noise, transparent, floater and room fractions together exceed 0.8")
+        if self.thin_px < 1 or self.leak_px < 1:
+            raise PairGSError("thin_px and leak_px must be at least 1")
+        if self.clip_content <= 0 or min(self.clip_shared, self.clip_gap, self.salience_power) < 0:
+            raise PairGSError("clip_content must be > 0; clip_shared, clip_gap and salience_power >= 0")
 
 
 #: fields only emulation v2's Gaussians read, and those of them that are shares of all Gaussians
