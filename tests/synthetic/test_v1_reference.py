@@ -2,6 +2,7 @@
 reference computed from the generator before emulation v2 (commit a312418)."""
 
 import json
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,7 @@ import numpy as np
 from pairgs_ros.cli import main
 
 REFERENCE = Path(__file__).with_name("v1_reference.json")
+OPTIONS = "gt/options.json"
 SMALL = ["--size", "10000", "--views", "3", "--eval-views", "1", "--width", "64", "--height", "48", "--seed", "5"]
 
 
@@ -48,6 +50,8 @@ def fingerprints(folder: Path) -> dict:
         elif path.suffix == ".ply":
             vertex = PlyData.read(str(path))["vertex"].data
             arrays.update({f"{name}:{key}": vertex[key] for key in vertex.dtype.names})
+        elif name == OPTIONS:
+            continue  # it lists every option, also those added since; checked against v1.json instead
         elif path.suffix == ".json":
             numbers, texts = _flatten(json.loads(path.read_text()))
             arrays[f"{name}:numbers"] = np.array(numbers, np.float64)
@@ -65,6 +69,11 @@ def test_v1_options_give_the_pinned_scene(tmp_path, minilm):
     got, want = fingerprints(tmp_path / "v1"), json.loads(REFERENCE.read_text())
     assert sorted(got) == sorted(want)
     assert any(name.endswith(".ply:x") for name in got) and any(name.endswith(".npy") for name in got)
+    recorded, shipped = json.loads((tmp_path / "v1" / OPTIONS).read_text()), json.loads(
+        (files("pairgs_ros.synthetic") / "presets" / "v1.json").read_text())
+    sized = {"n_gaussians", "train_views", "eval_views", "width", "height"}  # SMALL sets them
+    assert {k: v for k, v in recorded.items() if k in shipped and k not in sized} == \
+        {k: v for k, v in shipped.items() if k not in sized}
     for name, (shape, total, weighted, magnitude) in want.items():
         assert got[name][0] == shape, name
         assert np.abs(np.subtract(got[name][1:3], [total, weighted])).max() <= 1e-6 * magnitude + 1e-9, name
