@@ -199,7 +199,9 @@ class PairGSNode(LifecycleNodeMixin, Node):
         """The scene loaded through the answer path (model built or from the cache, encoder)."""
         values = self.parameters.values()
         try:
-            loaded = load_scene(self._scene_dir(), self.parameters.build_params(), text_encoder=values["text_encoder"],
+            files = discover(self._scene_dir())
+            loaded = load_scene(files=files, params=self.parameters.build_params(files),
+                                text_encoder=values["text_encoder"],
                                 clip_checkpoint=values["clip_checkpoint"] or None,
                                 cache_dir=values["cache_dir"] or None, device=values["device"],
                                 on_stage=self._on_stage, cancel=cancel, refresh=refresh)

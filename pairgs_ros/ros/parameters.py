@@ -22,6 +22,7 @@ from rclpy.parameter import Parameter
 
 from ..answer import AnswerSettings
 from ..errors import PairGSError
+from ..io.discovery import SceneFiles
 from ..params import BOOLEAN, PARAM_CONSTRAINTS, TEXT, FloatList, Interval, Options, PairGSParams
 from ..query import MODES
 from ..target import TARGET_CONSTRAINTS, TARGET_DESCRIPTIONS, TargetOptions
@@ -199,10 +200,16 @@ class NodeParameters:
         return {name: check_value(spec, name, self._node.get_parameter(name).value)
                 for name, spec in self.specs.items()}
 
-    def build_params(self) -> PairGSParams:
-        """The PairGS parameters among the node's values."""
+    def build_params(self, files: SceneFiles) -> PairGSParams:
+        """The PairGS parameters: those the scene was last built with (as ``pairgs query`` takes
+        them), with the node's values other than the defaults over them. Other than the defaults,
+        not given at start: the params file lists every parameter at its default."""
+        from ..pipeline import remembered_params  # the build's imports only when configuring
+
         values = self.values()
-        return PairGSParams.from_dict({name: values[name] for name in PAIRGS_NODE_PARAMETERS + ("variant",)})
+        given = {name: values[name] for name in PAIRGS_NODE_PARAMETERS + ("variant",)
+                 if values[name] != self.specs[name].default}
+        return remembered_params(files, values["cache_dir"] or None, given)
 
     def _check(self, parameters: List[Parameter]) -> SetParametersResult:
         """Each new value against its constraint, then the runtime values together (a zero

@@ -60,3 +60,18 @@ def test_node_cache_dir_that_is_a_file_errors_in_status_and_stays_up(fuzz_scene,
         assert "is a file, not a cache folder" in status["message"] and "\n" not in status["message"]
         last, points, _ = client.ask("red ball")
         assert "is a file, not a cache folder" in last["error"] and node.poll() is None
+
+
+def test_node_uses_the_scene_s_remembered_parameters_and_given_ones_win(fuzz_scene, tmp_path):
+    """A scene built with tau_iou=0.05 is served from that model without -p tau_iou:=0.05; a value
+    given at start builds its own model."""
+    from pairgs_ros.params import PairGSParams
+    from pairgs_ros.pipeline import build
+
+    folder, _ = fuzz_scene
+    cache = tmp_path / "cache"
+    build(folder, PairGSParams(tau_iou=0.05), cache_dir=str(cache), progress=False)
+    for given, hit, models in (([], True, 1), (["-p", "tau_iou:=0.3"], False, 2)):
+        with client_and_node("-p", f"scene_dir:={folder}", "-p", f"cache_dir:={cache}", *given) as (client, node):
+            status = client.wait_ready(120)
+        assert status["cache_hit"] is hit and len(list(cache.glob("model-*.npz"))) == models, status
