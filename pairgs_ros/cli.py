@@ -100,7 +100,7 @@ def _cmd_preprocess(args: argparse.Namespace) -> int:
 
     settings = SamSettings(points_per_side=args.points_per_side, crop_layers=args.crop_layers,
                            pred_iou_thresh=args.pred_iou_thresh, stability_thresh=args.stability_thresh)
-    options = PreprocessOptions(images=args.images, render_views=args.render_views,
+    options = PreprocessOptions(images=args.images, render_views=args.render_views, up=args.up,
                                 sam_checkpoint=args.sam_checkpoint, sam_model=args.sam_model,
                                 clip_checkpoint=args.clip_checkpoint, clip_model=args.clip_model,
                                 clip_pretrained=args.clip_pretrained, sam=settings, max_side=args.max_side,
@@ -141,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .eval.suites import SUITES
     from .io.formats.registry import describe_inputs
     from .params import DEVICES, Interval
+    from .preprocess.views import UP_CHOICES
     from .ros import TRANSITIONS
 
     parser = _Parser(
@@ -175,7 +176,11 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--images", help="folder of the images (default: SCENE/images or cfg_args' source)")
     pre.add_argument("--render-views", type=int, metavar="N",
                      help="render N views from the Gaussians (the scene's cameras, else a hemisphere) "
-                          "into SCENE/renders/ and use those: for a splat file alone")
+                          "into SCENE/renders/ and use those: for a splat file alone (a rerun reuses them while "
+                          "the splat file and the cameras are unchanged)")
+    pre.add_argument("--up", choices=UP_CHOICES, default="auto",
+                     help="--render-views without cameras: the scene's up axis for the hemisphere of views "
+                          "(default auto: guessed from the ground plane, with a warning)")
     pre.add_argument("--sam-checkpoint", help="SAM weights, e.g. sam_vit_h_4b8939.pth")
     pre.add_argument("--sam-model", default="vit_h", help="vit_h (default), vit_l or vit_b, matching the checkpoint")
     pre.add_argument("--clip-checkpoint", help="OpenCLIP weights, e.g. open_clip_pytorch_model.bin of "

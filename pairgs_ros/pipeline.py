@@ -237,24 +237,41 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
                              view_centres=view_centres.astype(np.float32), timings=timer.timings, info=info)
 
 
-def check_usable(model: SegmentationModel, where: str) -> None:
+def check_usable(model: SegmentationModel, where: str, inputs: Optional[SceneInputs] = None) -> None:
     """PairGSError, saying why, when no node of ``model`` could answer a query: the tree is
     empty, or no node has a feature. (Ablations in ``pairgs eval`` may yield such models; a
-    build must not, since every query would then answer nothing.)"""
+    build must not, since every query would then answer nothing.) With the ``inputs`` it was
+    built from, most Gaussians lying outside every camera is named as the cause."""
     info, tree = model.info, model.tree
     seen = int((model.gaussian_weight > 0).sum())
+    if len(tree) and model.node_valid.any():
+        return
+    outside = _outside_cameras(inputs)
     if len(tree) == 0:
-        why = ("most are hidden behind very large Gaussians (scales stored linear instead of log?)"
-               if seen < tree.n_points / 2 else "the masks do not agree between neighbouring Gaussians "
-               "(masks of other images?)")
+        why = outside or ("most are hidden behind very large Gaussians (scales stored linear instead of log?)"
+                          if seen < tree.n_points / 2 else "the masks do not agree between neighbouring Gaussians "
+                          "(masks of other images?)")
         raise PairGSError(
             f"the build yields no tree node: no Gaussian is core at the lowest threshold {model.params.theta_min:g} "
             f"(mean affinity {info['mean_affinity']:.2f}; {seen} of {tree.n_points} Gaussians seen by a view): "
             f"{why}", where)
-    if not model.node_valid.any():
-        raise PairGSError(
-            f"the build yields no node with a feature: none of the {len(tree)} tree nodes passes the view check "
-            f"(mask IoU >= tau_iou={model.params.tau_iou:g}) with a non-zero mask feature", where)
+    raise PairGSError(
+        f"the build yields no node with a feature: none of the {len(tree)} tree nodes passes the view check "
+        f"(mask IoU >= tau_iou={model.params.tau_iou:g}) with a non-zero mask feature: "
+        f"{outside or 'the masks are too weak for it (try --param tau_iou=0.1) or of other images'}", where)
+
+
+def _outside_cameras(inputs: Optional[SceneInputs]) -> Optional[str]:
+    """The cause, when at least half the Gaussians lie outside every camera's view."""
+    from .io.shape import unseen
+
+    if inputs is None:
+        return None
+    outside, total = unseen(inputs.scene.means, inputs.cameras), len(inputs.scene)
+    if outside < total / 2:
+        return None
+    return (f"{outside} of {total} Gaussians lie outside every camera's view (are the cameras this splat "
+            "file's, in its frame?)")
 
 
 def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, device="auto",
@@ -299,7 +316,7 @@ def build(scene: Optional[PathLike], params: Optional[PairGSParams] = None, devi
     inputs = _read_inputs(files, params.feature_level, gaussians,
                           params.part_feature_level if params.part_levels else None)
     model = run_pipeline(inputs, params, device=device, progress=progress, on_stage=on_stage, cancel=cancel)
-    check_usable(model, files.root or files.gaussians)
+    check_usable(model, files.root or files.gaussians, inputs)
     model.key, model.input_hashes = key, hashes
     if use_cache:
         model.save(path)

@@ -67,12 +67,7 @@ def load_sam(model: str, checkpoint: str, device: torch.device) -> torch.nn.Modu
     """SAM ``model`` with the weights of a local ``checkpoint`` (a state dict, loaded without
     running pickled code), on ``device``, in eval mode."""
     checkpoint = check_sam_checkpoint(model, checkpoint)
-    if model in _EXTRA_MODELS:
-        sam = _EXTRA_MODELS[model][0]()
-    else:
-        from segment_anything import sam_model_registry
-
-        sam = sam_model_registry[model]()
+    sam = _build_sam(model)
     official = sam_checkpoint_name(model)
     try:
         state = torch.load(checkpoint, map_location="cpu", weights_only=True)
@@ -82,10 +77,34 @@ def load_sam(model: str, checkpoint: str, device: torch.device) -> torch.nn.Modu
     try:
         sam.load_state_dict(state)
     except Exception as exc:  # a dict of other tensors, or not a dict at all
+        fits = [name for name in sam_model_names() if name != model and _fits(name, state)]
+        if fits:
+            raise PairGSError(f"--sam-checkpoint: checkpoint is {fits[0]}, not {model}; pass --sam-model {fits[0]}",
+                              checkpoint) from None
         reason = " ".join(str(exc).split())[:160]
         raise PairGSError(f"--sam-checkpoint: not a SAM {model} checkpoint like {official} ({reason})",
                           checkpoint) from None
     return sam.to(device).eval()
+
+
+def _build_sam(model: str) -> torch.nn.Module:
+    """SAM ``model``, uninitialised (on the ``meta`` device inside ``with torch.device("meta")``)."""
+    if model in _EXTRA_MODELS:
+        return _EXTRA_MODELS[model][0]()
+    from segment_anything import sam_model_registry
+
+    return sam_model_registry[model]()
+
+
+def _fits(model: str, state) -> bool:
+    """Whether the tensors of ``state`` are exactly those of SAM ``model`` (by name and shape);
+    the model is built on the ``meta`` device, so that trying vit_h allocates nothing."""
+    if not isinstance(state, dict):
+        return False
+    with torch.device("meta"):
+        expected = _build_sam(model).state_dict()
+    return expected.keys() == state.keys() and all(
+        getattr(state[name], "shape", None) == tensor.shape for name, tensor in expected.items())
 
 
 def sam_description(model: str, checkpoint: Optional[str], settings: "SamSettings") -> Dict:

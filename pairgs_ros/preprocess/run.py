@@ -23,7 +23,8 @@ from ..errors import PairGSError, PathLike
 from ..io.cameras.reader import read_cameras
 from ..io.discovery import discover
 from ..io.features import LEVEL_NAMES, META_FILE, image_stem, read_meta, write_view
-from ..params import Interval
+from ..io.scene import GaussianScene
+from ..params import Interval, Options
 from .clip import (
     DEFAULT_MODEL,
     DEFAULT_PRETRAINED,
@@ -36,12 +37,14 @@ from .levels import MaskSet, second_nms, segment_maps
 from .masks import MaskGenerator, SamSettings, check_sam_checkpoint, sam_description
 from .provenance import MetaRecord, checkpoint_hashes, differing, run_id, view_runs
 from .views import (
+    UP_CHOICES,
     ImageFile,
+    RenderPlan,
     check_images,
     list_images,
     load_image,
     match_images,
-    render_views,
+    plan_renders,
     scene_image_folder,
 )
 
@@ -55,6 +58,7 @@ class PreprocessOptions:
 
     images: Optional[str] = None
     render_views: Optional[int] = None
+    up: str = "auto"
     sam_checkpoint: Optional[str] = None
     sam_model: str = "vit_h"
     clip_checkpoint: Optional[str] = None
@@ -71,6 +75,7 @@ class PreprocessOptions:
             Interval("int", 1, 10000).check("--render-views", self.render_views)
             if self.images is not None:
                 raise PairGSError("give --images DIR or --render-views N, not both")
+        Options(UP_CHOICES).check("--up", self.up)
 
 
 @dataclass
@@ -89,6 +94,8 @@ class PreprocessReport:
         Views already there, not redone.
     rendered : int
         Views rendered from the Gaussians.
+    reused : int
+        Rendered views of an earlier run used again (the same splat file and cameras).
     seconds : dict of stage -> list of float
         Per processed image, the seconds of each of :data:`STAGES`.
     masks : list of (4,) int
@@ -100,6 +107,7 @@ class PreprocessReport:
     processed: List[str] = field(default_factory=list)
     skipped: int = 0
     rendered: int = 0
+    reused: int = 0
     seconds: Dict[str, List[float]] = field(default_factory=lambda: {stage: [] for stage in STAGES})
     masks: List[Tuple[int, ...]] = field(default_factory=list)
 
@@ -113,6 +121,8 @@ def format_report(report: PreprocessReport) -> str:
     lines = []
     if report.rendered:
         lines.append(f"rendered {report.rendered} views from the Gaussians")
+    if report.reused:
+        lines.append(f"reused {report.reused} rendered views (the splat file and the cameras are unchanged)")
     lines.append(f"{report.images} images: {len(report.processed)} processed, {report.skipped} already done "
                  f"-> {report.folder}")
     if report.processed:
@@ -132,27 +142,28 @@ def _done_stems(folder: str) -> set:
     return {name[:-6] for name in names if name.endswith("_s.npy") and f"{name[:-6]}_f.npy" in names}
 
 
-def _find_images(files, options: PreprocessOptions, progress: bool) -> Tuple[List[ImageFile], int]:
-    """The images to process and how many of them were rendered."""
+def _find_images(files, options: PreprocessOptions) -> Tuple[List[ImageFile], Optional[RenderPlan], Optional[GaussianScene]]:
+    """The images to process; for ``--render-views``, the plan that renders them (not run yet)
+    and the Gaussians it renders."""
     if options.render_views is not None:
         if files.gaussians is None:
             raise PairGSError("scene has no splat file to render views from (point_cloud.ply)", files.root)
         from ..io.gaussians import read_gaussians
 
-        folder, cameras = render_views(files, read_gaussians(files.gaussians, files.gaussians_format), options.render_views,
-                                       options.max_side, options.device, progress)
-        images = [ImageFile(os.path.join(folder, f"{stem}.png"), stem)
-                  for stem in (image_stem(camera.name) for camera in cameras)]
-        return images, len(images)
+        gaussians = read_gaussians(files.gaussians, files.gaussians_format)
+        plan = plan_renders(files, gaussians, options.render_views, options.max_side, options.up)
+        return plan.images(), plan, gaussians
     folder = options.images if options.images is not None else scene_image_folder(files)
     images = list_images(folder)
+    cameras = []
     if files.cameras is not None:
-        images = match_images(images, read_cameras(files.cameras, files.cameras_format), folder)
+        cameras = read_cameras(files.cameras, files.cameras_format)
+        images = match_images(images, cameras, folder)
     else:
         warnings.warn(f"{files.root}: scene has no cameras (cameras.json or sparse/0); all "
                       f"{len(images)} images are processed but a build needs their cameras", stacklevel=2)
-    check_images(images)
-    return images, 0
+    check_images(images, cameras)
+    return images, None, None
 
 
 def _check_existing(folder: str, done: set, runs: Dict[str, Optional[str]], meta: Dict, expected: Dict,
@@ -182,9 +193,10 @@ def _check_existing(folder: str, done: set, runs: Dict[str, Optional[str]], meta
 
 
 def _expected(options: PreprocessOptions, masks: Optional[MaskGenerator], encoder: Optional[CropEncoder],
-              checkpoints: Dict[str, dict]) -> Dict:
+              checkpoints: Dict[str, dict], plan: Optional[RenderPlan]) -> Dict:
     """The settings a run records: the encoder, and how masks and features are made (with the
-    checkpoints' content hashes: two files of one name must not pass for the same weights)."""
+    checkpoints' content hashes: two files of one name must not pass for the same weights; and,
+    for rendered views, the key of the splat file and the cameras they are rendered from)."""
     def weights(description: Dict, path: Optional[str]) -> Dict:
         return {**description, "sha256": checkpoints[os.path.abspath(path)]["sha256"]} if path else description
 
@@ -195,7 +207,7 @@ def _expected(options: PreprocessOptions, masks: Optional[MaskGenerator], encode
                     options.sam_model, options.sam_checkpoint, options.sam), options.sam_checkpoint),
                 "clip": encoder.description if encoder is not None else weights(clip_description(
                     options.clip_model, options.clip_pretrained, options.clip_checkpoint), options.clip_checkpoint),
-                "max_side": options.max_side}}
+                "max_side": options.max_side, **({"renders": plan.key} if plan is not None else {})}}
 
 
 def preprocess(scene: PathLike, options: PreprocessOptions = PreprocessOptions(),
@@ -216,18 +228,18 @@ def preprocess(scene: PathLike, options: PreprocessOptions = PreprocessOptions()
         check_sam_checkpoint(options.sam_model, options.sam_checkpoint)
     if encoder is None:
         check_clip_checkpoint(options.clip_model, options.clip_pretrained, options.clip_checkpoint)
-    images, rendered = _find_images(files, options, progress)
+    images, plan, gaussians = _find_images(files, options)
     folder = os.path.join(files.root, FEATURES_FOLDER)
     meta = read_meta(folder)
     checkpoints = checkpoint_hashes([options.sam_checkpoint if masks is None else None,
                                      options.clip_checkpoint if encoder is None else None], meta)
-    expected = _expected(options, masks, encoder, checkpoints)
+    expected = _expected(options, masks, encoder, checkpoints, plan)
     done = _done_stems(folder)
     runs = view_runs(meta, done)
     _check_existing(folder, done, runs, meta, expected, options.overwrite, {image.stem for image in images})
     current = run_id(expected)
     todo = images if options.overwrite else [image for image in images if runs.get(image.stem) != current]
-    report = PreprocessReport(folder=folder, images=len(images), skipped=len(images) - len(todo), rendered=rendered)
+    report = PreprocessReport(folder=folder, images=len(images), skipped=len(images) - len(todo))
     if not todo:
         return report
 
@@ -242,6 +254,9 @@ def preprocess(scene: PathLike, options: PreprocessOptions = PreprocessOptions()
 
             encoder = OpenCLIPImageEncoder(options.clip_model, options.clip_pretrained, options.clip_checkpoint,
                                            device)
+        if plan is not None:  # after the checkpoints loaded: a wrong one costs no render and leaves nothing
+            report.rendered = plan.render(gaussians, device, progress)
+            report.reused = 0 if report.rendered else len(plan.cameras)
         record = MetaRecord(folder, expected, encoder.dim, runs, meta, checkpoints)
         record.write()
         for image_file in tqdm(todo, desc="preprocess", unit="image", disable=not progress):

@@ -5,32 +5,50 @@ source folder an INRIA 3DGS output names in its ``cfg_args``. An image's stem (i
 the extension) must match a camera's, as the feature reader matches them.
 
 Rendered (a splat file alone): N views drawn with the project's rasterizer in view-dependent SH
-colour, from the scene's own cameras when it has them, else from cameras on a z-up hemisphere
-fitted to the scene's bounds (which are written to ``cameras.json``).
+colour, from the scene's own cameras when it has them, else from cameras on a hemisphere about
+the up axis (``--up``, or guessed from the Gaussians' ground plane) fitted to the scene's bounds
+(which are written to ``cameras.json``). ``renders/renders.json`` records the splat file's
+content hash and the cameras: a rerun with both unchanged reuses the renders.
 """
 
 from __future__ import annotations
 
 import ast
+import contextlib
+import hashlib
+import json
 import math
 import os
 import warnings
 from dataclasses import dataclass
-from typing import Dict, List, Sequence, Tuple
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ..cache import file_hashes
 from ..errors import PairGSError
+from ..io.atomic import atomic_write_text
 from ..io.cameras.camera import Camera
 from ..io.cameras.cameras_json import write_cameras_json
 from ..io.cameras.reader import read_cameras
 from ..io.cameras.rigs import orbit_cameras
 from ..io.discovery import SceneFiles
 from ..io.features import image_stem
+from ..io.jsonfile import read_json
 from ..io.scene import GaussianScene
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 RENDER_FOLDER = "renders"
+RENDER_RECORD = "renders.json"
+#: --up: a signed axis, or auto (guessed from the Gaussians)
+UP_CHOICES = ("auto", "x", "y", "z", "-x", "-y", "-z")
+#: auto: the ground is the slab of this share of the range at the low end of the up axis, and
+#: holds at least this share of the opaque Gaussians, twice as many as any other axis' slab
+GROUND_SLAB = 0.05
+GROUND_SHARE = 0.2
+#: ... of the range between these percentiles of the heights (the upper one low: floaters far
+#: above a scene would otherwise widen the slab)
+GROUND_PERCENTILES = (2.0, 90.0)
 ORBIT_ELEVATIONS_DEG = (20.0, 45.0, 70.0)
 ORBIT_FOV_X_DEG = 60.0
 ORBIT_ASPECT = 4 / 3
@@ -158,66 +176,201 @@ def load_image(path: str, max_side: int) -> np.ndarray:
                           path) from None
 
 
-def check_images(images: Sequence[ImageFile]) -> None:
-    """Fail before any work on an image whose header cannot be read."""
+def check_images(images: Sequence[ImageFile], cameras: Sequence[Camera] = ()) -> None:
+    """Fail before any work on an image whose header cannot be read, or whose aspect ratio is not
+    its camera's (``cameras`` matched by stem; another image's camera then maps every mask wrong)."""
     from PIL import Image, UnidentifiedImageError
 
+    by_stem = {image_stem(camera.name): camera for camera in cameras}
     for image in images:
         try:
-            with Image.open(image.path):  # identifies the format from the header
-                pass
+            with Image.open(image.path) as opened:  # identifies the format from the header
+                width, height = opened.size
         except (UnidentifiedImageError, OSError, ValueError, Image.DecompressionBombError) as exc:
             raise PairGSError(f"not a readable image ({' '.join(str(exc).split()) or type(exc).__name__})",
                               image.path) from None
+        camera = by_stem.get(image.stem)
+        # a downscaled copy (images_2/) rounds its sides: allow a pixel of that
+        if camera is not None and abs(height - width * camera.height / camera.width) > 1 + height / 200:
+            raise PairGSError(f"image is {width}x{height}, another aspect ratio than its camera {camera.name!r} "
+                              f"({camera.width}x{camera.height}): images of another capture or crop?", image.path)
 
 
 # --------------------------------------------------------------------------- rendered views
 
 
-def orbit_around(scene: GaussianScene, count: int, width: int, height: int) -> List[Camera]:
-    """``count`` cameras on a z-up hemisphere around the scene, far enough for the sphere around
-    its (robust) bounding box to fill the narrower field of view."""
+def _opaque_means(scene: GaussianScene) -> np.ndarray:
     opaque = scene.opacities >= ORBIT_MIN_OPACITY
-    means = scene.means[opaque] if opaque.sum() >= 10 else scene.means
-    low, high = np.percentile(means.astype(np.float64), ORBIT_PERCENTILES, axis=0)
+    return (scene.means[opaque] if opaque.sum() >= 10 else scene.means).astype(np.float64)
+
+
+def axis_vector(name: str) -> np.ndarray:
+    """The unit vector of a signed axis name (``y``, ``-z``)."""
+    vector = np.zeros(3)
+    vector["xyz".index(name[-1])] = -1.0 if name.startswith("-") else 1.0
+    return vector
+
+
+def guess_up(scene: GaussianScene) -> Tuple[Optional[str], float]:
+    """The signed axis whose low end holds a ground plane, and the share of the opaque Gaussians
+    in that slab; (None, the best share) when no axis holds one clearly (an object, a scattered
+    scene).
+
+    The ground (a floor, a table) is the densest slab of a capture at one end of its up axis; a
+    capture's axes are its cameras', so up is one of them, signed."""
+    means = _opaque_means(scene)
+    shares = {}
+    for name in UP_CHOICES[1:]:
+        height = means @ axis_vector(name)
+        low, high = np.percentile(height, GROUND_PERCENTILES)
+        shares[name] = float(np.mean((height >= low) & (height < low + GROUND_SLAB * (high - low))))
+    best = max(shares, key=shares.get)
+    others = max(share for name, share in shares.items() if name[-1] != best[-1])
+    return (best if shares[best] >= GROUND_SHARE and shares[best] >= 2 * others else None), shares[best]
+
+
+def orbit_around(scene: GaussianScene, count: int, width: int, height: int, up=(0.0, 0.0, 1.0)) -> List[Camera]:
+    """``count`` cameras on a hemisphere about ``up`` around the scene, far enough for the sphere
+    around its (robust) bounding box to fill the narrower field of view."""
+    means = _opaque_means(scene)
+    low, high = np.percentile(means, ORBIT_PERCENTILES, axis=0)
     centre, radius = (low + high) / 2, max(float(np.linalg.norm(high - low)) / 2, 1e-6)
     half_x = math.radians(ORBIT_FOV_X_DEG) / 2
     half_y = math.atan(math.tan(half_x) * height / width)
     distance = 1.1 * radius / math.sin(min(half_x, half_y))
-    return orbit_cameras(centre, distance, ORBIT_ELEVATIONS_DEG, count, width, height, fov_x_deg=ORBIT_FOV_X_DEG)
+    return orbit_cameras(centre, distance, ORBIT_ELEVATIONS_DEG, count, width, height, fov_x_deg=ORBIT_FOV_X_DEG,
+                         up=up)
 
 
-def view_cameras(files: SceneFiles, scene: GaussianScene, count: int, max_side: int) -> Tuple[List[Camera], bool]:
-    """The cameras to render and whether they are new (orbit cameras) rather than the scene's."""
+def _up_vector(up: str, scene: GaussianScene, where: str) -> np.ndarray:
+    """--up as a unit vector; ``auto`` guessed from the ground plane, with a warning either way."""
+    if up != "auto":
+        return axis_vector(up)
+    name, share = guess_up(scene)
+    if name is None:
+        warnings.warn(f"{where}: no ground plane tells the up axis; rendering z-up views: pass --up "
+                      "x|y|z|-x|-y|-z if they come out sideways", stacklevel=3)
+        return axis_vector("z")
+    warnings.warn(f"{where}: guessed the up axis {name} from the ground plane ({share:.0%} of the Gaussians lie at "
+                  "its low end); pass --up to choose another", stacklevel=3)
+    return axis_vector(name)
+
+
+def view_cameras(files: SceneFiles, scene: GaussianScene, count: int, max_side: int,
+                 up: str = "auto") -> Tuple[List[Camera], bool]:
+    """The cameras to render and whether they are new (orbit cameras about ``up``) rather than
+    the scene's."""
     if files.cameras is not None:
+        if up != "auto":
+            warnings.warn(f"{files.cameras}: --up {up} is not used: the views are rendered from the scene's "
+                          "cameras (remove that file to render new views)", stacklevel=2)
         cameras = read_cameras(files.cameras, files.cameras_format)
         if count > len(cameras):
             warnings.warn(f"{files.cameras}: --render-views {count} but the scene has {len(cameras)} cameras; "
                           "rendering all of them", stacklevel=2)
         picked = np.unique(np.linspace(0, len(cameras) - 1, min(count, len(cameras))).round().astype(int))
         return [cameras[i].scaled(*fitted_size(cameras[i].width, cameras[i].height, max_side)) for i in picked], False
-    return orbit_around(scene, count, max(1, round(max_side * ORBIT_ASPECT)), max_side), True
+    vector = _up_vector(up, scene, files.gaussians)
+    return orbit_around(scene, count, max(1, round(max_side * ORBIT_ASPECT)), max_side, vector), True
+
+
+def _cameras_key(cameras: Sequence[Camera]) -> str:
+    """A hash of what a render depends on in ``cameras``, at 7 digits: orbit cameras read back from
+    the cameras.json they were written to hash the same."""
+    digest = hashlib.sha256()
+    for camera in cameras:
+        numbers = [*camera.world_to_camera[:3].ravel(), camera.fx, camera.fy, camera.cx, camera.cy]
+        digest.update(f"{camera.name}\0{camera.width}x{camera.height}\0".encode())
+        digest.update(" ".join(f"{value:.6e}" for value in numbers).encode())
+    return digest.hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class RenderPlan:
+    """The views to render from the Gaussians, planned before anything is written.
+
+    Attributes
+    ----------
+    root : str
+        The scene folder.
+    cameras : list of Camera
+    new : bool
+        Orbit cameras, written to ``cameras.json`` once rendered.
+    key : str
+        Hash of the splat file's content and the cameras; renders recorded with it are reused.
+    splat : dict
+        The splat file's content hash entry (:func:`pairgs_ros.cache.file_hashes`), kept in the
+        record so that a rerun does not read the file again.
+    """
+
+    root: str
+    cameras: List[Camera]
+    new: bool
+    key: str
+    splat: Mapping[str, dict]
+
+    @property
+    def folder(self) -> str:
+        return os.path.join(self.root, RENDER_FOLDER)
+
+    def images(self) -> List[ImageFile]:
+        return [ImageFile(os.path.join(self.folder, f"{image_stem(camera.name)}.png"), image_stem(camera.name))
+                for camera in self.cameras]
+
+    def rendered(self) -> bool:
+        """Whether ``renders/`` holds these views already (recorded with this key, every PNG there)."""
+        return _render_record(self.folder).get("key") == self.key and \
+            all(os.path.isfile(image.path) for image in self.images())
+
+    def render(self, scene: GaussianScene, device="auto", progress: bool = True) -> int:
+        """Render the views (unless :meth:`rendered`), each PNG atomically, then the record and,
+        for new cameras, ``cameras.json``; the number of views rendered."""
+        if self.rendered():
+            return 0
+        from tqdm import tqdm
+
+        from ..raster import prepare, render, save_png
+        from ..raster.sh import sh_colors
+
+        with contextlib.suppress(FileNotFoundError):  # until all are new, the PNGs are of no one key
+            os.unlink(os.path.join(self.folder, RENDER_RECORD))
+        prepared = prepare(scene, device)
+        for camera, image in zip(tqdm(self.cameras, desc="render", unit="view", disable=not progress), self.images()):
+            rgb, _ = render(prepared, camera, colors=sh_colors(scene, camera))
+            save_png(image.path, np.clip(rgb, 0.0, 1.0))
+        if self.new:
+            write_cameras_json(self.cameras, os.path.join(self.root, "cameras.json"))
+        atomic_write_text(os.path.join(self.folder, RENDER_RECORD),
+                          json.dumps({"key": self.key, "splat": dict(self.splat)}, indent=1) + "\n")
+        return len(self.cameras)
+
+
+def _render_record(folder: str) -> Dict:
+    """``renders/renders.json``, or {} when it is missing or not a record (it is only a cache)."""
+    try:
+        record = read_json(os.path.join(folder, RENDER_RECORD))
+    except PairGSError:
+        return {}
+    return record if isinstance(record, dict) else {}
+
+
+def plan_renders(files: SceneFiles, scene: GaussianScene, count: int, max_side: int, up: str = "auto") -> RenderPlan:
+    """The views ``--render-views count`` renders into ``SCENE/renders/``; PairGSError when the
+    scene folder cannot take them (checked before any render)."""
+    root = files.root or "."
+    if not os.access(root, os.W_OK | os.X_OK):
+        raise PairGSError(f"scene folder is not writable: --render-views writes {RENDER_FOLDER}/ and cameras.json "
+                          "there (copy the scene somewhere writable)", root)
+    cameras, new = view_cameras(files, scene, count, max_side, up)
+    splat = file_hashes([files.gaussians], _render_record(os.path.join(root, RENDER_FOLDER)).get("splat"))
+    key = hashlib.sha256(f"{next(iter(splat.values()))['sha256']}\0{_cameras_key(cameras)}".encode()).hexdigest()
+    return RenderPlan(root, cameras, new, key[:16], splat)
 
 
 def render_views(files: SceneFiles, scene: GaussianScene, count: int, max_side: int, device="auto",
-                 progress: bool = True) -> Tuple[str, List[Camera]]:
+                 progress: bool = True, up: str = "auto") -> Tuple[str, List[Camera]]:
     """Render ``count`` views into ``SCENE/renders/<stem>.png`` (and ``cameras.json`` for new
-    cameras), atomically; returns the folder and the cameras."""
-    from tqdm import tqdm
-
-    from ..raster import prepare, render, save_png
-    from ..raster.sh import sh_colors
-
-    root = files.root or "."
-    if not os.access(root, os.W_OK | os.X_OK):  # before any render, not after the first
-        raise PairGSError(f"scene folder is not writable: --render-views writes {RENDER_FOLDER}/ and cameras.json "
-                          "there (copy the scene somewhere writable)", root)
-    cameras, new = view_cameras(files, scene, count, max_side)
-    folder = os.path.join(root, RENDER_FOLDER)
-    prepared = prepare(scene, device)
-    for camera in tqdm(cameras, desc="render", unit="view", disable=not progress):
-        rgb, _ = render(prepared, camera, colors=sh_colors(scene, camera))
-        save_png(os.path.join(folder, f"{image_stem(camera.name)}.png"), np.clip(rgb, 0.0, 1.0))
-    if new:
-        write_cameras_json(cameras, os.path.join(root, "cameras.json"))
-    return folder, cameras
+    cameras), reusing renders of the same splat file and cameras; returns the folder and the cameras."""
+    plan = plan_renders(files, scene, count, max_side, up)
+    plan.render(scene, device, progress)
+    return plan.folder, plan.cameras

@@ -1,6 +1,7 @@
 """More of the bad-input table: what a newcomer met on a real capture (folders where files
 belong, outputs where they cannot go or would harm the scene); run by test_bad_cli_input.py."""
 
+import json
 import os
 from pathlib import Path
 
@@ -37,6 +38,16 @@ def _untouched_scene(w: Work, out: str) -> None:
     assert not any(name.endswith(".ply") for name in os.listdir(w.scene)), "a PLY was written into the scene"
 
 
+def _cameras_elsewhere(w: Work) -> None:
+    """Cameras of another frame: each moved on along its view past the Gaussians, which are then
+    behind every camera."""
+    cameras = w.cameras()
+    for camera in cameras:
+        forward = [row[2] for row in camera["rotation"]]  # camera-to-world: the third column
+        camera["position"] = [p + 10.0 * f for p, f in zip(camera["position"], forward)]
+    w.write("cameras.json", json.dumps(cameras))
+
+
 CASES = [
     # folders where the scene's files belong
     Case("segments-file-is-a-folder", ["build", "{scene}"], 2, "error", "is a folder where a file belongs",
@@ -58,4 +69,7 @@ CASES = [
          "inside the scene folder", Work.model, _untouched_scene),
     Case("query-out-into-point-cloud", ["query", "{scene}", "red ball", "--out", f"{{scene}}/{os.path.dirname(PLY)}/t.ply"],
          2, "error", "inside the scene folder", Work.model),
+    # the cause named when the build yields nothing
+    Case("gaussians-outside-every-camera", ["build", "{scene}", "--no-cache"], 2, "error",
+         "3000 of 3000 Gaussians lie outside every camera's view", _cameras_elsewhere),
 ]

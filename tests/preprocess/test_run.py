@@ -209,6 +209,63 @@ def test_render_views_into_a_read_only_scene(real_data, tmp_path, tiny_sam, tiny
     assert sorted(os.listdir(scene)) == ["point_cloud.ply"]
 
 
+def _splat_alone(tmp_path, seed=0):
+    from conftest import random_scene
+
+    from pairgs_ros.io.scene import write_ply
+
+    scene = tmp_path / "splat"
+    scene.mkdir(exist_ok=True)
+    write_ply(random_scene(n=300, seed=seed), scene / "point_cloud.ply")
+    return scene
+
+
+def test_checkpoints_are_loaded_before_any_render_and_a_wrong_model_is_named(tmp_path, tiny_sam, tiny_clip, capsys,
+                                                                             monkeypatch):
+    from functools import partial
+
+    import pairgs_ros.preprocess.masks
+    from preprocess_models import build_tiny_sam
+
+    # a second tiny model of another input size: the tiny checkpoint does not fit it
+    monkeypatch.setitem(pairgs_ros.preprocess.masks._EXTRA_MODELS, "tiny32", (partial(build_tiny_sam, 32), "t.pth"))
+    scene = _splat_alone(tmp_path)
+    models = _models(("tiny32", tiny_sam[1]), tiny_clip)
+    err = _error(capsys, ["preprocess", str(scene), "--render-views", "2", "--max-side", "32", *models, *SMALL])
+    assert "tiny_sam.pth: --sam-checkpoint: checkpoint is tiny, not tiny32; pass --sam-model tiny" in err
+    assert sorted(os.listdir(scene)) == ["point_cloud.ply"]  # no renders/, no cameras.json
+
+
+def test_renders_are_reused_while_the_splat_file_and_cameras_are_unchanged(tmp_path, tiny_sam, tiny_clip, capsys):
+    scene = _splat_alone(tmp_path)
+    run = ["preprocess", str(scene), "--render-views", "2", "--max-side", "32", *_models(tiny_sam, tiny_clip), *SMALL]
+    assert main(run) == 0
+    assert "rendered 2 views" in capsys.readouterr().out
+    pngs = sorted((scene / "renders").glob("*.png"))
+    stamps = [png.stat().st_mtime_ns for png in pngs]
+    assert main(run) == 0  # everything done: nothing rendered, nothing processed
+    assert "2 images: 0 processed, 2 already done" in capsys.readouterr().out
+    assert main(run + ["--overwrite"]) == 0
+    out = capsys.readouterr().out
+    assert "reused 2 rendered views" in out and "rendered 2" not in out and "2 processed" in out
+    assert [png.stat().st_mtime_ns for png in pngs] == stamps
+    _splat_alone(tmp_path, seed=1)  # other Gaussians: the views and their features are stale
+    assert "2 of 2 views here were made with other preprocess settings" in _error(capsys, run)
+    assert [png.stat().st_mtime_ns for png in pngs] == stamps  # refused before rendering
+    assert main(run + ["--overwrite"]) == 0
+    assert "rendered 2 views" in capsys.readouterr().out
+
+
+def test_images_of_another_aspect_than_their_cameras_are_refused_before_sam(photo_scene, tiny_sam, tiny_clip,
+                                                                           capsys):
+    Image.new("RGB", (48, 48)).save(photo_scene / "images" / "frame_b.png")
+    err = _error(capsys, ["preprocess", str(photo_scene), *_models(tiny_sam, tiny_clip), *SMALL])
+    assert ("frame_b.png: image is 48x48, another aspect ratio than its camera 'frame_b.jpg' (48x36)") in err
+    assert not (photo_scene / "language_features").exists()
+    Image.new("RGB", (24, 18)).save(photo_scene / "images" / "frame_b.png")  # half size: the same view
+    assert _preprocess(photo_scene, _models(tiny_sam, tiny_clip)) == 0
+
+
 def test_build_without_features_says_to_run_preprocess(photo_scene, capsys):
     from conftest import random_scene
 
@@ -228,7 +285,7 @@ def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip,
     assert main(["preprocess", str(scene), "--render-views", "4", "--max-side", "48", *_models(tiny_sam, tiny_clip),
                  *SMALL]) == 0
     assert "rendered 4 views" in capsys.readouterr().out
-    assert sorted(os.listdir(scene / "renders")) == [f"view_000{k}.png" for k in range(4)]
+    assert sorted(os.listdir(scene / "renders")) == ["renders.json"] + [f"view_000{k}.png" for k in range(4)]
     assert (scene / "cameras.json").is_file()
     # the tiny model's masks are random blobs that barely overlap the donut's projection
     relaxed = ["--param", "tau_iou=0.05"]

@@ -17,11 +17,14 @@ from pairgs_ros.io.discovery import discover
 from pairgs_ros.io.scene import GaussianScene, write_ply
 from pairgs_ros.preprocess.views import (
     ImageFile,
+    axis_vector,
     check_images,
+    guess_up,
     list_images,
     load_image,
     match_images,
     orbit_around,
+    plan_renders,
     read_cfg_args,
     render_views,
     scene_image_folder,
@@ -147,6 +150,40 @@ def test_orbit_cameras_frame_the_scene():
         assert np.ptp(u[inside]) > 16  # and fill a fair part of the view
 
 
+def _floor_scene(up: str, n=3000, seed=0):
+    """A y-down (OpenCV, -y up) or other capture: a floor at height 0 and a box standing on it."""
+    rng = np.random.default_rng(seed)
+    floor = np.column_stack([rng.uniform(-2, 2, n), np.zeros(n), rng.uniform(-2, 2, n)])
+    box = rng.uniform([-0.5, 0.0, -0.5], [0.5, 1.0, 0.5], (n // 3, 3))
+    means = np.concatenate([floor, box])  # built y-up, then turned so that y goes to ``up``
+    turn = {"y": np.eye(3), "-y": np.diag([1.0, -1.0, -1.0]), "z": np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])}
+    means = means @ turn[up].T
+    return GaussianScene.from_arrays(means, np.tile([1.0, 0, 0, 0], (len(means), 1)),
+                                     np.full((len(means), 3), 0.03), np.full(len(means), 0.8),
+                                     rng.uniform(0, 1, (len(means), 3)))
+
+
+@pytest.mark.parametrize("up", ["y", "-y", "z"])
+def test_the_up_axis_is_guessed_from_the_ground_plane(up):
+    assert guess_up(_floor_scene(up))[0] == up
+    assert guess_up(_blob_scene((0, 0, 0)))[0] is None  # no ground: no guess
+
+
+def test_orbit_cameras_about_another_up_axis_look_down_on_the_floor(tmp_path):
+    scene = _floor_scene("-y")
+    up = axis_vector("-y")
+    for camera in orbit_around(scene, 6, 64, 48, up):
+        assert camera.center @ up > 0.5  # above the floor
+        top, bottom = (camera.world_to_camera[:3, :3] @ p + camera.world_to_camera[:3, 3] for p in (up, 0 * up))
+        assert top[1] / top[2] < bottom[1] / bottom[2]  # image up is the scene's up
+    write_ply(scene, tmp_path / "point_cloud.ply")
+    with pytest.warns(UserWarning, match="guessed the up axis -y from the ground plane"):
+        guessed = plan_renders(discover(tmp_path), scene, 6, 48).cameras
+    assert all(camera.center @ up > 0.5 for camera in guessed)
+    with pytest.warns(UserWarning, match="no ground plane tells the up axis; rendering z-up views"):
+        plan_renders(discover(tmp_path), _blob_scene((0, 0, 0)), 2, 48)
+
+
 def test_render_views_without_cameras_writes_pngs_and_cameras(tmp_path):
     write_ply(_blob_scene((0, 0, 0), n=500), tmp_path / "point_cloud.ply")
     files = discover(tmp_path)
@@ -154,8 +191,8 @@ def test_render_views_without_cameras_writes_pngs_and_cameras(tmp_path):
 
     folder, cameras = render_views(files, read_gaussians(files.gaussians), 3, 48, device="cpu", progress=False)
     assert folder == str(tmp_path / "renders") and len(cameras) == 3
-    names = sorted(os.listdir(folder))
-    assert names == [f"view_000{k}.png" for k in range(3)]
+    names = sorted(os.listdir(folder))[1:]
+    assert names == [f"view_000{k}.png" for k in range(3)] and os.path.isfile(os.path.join(folder, "renders.json"))
     image = np.asarray(Image.open(os.path.join(folder, names[0])))
     assert image.shape == (48, 64, 3) and image.max() > 50
     written = read_cameras_json(tmp_path / "cameras.json")
@@ -171,10 +208,12 @@ def test_render_views_uses_the_scenes_cameras(tmp_path):
     files = discover(tmp_path)
     folder, used = render_views(files, random_scene(n=100), 3, 40, device="cpu", progress=False)
     assert [c.name for c in used] == ["IMG_0.JPG", "IMG_2.JPG", "IMG_4.JPG"]  # spread over the scene's cameras
-    assert sorted(os.listdir(folder)) == ["IMG_0.png", "IMG_2.png", "IMG_4.png"]
+    assert sorted(os.listdir(folder)) == ["IMG_0.png", "IMG_2.png", "IMG_4.png", "renders.json"]
     assert Image.open(os.path.join(folder, "IMG_0.png")).size == (50, 40)  # scaled to the height limit
     assert (tmp_path / "cameras.json").read_text() == before
     with pytest.warns(UserWarning, match="rendering all of them"):
         _, used = render_views(files, random_scene(n=100), 9, 40, device="cpu", progress=False)
     assert len(used) == 5
+    with pytest.warns(UserWarning, match="--up y is not used: the views are rendered from the scene's cameras"):
+        render_views(files, random_scene(n=100), 3, 40, device="cpu", progress=False, up="y")
     assert json.loads(before)[0]["img_name"] == "IMG_0.JPG"

@@ -38,3 +38,15 @@ def test_orbit_cameras_share_the_count_by_ring_and_look_at_the_target():
         assert depth > 0 and np.allclose(pixel, [32, 24])
     with pytest.raises(PairGSError, match="count >= 1"):
         orbit_cameras(target, 1.0, (), 3, 8, 8)
+
+
+@pytest.mark.parametrize("up", [(0.0, 1.0, 0.0), (0.0, 0.0, -1.0), (0.6, 0.0, 0.8)])
+def test_orbit_cameras_about_another_up_vector(up):
+    target, up = np.array([0.0, 0.0, 0.5]), np.array(up)
+    upright = orbit_cameras(target, 2.0, (30.0,), 4, 64, 48)
+    for camera, reference in zip(orbit_cameras(target, 2.0, (30.0,), 4, 64, 48, up=up), upright):
+        assert (camera.center - target) @ up == pytest.approx(2.0 * np.sin(np.radians(30.0)))
+        assert np.allclose(_pixel(camera, target)[0], [32, 24])
+        assert _pixel(camera, target + 0.1 * up)[0][1] < 24  # image up is ``up``
+    assert np.array_equal(orbit_cameras(target, 2.0, (30.0,), 4, 64, 48, up=(0.0, 0.0, 1.0))[1].world_to_camera,
+                          upright[1].world_to_camera)
