@@ -109,10 +109,30 @@ def _cmd_preprocess(args: argparse.Namespace) -> int:
     return 0
 
 
-def _stage_line(stage: str) -> None:
-    """On a terminal: which build stage runs now (stages SP to SR have no bar of their own)."""
-    names = {"cache": "looking up the cached model", "load": "reading the inputs"}
-    print(f"build: {names.get(stage, 'stage ' + stage)}", file=sys.stderr, flush=True)
+class _StageBar:
+    """On a terminal: a bar over the build's stages, saying which runs now (stages IN and SR
+    draw a bar of their own below it, over views and levels)."""
+
+    NAMES = {"cache": "looking up the cached model", "load": "reading the inputs"}
+
+    def __init__(self):
+        from tqdm import tqdm
+
+        from .params import STAGES
+
+        self.stages = STAGES
+        self.bar = tqdm(total=len(STAGES), desc="build", unit="stage", file=sys.stderr,
+                        bar_format="{desc}: {n_fmt}/{total_fmt} stages |{bar:20}| {elapsed}")
+
+    def __call__(self, stage: str) -> None:
+        self.bar.n = self.stages.index(stage) if stage in self.stages else 0
+        self.bar.set_description_str(f"build: {self.NAMES.get(stage, 'stage ' + stage)}")
+
+    def close(self, done: bool) -> None:
+        if done:
+            self.bar.n = self.bar.total
+            self.bar.set_description_str("build: done")
+        self.bar.close()
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
@@ -120,9 +140,16 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from .pipeline import build, format_timings
 
     terminal = sys.stderr.isatty()
-    model = build(args.scene, PairGSParams.from_dict(given_params(args)), device=args.device,
-                  cache_dir=args.cache_dir, use_cache=not args.no_cache, progress=terminal,
-                  on_stage=_stage_line if terminal else None)
+    bar = _StageBar() if terminal else None
+    try:
+        model = build(args.scene, PairGSParams.from_dict(given_params(args)), device=args.device,
+                      cache_dir=args.cache_dir, use_cache=not args.no_cache, progress=terminal, on_stage=bar)
+    except BaseException:
+        if bar is not None:
+            bar.close(done=False)
+        raise
+    if bar is not None:
+        bar.close(done=True)
     info = model.info
     print(format_timings(model))
     print(f"{info['gaussians']} Gaussians, {info['views']} views, {info['edges']} edges, "

@@ -130,11 +130,20 @@ def test_a_scene_remembers_its_parameters_and_answers_many_queries(toy_scene_dir
     assert "--out and --png take one query, not 2" in capsys.readouterr().err
 
 
-def test_build_says_each_stage_on_a_terminal(toy_scene_dir, tmp_path, capsys, monkeypatch):
+def test_build_shows_a_bar_over_its_stages_on_a_terminal(toy_scene_dir, tmp_path, capsys, monkeypatch):
+    import re
+
     folder, _ = toy_scene_dir
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
     assert main(["build", str(folder), "--cache-dir", str(tmp_path / "cache"), "--param", "k=8"]) == 0
     err = capsys.readouterr().err
-    assert [line for line in err.splitlines() if line.startswith("build: ")] == [
-        "build: looking up the cached model", "build: reading the inputs"] + [f"build: stage {s}" for s in
-                                                                             ("IN", "SP", "PA", "HC", "SR")]
+    shown = re.findall(r"build: ([a-zA-Z ]+): (\d)/5 stages", err)  # each redraw of the bar
+    said = list(dict.fromkeys(shown))
+    assert said == [("looking up the cached model", "0"), ("reading the inputs", "0")] + [
+        (f"stage {s}", str(k)) for k, s in enumerate(("IN", "SP", "PA", "HC", "SR"))] + [("done", "5")], said
+    assert "IN: rasterize views" in err and "SR: refine levels" in err  # the stages' own bars
+    assert main(["build", str(folder), "--cache-dir", str(tmp_path / "cache"), "--param", "k=8"]) == 0
+    assert "build: done: 5/5 stages" in capsys.readouterr().err  # from the cache
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: False)
+    assert main(["build", str(folder), "--cache-dir", str(tmp_path / "cache"), "--param", "k=8"]) == 0
+    assert "build:" not in capsys.readouterr().err  # no bar in a log file
