@@ -30,6 +30,53 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_masks(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .io.discovery import discover
+    from .io.features import LEVEL_NAMES, image_stem, read_language_features
+    from .pictures import mask_sheet
+    from .raster import save_png
+
+    files = discover(args.scene)
+    if files.features is None:
+        raise PairGSError("scene has no language_features/ folder: make it with 'pairgs preprocess'", files.root)
+    views = read_language_features(files.features).views
+    stem = image_stem(args.view) if args.view else views[0].stem
+    view = next((view for view in views if view.stem == stem), None)
+    if view is None:
+        raise PairGSError(f"no view {stem!r} (the {len(views)} views are {views[0].stem!r} ... {views[-1].stem!r})",
+                          files.features)
+    segments = np.asarray(view.segments)
+    save_png(args.png, mask_sheet(segments, _view_picture(files, stem, view.shape)))
+    counts = "/".join(str(len(np.unique(level[level >= 0]))) for level in segments)
+    print(f"wrote {args.png}: view {stem!r}, masks per level ({'/'.join(LEVEL_NAMES)}): {counts}")
+    return 0
+
+
+def _view_picture(files, stem: str, shape):
+    """The image a view's masks were made from (the scene's photo or render of that stem), at the
+    masks' (H, W); None when there is none."""
+    import os
+
+    import numpy as np
+    from PIL import Image
+
+    from .preprocess.views import IMAGE_EXTENSIONS, RENDER_FOLDER, load_image, scene_image_folder
+
+    try:
+        folders = [scene_image_folder(files)]
+    except PairGSError:  # no photos: renders, if any
+        folders = []
+    for folder in folders + [os.path.join(files.root, RENDER_FOLDER)]:
+        for extension in IMAGE_EXTENSIONS + tuple(e.upper() for e in IMAGE_EXTENSIONS):
+            path = os.path.join(folder, stem + extension)
+            if os.path.isfile(path):
+                image = Image.fromarray(load_image(path, max_side=16384)).resize(shape[::-1], Image.BILINEAR)
+                return np.asarray(image, np.float32) / 255.0
+    return None
+
+
 def _cmd_convert(args: argparse.Namespace) -> int:
     from .io.formats.registry import splat_format
     from .io.gaussians import detect_format, read_gaussians
@@ -194,6 +241,14 @@ def build_parser() -> argparse.ArgumentParser:
                          help="axes a .spz was written in: RUB (the format's default) or RDF (the "
                               "PLY's, as splat-transform 3 and ply_to_spz write)")
     convert.set_defaults(run=_cmd_convert)
+
+    masks = sub.add_parser("masks", help="draw a view's SAM masks at the four levels (from language_features/)",
+                           description="Write a PNG of one view's mask maps, default/s/m/l two by two, each mask "
+                                       "in a colour of its own over the view's image, with the mask counts.")
+    masks.add_argument("scene", help="scene folder with language_features/")
+    masks.add_argument("--view", help="the view (image name or stem; default: the first)")
+    masks.add_argument("--png", required=True, help="the PNG to write")
+    masks.set_defaults(run=_cmd_masks)
 
     pre = sub.add_parser("preprocess", help="SAM masks and CLIP features of a scene's images (language_features/)",
                          description="LangSplat's preprocessing: SAM masks at four levels (default/s/m/l) and "

@@ -146,12 +146,22 @@ def _write_answer(args: argparse.Namespace, loaded, answer) -> None:
     if args.png:
         from .raster import write_overlay_png
 
-        write_overlay_png(args.png, loaded.scene, _picture_camera(_find_camera(args.scene, args.view)), target)
+        write_overlay_png(args.png, loaded.scene, _picture_camera(_find_camera(args.scene, args.view)), target,
+                          caption=_caption(answer))
     reason = answer.empty_reason
     written = " and ".join(f"{path} ({what})" for path, what in
                            ((args.out, "0 Gaussians"), (args.png, "nothing tinted")) if path)
     if reason is not None and written:
         warnings.warn(f"empty target for {answer.request.text!r} ({reason}); wrote {written}")
+
+
+def _caption(answer) -> str:
+    """What an overlay shows: the query, the best score and the points of the target."""
+    result, text = answer.result, answer.request.text
+    if answer.empty_reason is not None:
+        return f"{text!r}: empty target ({answer.empty_reason})"
+    nodes = f", {len(result.nodes)} nodes" if len(result.nodes) > 1 else ""
+    return f"{text!r}: score {max(result.scores):.3f}{nodes}, {len(answer.split.target)} points"
 
 
 def _cmd_tree(args: argparse.Namespace) -> int:

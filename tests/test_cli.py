@@ -87,7 +87,13 @@ def test_build_query_tree_commands(toy_scene_dir, tmp_path, capsys):
     np.testing.assert_allclose(np.linalg.norm(selected.normals, axis=1), 1, atol=1e-5)  # oriented normals
     assert np.mean(np.isin(selected.means.view([("", "f4")] * 3), toy.scene.means[np.isin(toy.labels, balls)].view(
         [("", "f4")] * 3))) > 0.9
-    assert np.asarray(Image.open(tmp_path / "o.png")).shape == (120, 160, 3)
+    picture = np.asarray(Image.open(tmp_path / "o.png"))
+    assert picture.shape == (120 + 18, 160, 3)  # the overlay and its caption: query, score, points
+    assert picture[120:].max() > 150 and picture[120:, -3:].max() < 100  # text, within the width
+    assert main(args[:2] + ["a purple elephant"] + args[3:]) == 0
+    capsys.readouterr()
+    empty = np.asarray(Image.open(tmp_path / "o.png"))
+    assert not np.array_equal(empty[120:], picture[120:])  # another caption
     assert main(args + ["--max-points", "50", "--voxel", "0.002", "--outlier-k", "8"]) == 0
     cleaned = json.loads(capsys.readouterr().out)
     assert cleaned["points"] == len(read_ply(tmp_path / "t.ply")) == 50
@@ -147,3 +153,30 @@ def test_build_shows_a_bar_over_its_stages_on_a_terminal(toy_scene_dir, tmp_path
     monkeypatch.setattr(sys.stderr, "isatty", lambda: False)
     assert main(["build", str(folder), "--cache-dir", str(tmp_path / "cache"), "--param", "k=8"]) == 0
     assert "build:" not in capsys.readouterr().err  # no bar in a log file
+
+
+def test_masks_draws_a_views_four_levels_over_its_image(copy_toy_scene, tmp_path, capsys):
+    from PIL import Image
+
+    from pairgs_ros.io.features import read_language_features
+
+    folder = copy_toy_scene()
+    view = read_language_features(folder / "language_features").views[2]
+    segments = np.asarray(view.segments)
+    assert main(["masks", str(folder), "--view", view.stem + ".png", "--png", str(tmp_path / "m.png")]) == 0
+    counts = "/".join(str(len(np.unique(level[level >= 0]))) for level in segments)
+    assert capsys.readouterr().out.strip() == f"wrote {tmp_path / 'm.png'}: view {view.stem!r}, masks per level " \
+                                               f"(default/s/m/l): {counts}"
+    sheet = np.asarray(Image.open(tmp_path / "m.png"))
+    height, width = segments.shape[1:]
+    assert sheet.shape == (2 * (height + 18), 2 * width, 3)
+    tiles = [sheet[r * (height + 18):r * (height + 18) + height, c * width:(c + 1) * width] for r in (0, 1) for c in (0, 1)]
+    for tile, level in zip(tiles, segments):
+        assert np.all(tile[level < 0] == 38) and np.any(tile[level >= 0] != 38)  # grey where no mask
+    (folder / "images").mkdir()
+    Image.new("RGB", (width * 2, height * 2), (200, 10, 10)).save(folder / "images" / f"{view.stem}.jpg")
+    assert main(["masks", str(folder), "--view", view.stem, "--png", str(tmp_path / "m.png")]) == 0
+    tile = np.asarray(Image.open(tmp_path / "m.png"))[:height, :width].astype(int)
+    assert np.abs(tile[segments[0] < 0] - [200, 10, 10]).max() <= 3  # the photo, at the masks' size
+    assert main(["masks", str(folder), "--view", "nope", "--png", str(tmp_path / "m.png")]) == 2
+    assert "no view 'nope' (the 20 views are" in capsys.readouterr().err

@@ -60,10 +60,17 @@ def overlay(rgb: np.ndarray, alpha: np.ndarray, selection_alpha: np.ndarray,
 
 def write_overlay_png(path: PathLike, scene: Union[GaussianScene, PreparedScene], camera: Camera,
                       selection, color: Sequence[float] = (1.0, 0.15, 0.1), backend: str = "auto",
-                      device="auto", selection_alpha: Optional[np.ndarray] = None) -> None:
-    """Render ``camera`` and write it with the Gaussians in ``selection`` tinted over it."""
+                      device="auto", selection_alpha: Optional[np.ndarray] = None,
+                      caption: Optional[str] = None) -> None:
+    """Render ``camera`` and write it with the Gaussians in ``selection`` tinted over it, and
+    ``caption`` under it."""
     prepared = prepare(scene, device)
     rgb, alpha = render(prepared, camera, backend=backend)
     if selection_alpha is None:
         _, selection_alpha = render(prepared, camera, subset=selection, backend=backend)
-    save_png(path, overlay(rgb, alpha, selection_alpha, color=color))
+    picture = overlay(rgb, alpha, selection_alpha, color=color)
+    if caption is not None:
+        from ..pictures import with_caption
+
+        picture = with_caption(picture, caption)
+    save_png(path, picture)
