@@ -141,6 +141,12 @@ def _cmd_lifecycle(args: argparse.Namespace) -> int:
     return lifecycle_command(args.action, node=args.node, timeout=args.timeout)
 
 
+def _cmd_ask(args: argparse.Namespace) -> int:
+    from .ros.ask import ask_command  # rclpy only here: the other commands run without ROS
+
+    return ask_command(args.text, node=args.node, out=args.out, timeout=args.timeout, as_json=args.json)
+
+
 def _cmd_preprocess(args: argparse.Namespace) -> int:
     from .preprocess.masks import SamSettings
     from .preprocess.run import PreprocessOptions, format_report, preprocess
@@ -318,6 +324,18 @@ def build_parser() -> argparse.ArgumentParser:
     lifecycle.add_argument("--timeout", type=number(Interval("float", 0, closed="neither")), default=600.0,
                            help="seconds to wait for the transition (configure waits for the build)")
     lifecycle.set_defaults(run=_cmd_lifecycle)
+
+    ask = sub.add_parser("ask", help="ask a running pairgs node for a text (as ros2 topic pub does) and print its answer",
+                         description="Publish TEXT on the node's ~/query, wait for its answer on ~/status and "
+                                     "~/target, print it and optionally write the target cloud.")
+    ask.add_argument("text", help="the query: plain text, or a JSON request such as '{\"text\": \"mug\", "
+                                  "\"mode\": \"plural\"}'")
+    ask.add_argument("--node", default="/pairgs", help="the node's full name (default: /pairgs)")
+    ask.add_argument("--out", help="write the target's points (x, y, z in the node's frame_id) to this PLY")
+    ask.add_argument("--timeout", type=number(Interval("float", 0, closed="neither")), default=30.0,
+                     help="seconds to wait for the node and its answer (default 30)")
+    ask.add_argument("--json", action="store_true", help="print the answer (the status's last_query) as JSON")
+    ask.set_defaults(run=_cmd_ask)
 
     demo = sub.add_parser("demo", help="run the node on the toy tabletop and ask it for objects, parts, plurals")
     demo.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
