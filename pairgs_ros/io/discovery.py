@@ -130,6 +130,8 @@ def _cameras(root: str) -> Optional[str]:
         return transforms
     for candidate in ("cameras.json", os.path.join("sparse", "0"), "sparse"):
         path = os.path.join(root, candidate)
+        if candidate == "cameras.json" and os.path.isdir(path):
+            raise PairGSError("is a folder where a file belongs", path)
         if (candidate == "cameras.json" and os.path.isfile(path)) or is_colmap_model(path):
             return path
     return transforms if nerfstudio else None

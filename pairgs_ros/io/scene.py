@@ -283,6 +283,9 @@ def read_ply(path: PathLike) -> GaussianScene:
     rgb = "f_dc_0" not in names and all(c in names for c in _RGB)
     colour = _RGB if rgb else _DC
     missing = [name for name in _REQUIRED + colour if name not in names]
+    if {"x", "y", "z"} <= set(names) and not {"opacity", "scale_0", "rot_0"} & set(names):
+        raise PairGSError("is a plain point cloud (x, y, z" + (", colour" if rgb else "") + "), not Gaussians: no "
+                          "opacity, scale_* or rot_* properties; give the trained 3DGS splat file", path)
     if missing:
         raise PairGSError(_not_inria(path, f"missing required vertex properties: {', '.join(missing)}"), path)
     rest = sorted((name for name in names if name.startswith("f_rest_")), key=lambda s: int(s[7:]))

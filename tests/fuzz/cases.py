@@ -233,7 +233,9 @@ def _empty_outputs(w: Work, out: str) -> None:
     scene, camera = read_ply(w.scene / PLY), read_cameras(w.scene / "cameras.json")[0]
     rgb, alpha = render(scene, camera)
     untinted = np.clip(np.round(overlay(rgb, alpha, np.zeros_like(alpha)) * 255), 0, 255).astype(np.uint8)
-    np.testing.assert_array_equal(np.asarray(Image.open(w.tmp / "empty.png")), untinted)
+    picture = np.asarray(Image.open(w.tmp / "empty.png"))
+    assert picture.shape[0] == untinted.shape[0] + 18  # and its caption
+    np.testing.assert_array_equal(picture[:untinted.shape[0]], untinted)
 
 
 def _json_error_on_stdout(w: Work, out: str) -> None:

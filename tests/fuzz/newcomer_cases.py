@@ -5,6 +5,8 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
+
 from fuzz.cases import Case
 from fuzz.sandbox import FEATURES, PLY, Work
 
@@ -48,6 +50,14 @@ def _cameras_elsewhere(w: Work) -> None:
     w.write("cameras.json", json.dumps(cameras))
 
 
+def _plain_point_cloud(w: Work) -> None:
+    """What a photogrammetry tool or 'pairgs ask --out' writes: x, y, z and colour, no Gaussians."""
+    from plyfile import PlyData, PlyElement
+
+    records = np.zeros(10, dtype=[(name, "<f4") for name in "xyz"] + [(name, "u1") for name in ("red", "green", "blue")])
+    PlyData([PlyElement.describe(records, "vertex")]).write(str(w.scene / PLY))
+
+
 CASES = [
     # folders where the scene's files belong
     Case("segments-file-is-a-folder", ["build", "{scene}"], 2, "error", "is a folder where a file belongs",
@@ -69,6 +79,13 @@ CASES = [
          "inside the scene folder", Work.model, _untouched_scene),
     Case("query-out-into-point-cloud", ["query", "{scene}", "red ball", "--out", f"{{scene}}/{os.path.dirname(PLY)}/t.ply"],
          2, "error", "inside the scene folder", Work.model),
+    # files that are not what their names say
+    Case("ply-of-0-bytes", ["build", "{scene}"], 2, "error", "point_cloud.ply: is empty (0 bytes)",
+         lambda w: w.write(PLY, "")),
+    Case("cameras-json-is-a-folder", ["build", "{scene}"], 2, "error", "cameras.json: is a folder where a file belongs",
+         _folder_named("cameras.json")),
+    Case("ply-plain-point-cloud", ["inspect", f"{{scene}}/{PLY}"], 2, "error",
+         "is a plain point cloud (x, y, z, colour), not Gaussians", _plain_point_cloud),
     # the cause named when the build yields nothing
     Case("gaussians-outside-every-camera", ["build", "{scene}", "--no-cache"], 2, "error",
          "3000 of 3000 Gaussians lie outside every camera's view", _cameras_elsewhere),

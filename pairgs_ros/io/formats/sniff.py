@@ -45,16 +45,19 @@ class Probe:
     @cached_property
     def head(self) -> bytes:
         """The first :data:`HEAD_BYTES` of a file (``b""`` for a folder); PairGSError when it
-        cannot be read."""
+        cannot be read or is empty."""
         if self.is_dir:
             return b""
         try:
             with open(self.path, "rb") as handle:
-                return handle.read(HEAD_BYTES)
+                head = handle.read(HEAD_BYTES)
         except FileNotFoundError:
             raise PairGSError("no such file", self.path) from None
         except OSError as exc:
             raise PairGSError(f"cannot read ({exc.strerror or exc})", self.path) from None
+        if not head:  # no format holds nothing; "unknown format" would send the user looking
+            raise PairGSError("is empty (0 bytes): an interrupted copy or download?", self.path)
+        return head
 
     @cached_property
     def ply_elements(self) -> Optional[Dict[str, List[str]]]:

@@ -44,7 +44,7 @@ def test_splat_edge_cases(tmp_path):
     with pytest.warns(UserWarning, match="dropped 3 of 10"):
         scene = read_gaussians(path)
     np.testing.assert_array_equal(scene.means, source.means[3:])
-    for data, message in ((bytes(records[:-5]), "not a whole number of 32-byte splats"), (b"", "zero splats"),
+    for data, message in ((bytes(records[:-5]), "not a whole number of 32-byte splats"), (b"", r"is empty \(0 bytes\)"),
                           (bytes([128] * 64), "all 2 Gaussians")):
         path.write_bytes(data)
         with pytest.raises(PairGSError, match=message):
