@@ -14,6 +14,7 @@ selection (stage Q), the target options (:mod:`pairgs_ros.target`) and the pose 
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from concurrent.futures import Future
@@ -23,7 +24,7 @@ from typing import Any, Callable, Dict, Optional, Union
 
 import numpy as np
 
-from .errors import BuildCancelled, PathLike
+from .errors import BuildCancelled, PairGSError, PathLike
 from .io.discovery import SceneFiles, discover
 from .io.features import read_meta
 from .io.gaussians import read_gaussians
@@ -203,6 +204,27 @@ def _query_encoder(name: str, checkpoint: Optional[str]):
     return encoder
 
 
+def preprocessed_checkpoint(meta: Dict) -> Optional[str]:
+    """The CLIP checkpoint file the scene's features were made with, as ``pairgs preprocess``
+    recorded it in ``meta`` (its path and content hash), when it is still there with that
+    content: queries then need no ``--clip-checkpoint``. None otherwise."""
+    from .cache import file_hashes
+
+    clip = meta.get("preprocess", {}).get("clip") if isinstance(meta.get("preprocess"), dict) else None
+    kept = meta.get("checkpoints")
+    if not isinstance(clip, dict) or not isinstance(kept, dict) or not clip.get("sha256"):
+        return None
+    for path in kept:
+        if os.path.basename(path) != clip.get("checkpoint") or not os.path.isfile(path):
+            continue
+        try:
+            if file_hashes([path], kept)[os.path.abspath(path)]["sha256"] == clip["sha256"]:
+                return path
+        except (OSError, PairGSError):  # unreadable now: as if it were gone
+            continue
+    return None
+
+
 def load_scene(scene_dir: Optional[PathLike] = None, params: Optional[PairGSParams] = None, *,
                files: Optional[SceneFiles] = None, text_encoder: str = "auto", clip_checkpoint: Optional[str] = None,
                cache_dir: Optional[str] = None, build: bool = True, device="auto", progress: bool = False,
@@ -211,6 +233,8 @@ def load_scene(scene_dir: Optional[PathLike] = None, params: Optional[PairGSPara
     """Read a scene's Gaussians, build its model (or load it from the cache) and its text encoder.
 
     ``build`` False takes the cached model only (PairGSError when there is none or it is stale).
+    ``clip_checkpoint`` None takes ``PAIRGS_CLIP_CHECKPOINT``, else the file the features were
+    made with (:func:`preprocessed_checkpoint`), else open_clip's local cache.
     ``text_encoder`` ``auto`` is the encoder the scene's features name (their ``meta.json``),
     loaded in parallel with the model; when it fails, the build stops and its error is raised.
     ``on_stage(name)`` is called as each stage starts (``cache``, ``load``, ``IN`` … ``SR``,
@@ -223,7 +247,10 @@ def load_scene(scene_dir: Optional[PathLike] = None, params: Optional[PairGSPara
     params = params or PairGSParams()
     files = files or discover(scene_dir)
     check_files(files)
-    name = text_encoder if text_encoder != "auto" else (read_meta(files.features).get("encoder") or "openclip")
+    meta = read_meta(files.features) if files.features else {}
+    name = text_encoder if text_encoder != "auto" else (meta.get("encoder") or "openclip")
+    if name.startswith("openclip") and not clip_checkpoint and not os.environ.get("PAIRGS_CLIP_CHECKPOINT"):
+        clip_checkpoint = preprocessed_checkpoint(meta)
     cancel = cancel if cancel is not None else threading.Event()
     encoder = in_thread(lambda: _query_encoder(name, clip_checkpoint), "pairgs-encoder")
     encoder.add_done_callback(lambda f: f.exception() is not None and cancel.set())

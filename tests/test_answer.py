@@ -87,3 +87,20 @@ def test_in_thread_hands_over_results_and_exceptions():
     failed = in_thread(lambda: 1 / 0, "answer-test")
     with pytest.raises(ZeroDivisionError):
         failed.result(timeout=5)
+
+
+def test_the_clip_checkpoint_the_features_were_made_with_is_found_while_it_holds(tmp_path):
+    from pairgs_ros.answer import preprocessed_checkpoint
+    from pairgs_ros.cache import file_hashes
+
+    weights = tmp_path / "open_clip_pytorch_model.bin"
+    weights.write_bytes(b"weights")
+    kept = file_hashes([str(weights)])
+    meta = {"preprocess": {"clip": {"checkpoint": weights.name, "sha256": kept[str(weights)]["sha256"]}},
+            "checkpoints": kept}
+    assert preprocessed_checkpoint(meta) == str(weights)
+    weights.write_bytes(b"other weights")  # the same name, other content: not the features' model
+    assert preprocessed_checkpoint(meta) is None
+    weights.unlink()
+    assert preprocessed_checkpoint(meta) is None
+    assert preprocessed_checkpoint({"preprocess": "x", "checkpoints": []}) is None

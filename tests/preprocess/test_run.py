@@ -276,29 +276,33 @@ def test_build_without_features_says_to_run_preprocess(photo_scene, capsys):
     assert "no language_features/ folder: make it with 'pairgs preprocess SCENE --sam-checkpoint" in err
 
 
-def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip, capsys):
-    """PLY-only: render views, segment them, build, query (random masks: refinement relaxed)."""
+def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip, capsys, monkeypatch):
+    """The README's path from a splat file alone: render views, segment them, build, query (random
+    masks: refinement relaxed), each step given nothing it was given before, with progress shown."""
     scene = tmp_path / "donut"
     scene.mkdir()
     shutil.copy(real_data / "donut_fused.ply", scene / "point_cloud.ply")
     started = time.perf_counter()
+    monkeypatch.delenv("PAIRGS_CLIP_CHECKPOINT", raising=False)
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # at a terminal
     assert main(["preprocess", str(scene), "--render-views", "4", "--max-side", "48", *_models(tiny_sam, tiny_clip),
                  *SMALL]) == 0
-    assert "rendered 4 views" in capsys.readouterr().out
+    out, err = capsys.readouterr()
+    assert "rendered 4 views" in out and "render: 100%" in err and "preprocess: 100%" in err
+    assert "no ground plane tells the up axis; rendering z-up views" in err
     assert sorted(os.listdir(scene / "renders")) == ["renders.json"] + [f"view_000{k}.png" for k in range(4)]
     assert (scene / "cameras.json").is_file()
     # the tiny model's masks are random blobs that barely overlap the donut's projection
-    relaxed = ["--param", "tau_iou=0.05"]
-    assert main(["build", str(scene), *relaxed]) == 0
-    assert "45624 Gaussians, 4 views" in capsys.readouterr().out
-    # random CLIP weights match no text: the absent-object rule would rightly answer nothing
-    # the scene remembers tau_iou: the query does not repeat it
-    assert main(["query", str(scene), "a donut", "--clip-checkpoint", tiny_clip[1], "--json",
-                 "--keep-absent"]) == 0
+    assert main(["build", str(scene), "--param", "tau_iou=0.05"]) == 0
+    out, err = capsys.readouterr()
+    assert "45624 Gaussians, 4 views" in out and "build: stage IN" in err and "IN: rasterize views" in err
+    # random CLIP weights match no text: the absent-object rule would rightly answer nothing;
+    # the scene remembers tau_iou and the CLIP checkpoint its features were made with
+    assert main(["query", str(scene), "a donut", "--json", "--keep-absent"]) == 0
     answer = json.loads(capsys.readouterr().out)
     assert answer["nodes"] and answer["points"] > 0
     assert time.perf_counter() - started < 60
-    _node_answers(scene, tiny_clip, "a donut", answer["points"], ["-p", "tau_iou:=0.05", "-p", "reject_absent:=false"])
+    _node_answers(scene, tiny_clip, "a donut", answer["points"], ["-p", "reject_absent:=false"])
 
 
 def _node_answers(scene, clip, text, points, ros_args):
@@ -310,7 +314,7 @@ def _node_answers(scene, clip, text, points, ros_args):
     config = os.path.join(os.path.dirname(checkpoint), f"{model}.json")
     code = ("import sys, open_clip; open_clip.add_model_config(sys.argv[1]); "
             "from pairgs_ros.ros.node import main; sys.exit(main(sys.argv[1:]))")
-    with client_and_node("-p", f"scene_dir:={scene}", "-p", f"clip_checkpoint:={checkpoint}", *ros_args,
+    with client_and_node("-p", f"scene_dir:={scene}", *ros_args,
                          command=[sys.executable, "-c", code, config]) as (client, _):
         ready = client.wait_ready(120)
         assert ready["cache_hit"] is True
