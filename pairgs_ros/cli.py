@@ -325,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
                            help="seconds to wait for the transition (configure waits for the build)")
     lifecycle.set_defaults(run=_cmd_lifecycle)
 
-    ask = sub.add_parser("ask", help="ask a running pairgs node for a text (as ros2 topic pub does) and print its answer",
+    ask = sub.add_parser("ask", help="ask a running pairgs node for a text (as ros2 topic pub does), print the answer",
                          description="Publish TEXT on the node's ~/query, wait for its answer on ~/status and "
                                      "~/target, print it and optionally write the target cloud.")
     ask.add_argument("text", help="the query: plain text, or a JSON request such as '{\"text\": \"mug\", "

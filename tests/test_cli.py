@@ -170,7 +170,8 @@ def test_masks_draws_a_views_four_levels_over_its_image(copy_toy_scene, tmp_path
     sheet = np.asarray(Image.open(tmp_path / "m.png"))
     height, width = segments.shape[1:]
     assert sheet.shape == (2 * (height + 18), 2 * width, 3)
-    tiles = [sheet[r * (height + 18):r * (height + 18) + height, c * width:(c + 1) * width] for r in (0, 1) for c in (0, 1)]
+    tiles = [sheet[r * (height + 18):r * (height + 18) + height, c * width:(c + 1) * width]
+             for r in (0, 1) for c in (0, 1)]
     for tile, level in zip(tiles, segments):
         assert np.all(tile[level < 0] == 38) and np.any(tile[level >= 0] != 38)  # grey where no mask
     (folder / "images").mkdir()

@@ -142,7 +142,8 @@ def _done_stems(folder: str) -> set:
     return {name[:-6] for name in names if name.endswith("_s.npy") and f"{name[:-6]}_f.npy" in names}
 
 
-def _find_images(files, options: PreprocessOptions) -> Tuple[List[ImageFile], Optional[RenderPlan], Optional[GaussianScene]]:
+def _find_images(files, options: PreprocessOptions
+                 ) -> Tuple[List[ImageFile], Optional[RenderPlan], Optional[GaussianScene]]:
     """The images to process; for ``--render-views``, the plan that renders them (not run yet)
     and the Gaussians it renders."""
     if options.render_views is not None:

@@ -54,7 +54,8 @@ def _plain_point_cloud(w: Work) -> None:
     """What a photogrammetry tool or 'pairgs ask --out' writes: x, y, z and colour, no Gaussians."""
     from plyfile import PlyData, PlyElement
 
-    records = np.zeros(10, dtype=[(name, "<f4") for name in "xyz"] + [(name, "u1") for name in ("red", "green", "blue")])
+    fields = [(name, "<f4") for name in "xyz"] + [(name, "u1") for name in ("red", "green", "blue")]
+    records = np.zeros(10, dtype=fields)
     PlyData([PlyElement.describe(records, "vertex")]).write(str(w.scene / PLY))
 
 
