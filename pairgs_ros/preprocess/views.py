@@ -256,14 +256,14 @@ def _up_vector(up: str, scene: GaussianScene, where: str) -> np.ndarray:
     return axis_vector(name)
 
 
-def view_cameras(files: SceneFiles, scene: GaussianScene, count: int, max_side: int,
-                 up: str = "auto") -> Tuple[List[Camera], bool]:
+def view_cameras(files: SceneFiles, scene: GaussianScene, count: int, max_side: int, up: str = "auto",
+                 made_with: Optional[str] = None) -> Tuple[List[Camera], bool]:
     """The cameras to render and whether they are new (orbit cameras about ``up``) rather than
-    the scene's."""
+    the scene's; ``made_with`` is the ``--up`` of the run that made the scene's cameras, if one did."""
     if files.cameras is not None:
-        if up != "auto":
+        if up not in ("auto", made_with):
             warnings.warn(f"{files.cameras}: --up {up} is not used: the views are rendered from the scene's "
-                          "cameras (remove that file to render new views)", stacklevel=2)
+                          "cameras (remove that file and renders/ to render new views)", stacklevel=2)
         cameras = read_cameras(files.cameras, files.cameras_format)
         if count > len(cameras):
             warnings.warn(f"{files.cameras}: --render-views {count} but the scene has {len(cameras)} cameras; "
@@ -301,6 +301,8 @@ class RenderPlan:
     splat : dict
         The splat file's content hash entry (:func:`pairgs_ros.cache.file_hashes`), kept in the
         record so that a rerun does not read the file again.
+    up : str or None
+        The ``--up`` the cameras were made with (None: the scene's own).
     """
 
     root: str
@@ -308,6 +310,7 @@ class RenderPlan:
     new: bool
     key: str
     splat: Mapping[str, dict]
+    up: Optional[str] = None
 
     @property
     def folder(self) -> str:
@@ -341,7 +344,7 @@ class RenderPlan:
         if self.new:
             write_cameras_json(self.cameras, os.path.join(self.root, "cameras.json"))
         atomic_write_text(os.path.join(self.folder, RENDER_RECORD),
-                          json.dumps({"key": self.key, "splat": dict(self.splat)}, indent=1) + "\n")
+                          json.dumps({"key": self.key, "splat": dict(self.splat), "up": self.up}, indent=1) + "\n")
         return len(self.cameras)
 
 
@@ -361,10 +364,11 @@ def plan_renders(files: SceneFiles, scene: GaussianScene, count: int, max_side: 
     if not os.access(root, os.W_OK | os.X_OK):
         raise PairGSError(f"scene folder is not writable: --render-views writes {RENDER_FOLDER}/ and cameras.json "
                           "there (copy the scene somewhere writable)", root)
-    cameras, new = view_cameras(files, scene, count, max_side, up)
-    splat = file_hashes([files.gaussians], _render_record(os.path.join(root, RENDER_FOLDER)).get("splat"))
+    record = _render_record(os.path.join(root, RENDER_FOLDER))
+    cameras, new = view_cameras(files, scene, count, max_side, up, record.get("up"))
+    splat = file_hashes([files.gaussians], record.get("splat"))
     key = hashlib.sha256(f"{next(iter(splat.values()))['sha256']}\0{_cameras_key(cameras)}".encode()).hexdigest()
-    return RenderPlan(root, cameras, new, key[:16], splat)
+    return RenderPlan(root, cameras, new, key[:16], splat, up if new else record.get("up"))
 
 
 def render_views(files: SceneFiles, scene: GaussianScene, count: int, max_side: int, device="auto",

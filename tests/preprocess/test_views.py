@@ -217,3 +217,17 @@ def test_render_views_uses_the_scenes_cameras(tmp_path):
     with pytest.warns(UserWarning, match="--up y is not used: the views are rendered from the scene's cameras"):
         render_views(files, random_scene(n=100), 3, 40, device="cpu", progress=False, up="y")
     assert json.loads(before)[0]["img_name"] == "IMG_0.JPG"
+
+
+def test_a_rerun_with_the_same_up_renders_from_the_cameras_it_made_without_a_warning(tmp_path):
+    import warnings
+
+    scene = _floor_scene("y", n=300)
+    write_ply(scene, tmp_path / "point_cloud.ply")
+    _, made = render_views(discover(tmp_path), scene, 2, 24, device="cpu", progress=False, up="y")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the cameras are those --up y made: nothing to say
+        _, again = render_views(discover(tmp_path), scene, 2, 24, device="cpu", progress=False, up="y")
+    assert [c.name for c in again] == [c.name for c in made]
+    with pytest.warns(UserWarning, match="--up z is not used: the views are rendered from the scene's cameras"):
+        render_views(discover(tmp_path), scene, 2, 24, device="cpu", progress=False, up="z")
