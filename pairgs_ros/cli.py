@@ -30,6 +30,53 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_masks(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .io.discovery import discover
+    from .io.features import LEVEL_NAMES, image_stem, read_language_features
+    from .pictures import mask_sheet
+    from .raster import save_png
+
+    files = discover(args.scene)
+    if files.features is None:
+        raise PairGSError("scene has no language_features/ folder: make it with 'pairgs preprocess'", files.root)
+    views = read_language_features(files.features).views
+    stem = image_stem(args.view) if args.view else views[0].stem
+    view = next((view for view in views if view.stem == stem), None)
+    if view is None:
+        raise PairGSError(f"no view {stem!r} (the {len(views)} views are {views[0].stem!r} ... {views[-1].stem!r})",
+                          files.features)
+    segments = np.asarray(view.segments)
+    save_png(args.png, mask_sheet(segments, _view_picture(files, stem, view.shape)))
+    counts = "/".join(str(len(np.unique(level[level >= 0]))) for level in segments)
+    print(f"wrote {args.png}: view {stem!r}, masks per level ({'/'.join(LEVEL_NAMES)}): {counts}")
+    return 0
+
+
+def _view_picture(files, stem: str, shape):
+    """The image a view's masks were made from (the scene's photo or render of that stem), at the
+    masks' (H, W); None when there is none."""
+    import os
+
+    import numpy as np
+    from PIL import Image
+
+    from .preprocess.views import IMAGE_EXTENSIONS, RENDER_FOLDER, load_image, scene_image_folder
+
+    try:
+        folders = [scene_image_folder(files)]
+    except PairGSError:  # no photos: renders, if any
+        folders = []
+    for folder in folders + [os.path.join(files.root, RENDER_FOLDER)]:
+        for extension in IMAGE_EXTENSIONS + tuple(e.upper() for e in IMAGE_EXTENSIONS):
+            path = os.path.join(folder, stem + extension)
+            if os.path.isfile(path):
+                image = Image.fromarray(load_image(path, max_side=16384)).resize(shape[::-1], Image.BILINEAR)
+                return np.asarray(image, np.float32) / 255.0
+    return None
+
+
 def _cmd_convert(args: argparse.Namespace) -> int:
     from .io.formats.registry import splat_format
     from .io.gaussians import detect_format, read_gaussians
@@ -94,13 +141,19 @@ def _cmd_lifecycle(args: argparse.Namespace) -> int:
     return lifecycle_command(args.action, node=args.node, timeout=args.timeout)
 
 
+def _cmd_ask(args: argparse.Namespace) -> int:
+    from .ros.ask import ask_command  # rclpy only here: the other commands run without ROS
+
+    return ask_command(args.text, node=args.node, out=args.out, timeout=args.timeout, as_json=args.json)
+
+
 def _cmd_preprocess(args: argparse.Namespace) -> int:
     from .preprocess.masks import SamSettings
     from .preprocess.run import PreprocessOptions, format_report, preprocess
 
     settings = SamSettings(points_per_side=args.points_per_side, crop_layers=args.crop_layers,
                            pred_iou_thresh=args.pred_iou_thresh, stability_thresh=args.stability_thresh)
-    options = PreprocessOptions(images=args.images, render_views=args.render_views,
+    options = PreprocessOptions(images=args.images, render_views=args.render_views, up=args.up,
                                 sam_checkpoint=args.sam_checkpoint, sam_model=args.sam_model,
                                 clip_checkpoint=args.clip_checkpoint, clip_model=args.clip_model,
                                 clip_pretrained=args.clip_pretrained, sam=settings, max_side=args.max_side,
@@ -109,10 +162,30 @@ def _cmd_preprocess(args: argparse.Namespace) -> int:
     return 0
 
 
-def _stage_line(stage: str) -> None:
-    """On a terminal: which build stage runs now (stages SP to SR have no bar of their own)."""
-    names = {"cache": "looking up the cached model", "load": "reading the inputs"}
-    print(f"build: {names.get(stage, 'stage ' + stage)}", file=sys.stderr, flush=True)
+class _StageBar:
+    """On a terminal: a bar over the build's stages, saying which runs now (stages IN and SR
+    draw a bar of their own below it, over views and levels)."""
+
+    NAMES = {"cache": "looking up the cached model", "load": "reading the inputs"}
+
+    def __init__(self):
+        from tqdm import tqdm
+
+        from .params import STAGES
+
+        self.stages = STAGES
+        self.bar = tqdm(total=len(STAGES), desc="build", unit="stage", file=sys.stderr,
+                        bar_format="{desc}: {n_fmt}/{total_fmt} stages |{bar:20}| {elapsed}")
+
+    def __call__(self, stage: str) -> None:
+        self.bar.n = self.stages.index(stage) if stage in self.stages else 0
+        self.bar.set_description_str(f"build: {self.NAMES.get(stage, 'stage ' + stage)}")
+
+    def close(self, done: bool) -> None:
+        if done:
+            self.bar.n = self.bar.total
+            self.bar.set_description_str("build: done")
+        self.bar.close()
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
@@ -120,9 +193,16 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from .pipeline import build, format_timings
 
     terminal = sys.stderr.isatty()
-    model = build(args.scene, PairGSParams.from_dict(given_params(args)), device=args.device,
-                  cache_dir=args.cache_dir, use_cache=not args.no_cache, progress=terminal,
-                  on_stage=_stage_line if terminal else None)
+    bar = _StageBar() if terminal else None
+    try:
+        model = build(args.scene, PairGSParams.from_dict(given_params(args)), device=args.device,
+                      cache_dir=args.cache_dir, use_cache=not args.no_cache, progress=terminal, on_stage=bar)
+    except BaseException:
+        if bar is not None:
+            bar.close(done=False)
+        raise
+    if bar is not None:
+        bar.close(done=True)
     info = model.info
     print(format_timings(model))
     print(f"{info['gaussians']} Gaussians, {info['views']} views, {info['edges']} edges, "
@@ -141,6 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .eval.suites import SUITES
     from .io.formats.registry import describe_inputs
     from .params import DEVICES, Interval
+    from .preprocess.views import UP_CHOICES
     from .ros import TRANSITIONS
 
     parser = _Parser(
@@ -167,6 +248,14 @@ def build_parser() -> argparse.ArgumentParser:
                               "PLY's, as splat-transform 3 and ply_to_spz write)")
     convert.set_defaults(run=_cmd_convert)
 
+    masks = sub.add_parser("masks", help="draw a view's SAM masks at the four levels (from language_features/)",
+                           description="Write a PNG of one view's mask maps, default/s/m/l two by two, each mask "
+                                       "in a colour of its own over the view's image, with the mask counts.")
+    masks.add_argument("scene", help="scene folder with language_features/")
+    masks.add_argument("--view", help="the view (image name or stem; default: the first)")
+    masks.add_argument("--png", required=True, help="the PNG to write")
+    masks.set_defaults(run=_cmd_masks)
+
     pre = sub.add_parser("preprocess", help="SAM masks and CLIP features of a scene's images (language_features/)",
                          description="LangSplat's preprocessing: SAM masks at four levels (default/s/m/l) and "
                                      "one OpenCLIP feature per mask, written to SCENE/language_features/. "
@@ -175,7 +264,11 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--images", help="folder of the images (default: SCENE/images or cfg_args' source)")
     pre.add_argument("--render-views", type=int, metavar="N",
                      help="render N views from the Gaussians (the scene's cameras, else a hemisphere) "
-                          "into SCENE/renders/ and use those: for a splat file alone")
+                          "into SCENE/renders/ and use those: for a splat file alone (a rerun reuses them while "
+                          "the splat file and the cameras are unchanged)")
+    pre.add_argument("--up", choices=UP_CHOICES, default="auto",
+                     help="--render-views without cameras: the scene's up axis for the hemisphere of views "
+                          "(default auto: guessed from the ground plane, with a warning)")
     pre.add_argument("--sam-checkpoint", help="SAM weights, e.g. sam_vit_h_4b8939.pth")
     pre.add_argument("--sam-model", default="vit_h", help="vit_h (default), vit_l or vit_b, matching the checkpoint")
     pre.add_argument("--clip-checkpoint", help="OpenCLIP weights, e.g. open_clip_pytorch_model.bin of "
@@ -231,6 +324,18 @@ def build_parser() -> argparse.ArgumentParser:
     lifecycle.add_argument("--timeout", type=number(Interval("float", 0, closed="neither")), default=600.0,
                            help="seconds to wait for the transition (configure waits for the build)")
     lifecycle.set_defaults(run=_cmd_lifecycle)
+
+    ask = sub.add_parser("ask", help="ask a running pairgs node for a text (as ros2 topic pub does), print the answer",
+                         description="Publish TEXT on the node's ~/query, wait for its answer on ~/status and "
+                                     "~/target, print it and optionally write the target cloud.")
+    ask.add_argument("text", help="the query: plain text, or a JSON request such as '{\"text\": \"mug\", "
+                                  "\"mode\": \"plural\"}'")
+    ask.add_argument("--node", default="/pairgs", help="the node's full name (default: /pairgs)")
+    ask.add_argument("--out", help="write the target's points (x, y, z in the node's frame_id) to this PLY")
+    ask.add_argument("--timeout", type=number(Interval("float", 0, closed="neither")), default=30.0,
+                     help="seconds to wait for the node and its answer (default 30)")
+    ask.add_argument("--json", action="store_true", help="print the answer (the status's last_query) as JSON")
+    ask.set_defaults(run=_cmd_ask)
 
     demo = sub.add_parser("demo", help="run the node on the toy tabletop and ask it for objects, parts, plurals")
     demo.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")

@@ -209,6 +209,63 @@ def test_render_views_into_a_read_only_scene(real_data, tmp_path, tiny_sam, tiny
     assert sorted(os.listdir(scene)) == ["point_cloud.ply"]
 
 
+def _splat_alone(tmp_path, seed=0):
+    from conftest import random_scene
+
+    from pairgs_ros.io.scene import write_ply
+
+    scene = tmp_path / "splat"
+    scene.mkdir(exist_ok=True)
+    write_ply(random_scene(n=300, seed=seed), scene / "point_cloud.ply")
+    return scene
+
+
+def test_checkpoints_are_loaded_before_any_render_and_a_wrong_model_is_named(tmp_path, tiny_sam, tiny_clip, capsys,
+                                                                             monkeypatch):
+    from functools import partial
+
+    import pairgs_ros.preprocess.masks
+    from preprocess_models import build_tiny_sam
+
+    # a second tiny model of another input size: the tiny checkpoint does not fit it
+    monkeypatch.setitem(pairgs_ros.preprocess.masks._EXTRA_MODELS, "tiny32", (partial(build_tiny_sam, 32), "t.pth"))
+    scene = _splat_alone(tmp_path)
+    models = _models(("tiny32", tiny_sam[1]), tiny_clip)
+    err = _error(capsys, ["preprocess", str(scene), "--render-views", "2", "--max-side", "32", *models, *SMALL])
+    assert "tiny_sam.pth: --sam-checkpoint: checkpoint is tiny, not tiny32; pass --sam-model tiny" in err
+    assert sorted(os.listdir(scene)) == ["point_cloud.ply"]  # no renders/, no cameras.json
+
+
+def test_renders_are_reused_while_the_splat_file_and_cameras_are_unchanged(tmp_path, tiny_sam, tiny_clip, capsys):
+    scene = _splat_alone(tmp_path)
+    run = ["preprocess", str(scene), "--render-views", "2", "--max-side", "32", *_models(tiny_sam, tiny_clip), *SMALL]
+    assert main(run) == 0
+    assert "rendered 2 views" in capsys.readouterr().out
+    pngs = sorted((scene / "renders").glob("*.png"))
+    stamps = [png.stat().st_mtime_ns for png in pngs]
+    assert main(run) == 0  # everything done: nothing rendered, nothing processed
+    assert "2 images: 0 processed, 2 already done" in capsys.readouterr().out
+    assert main(run + ["--overwrite"]) == 0
+    out = capsys.readouterr().out
+    assert "reused 2 rendered views" in out and "rendered 2" not in out and "2 processed" in out
+    assert [png.stat().st_mtime_ns for png in pngs] == stamps
+    _splat_alone(tmp_path, seed=1)  # other Gaussians: the views and their features are stale
+    assert "2 of 2 views here were made with other preprocess settings" in _error(capsys, run)
+    assert [png.stat().st_mtime_ns for png in pngs] == stamps  # refused before rendering
+    assert main(run + ["--overwrite"]) == 0
+    assert "rendered 2 views" in capsys.readouterr().out
+
+
+def test_images_of_another_aspect_than_their_cameras_are_refused_before_sam(photo_scene, tiny_sam, tiny_clip,
+                                                                           capsys):
+    Image.new("RGB", (48, 48)).save(photo_scene / "images" / "frame_b.png")
+    err = _error(capsys, ["preprocess", str(photo_scene), *_models(tiny_sam, tiny_clip), *SMALL])
+    assert ("frame_b.png: image is 48x48, another aspect ratio than its camera 'frame_b.jpg' (48x36)") in err
+    assert not (photo_scene / "language_features").exists()
+    Image.new("RGB", (24, 18)).save(photo_scene / "images" / "frame_b.png")  # half size: the same view
+    assert _preprocess(photo_scene, _models(tiny_sam, tiny_clip)) == 0
+
+
 def test_build_without_features_says_to_run_preprocess(photo_scene, capsys):
     from conftest import random_scene
 
@@ -219,24 +276,31 @@ def test_build_without_features_says_to_run_preprocess(photo_scene, capsys):
     assert "no language_features/ folder: make it with 'pairgs preprocess SCENE --sam-checkpoint" in err
 
 
-def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip, capsys):
-    """PLY-only: render views, segment them, build, query, all with the default parameters."""
+def test_a_splat_file_alone_to_a_query(real_data, tmp_path, tiny_sam, tiny_clip, capsys, monkeypatch):
+    """The README's path from a splat file alone: render views, segment them, build, query, with
+    the default parameters, each step given nothing it was given before, with progress shown."""
     scene = tmp_path / "donut"
     scene.mkdir()
     shutil.copy(real_data / "donut_fused.ply", scene / "point_cloud.ply")
     started = time.perf_counter()
+    monkeypatch.delenv("PAIRGS_CLIP_CHECKPOINT", raising=False)
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # at a terminal
     assert main(["preprocess", str(scene), "--render-views", "4", "--max-side", "48", *_models(tiny_sam, tiny_clip),
                  *SMALL]) == 0
-    assert "rendered 4 views" in capsys.readouterr().out
-    assert sorted(os.listdir(scene / "renders")) == [f"view_000{k}.png" for k in range(4)]
+    out, err = capsys.readouterr()
+    assert "rendered 4 views" in out and "render: 100%" in err and "preprocess: 100%" in err
+    assert "no ground plane tells the up axis; rendering z-up views" in err
+    assert sorted(os.listdir(scene / "renders")) == ["renders.json"] + [f"view_000{k}.png" for k in range(4)]
     assert (scene / "cameras.json").is_file()
-    # the tiny model's masks are random blobs: the paper's pixel view check keeps no node of this
-    # trained capture (view_check=id-map needs tau_iou=0.05 here), the default keeps some
+    # the tiny model's masks are random blobs that barely overlap the donut's projection; the
+    # contribution view check keeps some nodes of this trained capture with the default tau_iou
+    # (the paper's pixel check, view_check=id-map, needs tau_iou=0.05 here)
     assert main(["build", str(scene)]) == 0
-    assert "45624 Gaussians, 4 views" in capsys.readouterr().out
-    # random CLIP weights match no text: the absent-object rule would rightly answer nothing
-    assert main(["query", str(scene), "a donut", "--clip-checkpoint", tiny_clip[1], "--json",
-                 "--keep-absent"]) == 0
+    out, err = capsys.readouterr()
+    assert "45624 Gaussians, 4 views" in out and "build: stage IN" in err and "IN: rasterize views" in err
+    # random CLIP weights match no text: the absent-object rule would rightly answer nothing;
+    # the scene remembers the CLIP checkpoint its features were made with
+    assert main(["query", str(scene), "a donut", "--json", "--keep-absent"]) == 0
     answer = json.loads(capsys.readouterr().out)
     assert answer["nodes"] and answer["points"] > 0
     assert time.perf_counter() - started < 60
@@ -252,7 +316,7 @@ def _node_answers(scene, clip, text, points, ros_args):
     config = os.path.join(os.path.dirname(checkpoint), f"{model}.json")
     code = ("import sys, open_clip; open_clip.add_model_config(sys.argv[1]); "
             "from pairgs_ros.ros.node import main; sys.exit(main(sys.argv[1:]))")
-    with client_and_node("-p", f"scene_dir:={scene}", "-p", f"clip_checkpoint:={checkpoint}", *ros_args,
+    with client_and_node("-p", f"scene_dir:={scene}", *ros_args,
                          command=[sys.executable, "-c", code, config]) as (client, _):
         ready = client.wait_ready(120)
         assert ready["cache_hit"] is True
