@@ -23,7 +23,9 @@ from typing import Any, Callable, Dict, Optional, Union
 
 import numpy as np
 
+from .edits import EditLog, apply_edits, edits_path
 from .errors import BuildCancelled, PathLike
+from .cache import default_cache_dir
 from .io.discovery import SceneFiles, discover
 from .io.features import read_meta
 from .io.gaussians import read_gaussians
@@ -125,11 +127,18 @@ class LoadedScene:
     engine : the query engine (the model with its text encoder)
     cache_hit : whether the model came from the cache
     seconds : wall time of loading (and building)
+    edits : the EditLog applied (:mod:`pairgs_ros.edits`); ``scene`` and ``model`` are edited
+    edits_path : where the log is kept (None: edits cannot be kept)
+    original : (N,) int64 index in the scene file of each Gaussian of ``scene``
     """
 
     def __init__(self, scene: GaussianScene, model, engine: QueryEngine, cache_hit: bool = False,
-                 seconds: float = 0.0):
-        self.scene, self.model, self.engine = scene, model, engine
+                 seconds: float = 0.0, edits: Optional[EditLog] = None, edits_path: Optional[str] = None):
+        self._unedited = (scene, model)
+        self.edits, self.edits_path = edits or EditLog(len(scene)), edits_path
+        scene, model, self.original = apply_edits(scene, model, self.edits)
+        self.scene, self.model = scene, model
+        self.engine = engine if engine.model is model else QueryEngine(model, engine.encoder)
         self.cache_hit, self.seconds = cache_hit, seconds
         self._frame: tuple = (None, None)  # (sim3, points): one tuple, replaced whole (answers run in threads)
 
@@ -160,10 +169,17 @@ class LoadedScene:
                             self.model.gaussian_weight)
         return Answer(self, request, result, split, points, settings.sim3)
 
+    def with_edits(self, edits: EditLog) -> "LoadedScene":
+        """This scene with ``edits`` (in place of the edits applied now), from the unedited
+        scene and model: no rebuild, and nothing written (``EditLog.save`` keeps them)."""
+        scene, model = self._unedited
+        return LoadedScene(scene, model, self.engine, self.cache_hit, self.seconds, edits, self.edits_path)
+
     def summary(self) -> Dict[str, Any]:
-        """What was loaded: Gaussians, tree nodes, cache hit, seconds, per-stage timings."""
+        """What was loaded: Gaussians (after edits), tree nodes, cache hit, seconds, per-stage
+        timings, and the edits (:meth:`EditLog.summary`)."""
         return {"gaussians": len(self.scene), "nodes": len(self.model.tree), "cache_hit": self.cache_hit,
-                "build_s": round(self.seconds, 3), "timings": self.model.timings}
+                "build_s": round(self.seconds, 3), "timings": self.model.timings, "edits": self.edits.summary()}
 
 
 def in_thread(function: Callable[[], Any], name: str) -> Future:
@@ -207,7 +223,7 @@ def load_scene(scene_dir: Optional[PathLike] = None, params: Optional[PairGSPara
                files: Optional[SceneFiles] = None, text_encoder: str = "auto", clip_checkpoint: Optional[str] = None,
                cache_dir: Optional[str] = None, build: bool = True, device="auto", progress: bool = False,
                on_stage: Optional[Callable[[str], None]] = None, cancel: Optional[threading.Event] = None,
-               refresh: bool = False) -> LoadedScene:
+               refresh: bool = False, edits: bool = True) -> LoadedScene:
     """Read a scene's Gaussians, build its model (or load it from the cache) and its text encoder.
 
     ``build`` False takes the cached model only (PairGSError when there is none or it is stale).
@@ -215,7 +231,8 @@ def load_scene(scene_dir: Optional[PathLike] = None, params: Optional[PairGSPara
     loaded in parallel with the model; when it fails, the build stops and its error is raised.
     ``on_stage(name)`` is called as each stage starts (``cache``, ``load``, ``IN`` … ``SR``,
     ``encoder``); setting ``cancel`` stops a build with BuildCancelled and writes nothing;
-    ``refresh`` rebuilds even when a current model is cached.
+    ``refresh`` rebuilds even when a current model is cached. With ``edits`` the scene's edit
+    log (:mod:`pairgs_ros.edits`, beside the model) is applied when there is one.
     """
     from .pipeline import build as build_model, check_files, load_cached
 
@@ -245,7 +262,9 @@ def load_scene(scene_dir: Optional[PathLike] = None, params: Optional[PairGSPara
         if encoder.done() and encoder.exception() is not None:
             raise encoder.exception() from None
         raise
+    log_path = edits_path(cache_dir or default_cache_dir(files), files)
+    log = EditLog.load(log_path, len(scene)) if edits else None
     stage("encoder")
     engine = QueryEngine(model, encoder.result())
     return LoadedScene(scene, model, engine, cache_hit=not any(name in STAGES for name in stages),
-                       seconds=time.perf_counter() - started)
+                       seconds=time.perf_counter() - started, edits=log, edits_path=log_path)

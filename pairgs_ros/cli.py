@@ -130,6 +130,25 @@ def _cmd_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_register(args: argparse.Namespace) -> int:
+    from .register import read_pairs, register
+
+    pairs = read_pairs(args.pairs)
+    try:
+        registration = register(pairs[:, :3], pairs[:, 3:])
+    except PairGSError as exc:
+        raise exc.with_path(args.pairs) from None
+    if args.json:
+        print(json.dumps(registration.to_dict()))
+        return 0
+    report = registration.to_dict()
+    print(f"scale {registration.scale:.6g}; residuals over {len(pairs)} pairs: rms {report['rms']:.4g}, "
+          f"max {report['max']:.4g} (pair {int(registration.residuals.argmax()) + 1})")
+    print(f"node:  pairgs_node --ros-args {registration.node_parameters(args.child_frame)} ...")
+    print(f"tf2:   {registration.static_transform_command(args.frame, args.child_frame)}")
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with usage errors as one line, like every other error of the command."""
 
@@ -231,6 +250,19 @@ def build_parser() -> argparse.ArgumentParser:
     lifecycle.add_argument("--timeout", type=number(Interval("float", 0, closed="neither")), default=600.0,
                            help="seconds to wait for the transition (configure waits for the build)")
     lifecycle.set_defaults(run=_cmd_lifecycle)
+
+    registration = sub.add_parser(
+        "register", help="the scene's scale and its tf2 transform to the robot, from 3 or more point pairs",
+        description="Fit scene -> robot (scale, rotation, translation) to point pairs picked in the scene and "
+                    "measured on the robot; print the node's parameters and the static_transform_publisher "
+                    "command. PAIRS: one pair a line, 'px py pz qx qy qz' (scene, robot); '#' comments.")
+    registration.add_argument("pairs", help="the pairs file")
+    registration.add_argument("--frame", default="base_link", help="the robot frame the points were measured in "
+                                                                   "(default: base_link)")
+    registration.add_argument("--child-frame", default="pairgs_scene",
+                              help="the node's frame_id (default: pairgs_scene)")
+    registration.add_argument("--json", action="store_true", help="scale, rotation, translation and residuals as JSON")
+    registration.set_defaults(run=_cmd_register)
 
     demo = sub.add_parser("demo", help="run the node on the toy tabletop and ask it for objects, parts, plurals")
     demo.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")

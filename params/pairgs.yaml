@@ -12,7 +12,7 @@
     clip_checkpoint: ""           # local OpenCLIP checkpoint file; nothing is ever downloaded
     # --- everything below the model knobs can be set at run time (ros2 param set); from the next query
     # --- output frame: p_frame = scene_scale * R(scene_rotation) * p_scene + scene_translation
-    frame_id: "map"
+    frame_id: "pairgs_scene"      # tf2 places it: pairgs register prints the static_transform_publisher command
     scene_scale: 1.0
     scene_rotation: [0.0, 0.0, 0.0, 1.0]   # quaternion x, y, z, w
     scene_translation: [0.0, 0.0, 0.0]

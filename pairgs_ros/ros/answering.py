@@ -14,7 +14,9 @@ from __future__ import annotations
 import threading
 import time
 import traceback
-from typing import Any, Callable, Dict
+from typing import Any, Callable, Dict, Optional, Tuple
+
+import numpy as np
 
 from builtin_interfaces.msg import Time
 from std_msgs.msg import Header, String
@@ -42,6 +44,9 @@ class Answering:
         self.mailbox = Mailbox(status.record)
         self.lock = threading.Lock()  # held while answering: deactivation waits for it
         self.publishers: Dict[str, Any] = {}  # topic -> lifecycle publisher, while configured
+        #: (text, (K,) int64 scene-file indices of its selection) of the last answer: what the
+        #: scene edits (:mod:`.editing`) act on
+        self.last_target: Optional[Tuple[str, np.ndarray]] = None
         self._settings, self._now, self._logger = settings, now, logger
         self._thread = threading.Thread(target=self._loop, name="pairgs-answers", daemon=True)
         self._thread.start()
@@ -60,8 +65,12 @@ class Answering:
         """Publish every output's empty message and a ``cleared`` notice."""
         with self.lock:
             header = Header(frame_id=self._settings().frame_id, stamp=self._now())
-            publish_empty(self.publishers, header)
+            self.publish_empty(header)
             self.mailbox.record({"cleared": True, "points": 0, "stamp": [header.stamp.sec, header.stamp.nanosec]})
+
+    def publish_empty(self, header: Header) -> None:
+        """Every output's empty message (the caller holds ``lock``)."""
+        publish_empty(self.publishers, header)
 
     def close(self, timeout: float = 0.5) -> None:
         """Stop answering (the answer under way, if any, is finished within ``timeout``)."""
@@ -90,12 +99,13 @@ class Answering:
         if request.error is not None:
             self._fail(request, request.error)
             return
-        settings = self._settings()
+        settings, loaded = self._settings(), self.status.state.loaded
         try:
-            answer = self.status.state.loaded.answer(request.query, settings.answer)
+            answer = loaded.answer(request.query, settings.answer)
         except PairGSError as exc:
             self._fail(request, str(exc))
             return
+        self.last_target = (answer.request.text, loaded.original[answer.result.indices])
         header = self._header(request, settings.frame_id)
         publish_answer(self.publishers, answer, header, settings.publish)
         self.mailbox.record({**answer.to_dict(), "latency_ms": round(1000 * (time.perf_counter() - received), 2),

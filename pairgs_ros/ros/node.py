@@ -21,6 +21,7 @@ from concurrent.futures import Future
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TransformStamped
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
@@ -36,6 +37,7 @@ from ..pipeline import check_files
 from . import TRANSITIONS, shim
 from .answering import Answering
 from .build import BuildThread
+from .editing import SceneEditor
 from .listener import QueryListener, spin_quietly
 from .outputs import create_publishers
 from .parameters import NodeParameters
@@ -80,6 +82,12 @@ class PairGSNode(LifecycleNodeMixin, Node):
         self.create_timer(1.0, lambda: diagnostics.publish(self.status.diagnostic(name, self._now())))
         self.create_service(Trigger, "~/rebuild", self._on_rebuild)
         self.create_service(Trigger, "~/clear", self._on_clear)
+        self.editor = SceneEditor(self.answering, lambda: self.parameters.settings, self._now, self._prepare)
+        self.create_service(Trigger, "~/remove_target", lambda request, response: self._reply(
+            response, *self.editor.remove_target()))
+        self.create_service(Trigger, "~/reset_edits", lambda request, response: self._reply(
+            response, *self.editor.reset()))
+        self.create_subscription(TransformStamped, "~/move_target", self._on_move, 10)
         self._listener = QueryListener(self, self.answering.receive)
 
     def destroy_node(self):
@@ -185,6 +193,7 @@ class PairGSNode(LifecycleNodeMixin, Node):
         for publisher in self.answering.publishers.values():
             self.destroy_lifecycle_publisher(publisher)
         self.answering.publishers = {}
+        self.answering.last_target = None
         self.status.set(loaded=None, build=None, stage=None, progress=None, rebuild_error=None)
 
     def stop(self) -> None:
@@ -208,11 +217,16 @@ class PairGSNode(LifecycleNodeMixin, Node):
             # sight (see main), so that a full collection over it never pauses a query.
             gc.freeze()
             gc.enable()
-        loaded.frame_points(self.parameters.settings.answer.sim3)  # now, not in the first query
-        loaded.normals  # likewise (publish_normals may be switched on at any time)
+        self._prepare(loaded)
         self.get_logger().info(f"model ready in {loaded.seconds:.1f} s: {len(loaded.scene)} Gaussians, "
                                f"{len(loaded.model.tree)} tree nodes "
                                f"({'from the cache' if loaded.cache_hit else 'built'})")
+        return loaded
+
+    def _prepare(self, loaded):
+        """``loaded`` with what queries need computed now, not in the first query."""
+        loaded.frame_points(self.parameters.settings.answer.sim3)
+        loaded.normals  # likewise (publish_normals may be switched on at any time)
         return loaded
 
     def _on_stage(self, stage: str) -> None:
@@ -244,6 +258,20 @@ class PairGSNode(LifecycleNodeMixin, Node):
             return
         if self.status.state.loaded is not None:  # not cleaned up meanwhile
             self.status.update(loaded=loaded, build=None, stage=None, progress=None)
+
+    @staticmethod
+    def _reply(response, success: bool, message: str):
+        response.success, response.message = success, message
+        return response
+
+    def _on_move(self, message: TransformStamped) -> None:
+        rotation, translation = message.transform.rotation, message.transform.translation
+        success, reason = self.editor.move_target(message.header.frame_id, [rotation.x, rotation.y, rotation.z,
+                                                                            rotation.w],
+                                                  [translation.x, translation.y, translation.z])
+        if not success:
+            self.get_logger().warning(f"move_target refused: {reason}")
+            self.answering.mailbox.record({"edit": "move", "error": reason})
 
     def _on_clear(self, request, response):
         if shim.lifecycle_label(self) != "active":

@@ -50,7 +50,9 @@ NODE_PARAMETERS: Dict[str, ParameterSpec] = {
     "text_encoder": ParameterSpec("auto", TEXT,
                                   "auto (the encoder the scene's meta.json names), minilm or openclip[:MODEL/TAG]"),
     "clip_checkpoint": ParameterSpec("", TEXT, "local OpenCLIP checkpoint file (nothing is downloaded)"),
-    "frame_id": ParameterSpec("map", TEXT, "frame of the published clouds, pose and markers", True),
+    "frame_id": ParameterSpec("pairgs_scene", TEXT, "frame of the published clouds, pose and markers: the scene "
+                                                    "scaled to metres; a static tf2 transform places it on the robot "
+                                                    "(pairgs register)", True),
     "scene_scale": ParameterSpec(1.0, Interval("float", 0, closed="neither"),
                                  "sim(3) scene -> frame_id: scale s (p' = s R p + t)", True),
     "scene_rotation": ParameterSpec([0.0, 0.0, 0.0, 1.0], FloatList(4),

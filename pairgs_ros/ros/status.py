@@ -44,7 +44,7 @@ class BuildState:
     rebuild_error: Optional[str] = None
 
 
-_NO_MODEL = {"gaussians": None, "nodes": None, "cache_hit": None, "build_s": None, "timings": None}
+_NO_MODEL = {"gaussians": None, "nodes": None, "cache_hit": None, "build_s": None, "timings": None, "edits": None}
 
 
 class StatusBoard:

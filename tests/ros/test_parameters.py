@@ -48,7 +48,7 @@ def test_build_parameters_are_read_only_and_query_parameters_are_not():
 def test_settings_from_the_defaults_and_a_bad_combination():
     values = {name: spec.default for name, spec in SPECS.items()}
     settings = QuerySettings.from_values(values)
-    assert settings.frame_id == "map" and settings.answer.min_score is None and settings.answer.margin == 0.05
+    assert settings.frame_id == "pairgs_scene" and settings.answer.min_score is None and settings.answer.margin == 0.05
     assert settings.publish == {"publish_normals": False, "publish_colored": False, "publish_background": True}
     with pytest.raises(PairGSError, match="non-zero quaternion"):
         QuerySettings.from_values({**values, "scene_rotation": [0.0, 0.0, 0.0, 0.0]})
@@ -67,5 +67,6 @@ def test_parameter_file_lists_every_parameter_with_its_default():
 
 def test_user_docs_list_every_parameter_and_service():
     text = (ROOT / "docs" / "ros.md").read_text()
-    for name in list(SPECS) + ["~/query", "~/status", "/diagnostics", "~/rebuild", "~/clear"]:
+    for name in list(SPECS) + ["~/query", "~/status", "/diagnostics", "~/rebuild", "~/clear", "~/remove_target",
+                               "~/reset_edits", "~/move_target"]:
         assert f"`{name}`" in text, name

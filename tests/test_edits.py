@@ -1,0 +1,116 @@
+"""Scene edits: the log's file, removals and moves applied to a scene and its model (no rebuild),
+and load_scene serving the edited scene after a restart."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from pairgs_ros.answer import load_scene
+from pairgs_ros.edits import STALE_FRACTION, Edit, EditLog, apply_edits, edits_path, scene_motion
+from pairgs_ros.errors import PairGSError
+from pairgs_ros.io.discovery import discover
+from pairgs_ros.transform import Sim3
+
+
+@pytest.fixture(scope="module")
+def loaded(toy_scene_dir, tmp_path_factory):
+    folder, toy = toy_scene_dir
+    cache = tmp_path_factory.mktemp("edits_cache")
+    return load_scene(folder, text_encoder="minilm", cache_dir=str(cache)), toy
+
+
+def _selection(loaded, text):
+    answer = loaded.answer(text)
+    return loaded.original[answer.result.indices]
+
+
+def test_removed_target_is_gone_from_queries_and_background(loaded):
+    loaded, toy = loaded
+    mug = _selection(loaded, "mug")
+    assert len(mug) and loaded.answer("mug").result.match
+    edited = loaded.with_edits(loaded.edits.added(Edit("remove", mug, what="mug")))
+    assert len(edited.scene) == len(toy.scene) - len(mug)
+    assert not np.isin(edited.original, mug).any()
+    answer = edited.answer("mug")
+    assert not answer.result.match and not len(answer.target_points)
+    np.testing.assert_array_equal(np.sort(answer.background_points, axis=0),
+                                  np.sort(toy.scene.means[np.setdiff1d(np.arange(len(toy.scene)), mug)], axis=0))
+    for text in ("blue box", "book", "red balls"):  # the others are answered as before
+        np.testing.assert_array_equal(np.sort(_selection(edited, text)), np.sort(_selection(loaded, text)))
+    assert edited.summary()["edits"] == {"edits": 1, "removed": len(mug), "moved": 0}
+    assert edited.with_edits(EditLog(len(toy.scene))).answer("mug").result.match  # undone
+
+
+def test_stale_nodes_stop_answering(loaded):
+    loaded, _ = loaded
+    tree = loaded.model.tree
+    node = int(np.argmax(tree.size()))
+    members = tree.members(node)
+    lost = members[: int(np.ceil(len(members) * STALE_FRACTION)) + 1]
+    _, model, _ = apply_edits(loaded.scene, loaded.model, EditLog(len(loaded.scene), (Edit("remove", lost),)))
+    assert not model.node_valid[node] and not model.node_features[node].any()
+    kept = members[:1]
+    _, model, _ = apply_edits(loaded.scene, loaded.model, EditLog(len(loaded.scene), (Edit("remove", kept),)))
+    assert model.node_valid[node] == loaded.model.node_valid[node]
+    assert model.tree.size(node) == len(members) - 1 and model.tree.n_points == len(loaded.scene) - 1
+
+
+def test_move_is_rigid_and_keeps_normals_facing_their_views(loaded):
+    loaded, toy = loaded
+    book = _selection(loaded, "book")
+    rotation = Rotation.from_euler("z", 90, degrees=True)
+    edit = Edit("move", book, tuple(rotation.as_quat()), (0.5, 0.0, 0.1), what="book")
+    edited = loaded.with_edits(loaded.edits.added(edit))
+    np.testing.assert_allclose(edited.scene.means[book], rotation.apply(toy.scene.means[book]) + [0.5, 0, 0.1],
+                               atol=1e-5)
+    np.testing.assert_allclose(edited.normals[book], rotation.apply(loaded.normals[book]), atol=1e-4)
+    others = np.setdiff1d(np.arange(len(toy.scene)), book)
+    np.testing.assert_array_equal(edited.scene.means[others], toy.scene.means[others])
+    moved = edited.answer("book").target_points
+    assert np.linalg.norm(moved.mean(axis=0) - loaded.answer("book").target_points.mean(axis=0)) > 0.3
+
+
+def test_scene_motion_is_the_frame_motion_seen_in_scene_coordinates():
+    sim3 = Sim3(2.0, Rotation.from_euler("x", 30, degrees=True).as_quat(), (1.0, -2.0, 0.5))
+    frame_rotation, frame_translation = Rotation.from_euler("y", 40, degrees=True), np.array([0.3, 0.1, -0.2])
+    rotation, translation = scene_motion(sim3, frame_rotation.as_quat(), frame_translation)
+    points = np.random.default_rng(0).normal(size=(20, 3))
+    in_frame = frame_rotation.apply(sim3.apply(points).astype(np.float64)) + frame_translation
+    np.testing.assert_allclose(sim3.apply(Rotation.from_quat(rotation).apply(points) + translation), in_frame,
+                               atol=1e-5)
+
+
+def test_log_survives_a_restart_and_is_checked(toy_scene_dir, tmp_path, loaded):
+    folder, toy = toy_scene_dir
+    first, _ = loaded
+    mug = _selection(first, "mug")
+    path = edits_path(str(tmp_path), discover(folder))
+    EditLog(len(toy.scene), (Edit("remove", mug, what="mug"),)).save(path)
+    assert json.loads(open(path).read())["edits"][0] == {"kind": "remove", "what": "mug", "indices": mug.tolist()}
+    restarted = load_scene(folder, text_encoder="minilm", cache_dir=str(tmp_path))
+    assert len(restarted.scene) == len(toy.scene) - len(mug) and not restarted.answer("mug").result.match
+    assert len(load_scene(folder, text_encoder="minilm", cache_dir=str(tmp_path), edits=False).scene) == len(toy.scene)
+    EditLog(len(toy.scene) + 1).save(path)
+    with pytest.raises(PairGSError, match=r"edits-.*\.json.*made for a scene of 15001 Gaussians, this one has 15000"):
+        EditLog.load(path, len(toy.scene))
+    with open(path, "w") as handle:
+        handle.write("{not json")
+    with pytest.raises(PairGSError, match="unreadable edit log"):
+        EditLog.load(path, len(toy.scene))
+
+
+@pytest.mark.parametrize("edit, message", [
+    (dict(kind="paint", indices=[0]), "edit kind must be one of remove, move"),
+    (dict(kind="move", indices=[0], rotation=(0, 0, 0, 0)), "rotation must be a non-zero quaternion"),
+    (dict(kind="move", indices=[0], translation=(0, float("nan"), 0)), "translation must be 3 finite numbers"),
+])
+def test_bad_edits_are_one_line_errors(edit, message):
+    with pytest.raises(PairGSError, match=message):
+        Edit(**edit)
+
+
+def test_indices_outside_the_scene_are_refused():
+    with pytest.raises(PairGSError, match=r"edit indices must lie in 0\.\.9"):
+        EditLog(10, (Edit("remove", [3, 10]),))
