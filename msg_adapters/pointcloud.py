@@ -3,7 +3,8 @@
 ``xyz`` layout: fields x, y, z float32 at offsets 0/4/8, point_step 12, height 1, little-endian,
 dense. ``xyzrgb`` adds ``rgb`` at offset 12 (point_step 16): 0x00RRGGBB packed into the bits of a
 float32, as PCL and RViz expect. ``xyz + normals`` adds ``normal_x, normal_y, normal_z`` at
-offsets 12/16/20 (point_step 24), PCL's PointNormal names.
+offsets 12/16/20 (point_step 24), PCL's PointNormal names. Colours, normals and a UINT32
+``label`` (PCL's name, as in PointXYZRGBL) may come together, in that order after x, y, z.
 """
 
 from __future__ import annotations
@@ -26,16 +27,17 @@ def pack_rgb(colors: np.ndarray) -> np.ndarray:
     return ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).view(np.float32)
 
 
-def _float_fields(names: Sequence[str]) -> List[PointField]:
-    return [PointField(name=name, offset=4 * i, datatype=_FLOAT32, count=1) for i, name in enumerate(names)]
+def _fields(names: Sequence[str]) -> List[PointField]:
+    """4-byte fields in turn: FLOAT32, but ``label`` UINT32."""
+    return [PointField(name=name, offset=4 * i, datatype=PointField.UINT32 if name == "label" else _FLOAT32, count=1)
+            for i, name in enumerate(names)]
 
 
 def xyz_to_pointcloud2(points: np.ndarray, header: Optional[Header] = None, colors: Optional[np.ndarray] = None,
-                       normals: Optional[np.ndarray] = None) -> PointCloud2:
-    """(N, 3) points, with optional (N, 3) RGB in [0, 1] or (N, 3) normals, -> an unorganised
-    PointCloud2 (``xyz``, ``xyzrgb`` or ``xyz + normals`` layout)."""
-    if colors is not None and normals is not None:
-        raise ValueError("a cloud has colours or normals, not both")
+                       normals: Optional[np.ndarray] = None, labels: Optional[np.ndarray] = None) -> PointCloud2:
+    """(N, 3) points, with optional (N, 3) RGB in [0, 1], (N, 3) normals and (N,) non-negative
+    integer labels, -> an unorganised PointCloud2 (``xyz``, ``xyzrgb``, ``xyz + normals``, or
+    those fields with ``label`` after them)."""
     points = np.asarray(points, dtype="<f4").reshape(-1, 3)
     names = ["x", "y", "z"]
     columns = [points]
@@ -45,9 +47,12 @@ def xyz_to_pointcloud2(points: np.ndarray, header: Optional[Header] = None, colo
     if normals is not None:
         names += NORMAL_FIELDS
         columns.append(np.asarray(normals, dtype="<f4").reshape(-1, 3))
+    if labels is not None:
+        names.append("label")
+        columns.append(np.asarray(labels, dtype="<u4").reshape(-1, 1).view("<f4"))  # its bits, as rgb's
     data = np.ascontiguousarray(np.concatenate(columns, axis=1) if len(columns) > 1 else points, dtype="<f4")
     step = 4 * data.shape[1]
-    message = PointCloud2(header=header or Header(), height=1, width=len(points), fields=_float_fields(names),
+    message = PointCloud2(header=header or Header(), height=1, width=len(points), fields=_fields(names),
                           is_bigendian=False, point_step=step, row_step=step * len(points), is_dense=True)
     message.data = data.tobytes()
     return message
@@ -73,6 +78,16 @@ def pointcloud2_to_xyz(message: PointCloud2) -> np.ndarray:
 def pointcloud2_to_normals(message: PointCloud2) -> np.ndarray:
     """(N, 3) float32 normal_x, normal_y, normal_z of a cloud that has them."""
     return _field_records(message, NORMAL_FIELDS)
+
+
+def pointcloud2_to_labels(message: PointCloud2) -> np.ndarray:
+    """(N,) uint32 ``label`` of a cloud that has one."""
+    field = next((f for f in message.fields if f.name == "label"), None)
+    if field is None or field.datatype != PointField.UINT32:
+        raise ValueError("PointCloud2 has no UINT32 field 'label'")
+    dtype = np.dtype({"names": ["label"], "formats": ["<u4"], "offsets": [field.offset],
+                      "itemsize": message.point_step})
+    return np.frombuffer(bytes(message.data), dtype=dtype, count=message.width * message.height)["label"].copy()
 
 
 def unpack_rgb(message: PointCloud2) -> np.ndarray:

@@ -71,6 +71,7 @@ class Answer:
     split : target and background indices after the target options
     pose : the target's centroid and principal axes (None for an empty target)
     target_points : (K, 3) float32
+    target_instances : (K,) int32, the selected node each target point came from (below)
     """
 
     def __init__(self, loaded: "LoadedScene", request: QueryRequest, result: QueryResult, split: TargetSplit,
@@ -85,6 +86,16 @@ class Answer:
         """(B, 3) float32: gathered when first asked for (the node may not publish it; B is most
         of the scene)."""
         return self._points[self.split.background]
+
+    @cached_property
+    def target_instances(self) -> np.ndarray:
+        """(K,) int32: for each target point, the position in ``result.nodes`` of the selected
+        node it came from: one instance per selected node (a plural answer's objects are 0, 1,
+        …; the selected nodes are never nested, so each point has one)."""
+        owner = np.full(len(self._points), -1, np.int32)
+        for instance, node in enumerate(self.result.nodes):
+            owner[self._loaded.model.tree.members(node)] = instance
+        return owner[self.split.target]
 
     def target_normals(self) -> np.ndarray:
         """(K, 3) float32 unit normals of the target, rotated into the frame."""

@@ -20,6 +20,7 @@
     publish_background: true      # ~/background: every other Gaussian
     publish_colored: false        # ~/target_colored: x, y, z + packed rgb
     publish_normals: false        # ~/target_normals: x, y, z, normal_x, normal_y, normal_z (point_step 24)
+    publish_labeled: false        # ~/target_labeled: x, y, z, rgb, normals and the instance label (point_step 32)
     # --- grasp-ready target
     target_min_opacity: 0.0       # drop target Gaussians less opaque than this
     target_drop_unseen: true      # drop target Gaussians no training view saw (nothing supports them)

@@ -42,6 +42,18 @@ def test_answer_selects_the_object_and_reports_it(loaded):
     assert len(answer.background_points) == len(toy.scene) - report["selected"]
 
 
+def test_a_plural_answer_labels_each_instance(loaded):
+    scene, toy = loaded
+    answer = scene.answer("red balls", AnswerSettings(target=TargetOptions(target_max_points=300)))
+    assert len(answer.result.nodes) == 2 and answer.target_instances.dtype == np.int32
+    assert len(answer.target_instances) == len(answer.target_points) == 300
+    objects = [np.bincount(toy.labels[answer.split.target[answer.target_instances == instance]])
+               for instance in (0, 1)]
+    assert all(counts.max() > 0.9 * counts.sum() for counts in objects)  # each instance is one ball
+    assert {int(np.argmax(counts)) for counts in objects} == {1, 2}  # the two balls of TOY_OBJECTS
+    assert not len(scene.answer("a purple elephant").target_instances)
+
+
 def test_the_sim3_moves_points_normals_and_pose_together(loaded):
     scene, _ = loaded
     rotation = Rotation.from_euler("xyz", [20, -35, 70], degrees=True)

@@ -7,7 +7,8 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker
 
 from msg_adapters import diagnostic_array, pose_stamped, selection_markers
-from msg_adapters.pointcloud import pointcloud2_to_normals, pointcloud2_to_xyz, unpack_rgb, xyz_to_pointcloud2
+from msg_adapters.pointcloud import (pointcloud2_to_labels, pointcloud2_to_normals, pointcloud2_to_xyz, unpack_rgb,
+                                     xyz_to_pointcloud2)
 
 
 def test_xyz_layout_is_raw_float32():
@@ -62,8 +63,24 @@ def test_normals_layout():
     raw = np.frombuffer(bytes(message.data), "<f4").reshape(-1, 6)
     np.testing.assert_array_equal(raw[:, :3], points)
     np.testing.assert_array_equal(pointcloud2_to_normals(message), normals)
-    with pytest.raises(ValueError, match="colours or normals"):
-        xyz_to_pointcloud2(points, colors=np.zeros((2, 3)), normals=normals)
+
+
+def test_colours_normals_and_labels_in_one_cloud():
+    points = np.arange(6, dtype=np.float32).reshape(2, 3)
+    normals = np.array([[0, 0, 1], [1, 0, 0]], np.float32)
+    colors = np.array([[1.0, 0.0, 0.0], [0.0, 0.5, 1.0]])
+    message = xyz_to_pointcloud2(points, colors=colors, normals=normals, labels=[0, 7])
+    assert [(f.name, f.offset, f.datatype) for f in message.fields] == [
+        ("x", 0, PointField.FLOAT32), ("y", 4, PointField.FLOAT32), ("z", 8, PointField.FLOAT32),
+        ("rgb", 12, PointField.FLOAT32), ("normal_x", 16, PointField.FLOAT32), ("normal_y", 20, PointField.FLOAT32),
+        ("normal_z", 24, PointField.FLOAT32), ("label", 28, PointField.UINT32)]
+    assert (message.point_step, message.row_step) == (32, 64)
+    np.testing.assert_array_equal(pointcloud2_to_xyz(message), points)
+    np.testing.assert_array_equal(pointcloud2_to_normals(message), normals)
+    np.testing.assert_array_equal(unpack_rgb(message), [[255, 0, 0], [0, 128, 255]])
+    np.testing.assert_array_equal(pointcloud2_to_labels(message), [0, 7])
+    with pytest.raises(ValueError, match="no UINT32 field 'label'"):
+        pointcloud2_to_labels(xyz_to_pointcloud2(points))
 
 
 def test_pose_and_no_target_pose():

@@ -5,8 +5,9 @@ cannot answer (the reason comes from the status board's state), else left in the
 mailbox; one thread takes each, answers it with the served scene (``LoadedScene.answer``),
 publishes the outputs of :mod:`.outputs` under the request's stamp (the node's time without
 one) and then the ``last_query`` notice on ``~/status``: a client that sees the notice finds
-the clouds of its stamp. A request that fails gets every output's empty message under its
-stamp, so that a consumer waiting on ``~/target`` returns.
+the clouds of its stamp. A request of several ``texts`` is answered text by text and published
+as one answer (:mod:`.combined`). A request that fails gets every output's empty message under
+its stamp, so that a consumer waiting on ``~/target`` returns.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from builtin_interfaces.msg import Time
 from std_msgs.msg import Header, String
 
 from ..errors import PairGSError
+from .combined import CombinedAnswer
 from .envelope import Envelope, open_envelope
 from .mailbox import Mailbox
 from .outputs import publish_answer, publish_empty
@@ -101,19 +103,26 @@ class Answering:
             return
         settings, loaded = self._settings(), self.status.state.loaded
         try:
-            answer = loaded.answer(request.query, settings.answer)
+            answers = [loaded.answer(query, settings.answer) for query in request.texts or (request.query,)]
         except PairGSError as exc:
             self._fail(request, str(exc))
             return
-        self.last_target = (answer.request.text, loaded.original[answer.result.indices])
+        if request.texts:
+            answer = CombinedAnswer(answers, loaded.frame_points(settings.answer.sim3))
+            selection = answer.selection
+        else:
+            answer, selection = answers[0], answers[0].result.indices
+        self.last_target = (", ".join(part.request.text for part in answers), loaded.original[selection])
         header = self._header(request, settings.frame_id)
         publish_answer(self.publishers, answer, header, settings.publish)
         self.mailbox.record({**answer.to_dict(), "latency_ms": round(1000 * (time.perf_counter() - received), 2),
                              "stamp": [header.stamp.sec, header.stamp.nanosec]}, request, "answered")
 
     def _fail(self, request: Envelope, error: str) -> None:
-        """Every output's empty message under the request's stamp, then the failure's notice."""
+        """Every output's empty message under the request's stamp, then the failure's notice
+        (there is no last target to edit after it)."""
         self._logger.warning(f"query failed: {error}")
+        self.last_target = None
         header = self._header(request, self._settings().frame_id)
         try:
             publish_empty(self.publishers, header)

@@ -28,7 +28,8 @@ class Output:
     ----------
     topic : name under the node's namespace (``~/topic``)
     message : the ROS message class
-    make : callable(answer, header) -> message, for an Answer (pairgs_ros.answer.Answer)
+    make : callable(answer, header) -> message, for an Answer (pairgs_ros.answer.Answer) or a
+        CombinedAnswer (:mod:`.combined`)
     empty : callable(header) -> message, the "nothing to grasp" message ``~/clear`` publishes
     switch : the boolean parameter that turns the topic on, or None for one always published
     default : the switch's default
@@ -45,11 +46,13 @@ class Output:
 
 
 _NONE = np.zeros((0, 3), np.float32)
+_NO_LABELS = np.zeros(0, np.uint32)
 
 
 def _markers(answer, header: Header) -> MarkerArray:
-    result, pose = answer.result, answer.pose
-    label = f"{answer.request.text} ({result.score:.2f})" if result.nodes else f"{answer.request.text}: no match"
+    pose = answer.pose
+    label = ", ".join(f"{part.request.text} ({part.result.score:.2f})" if part.result.nodes
+                      else f"{part.request.text}: no match" for part in getattr(answer, "answers", [answer]))
     box = (pose.box_centre, pose.box_size, pose.quaternion) if pose is not None else None
     return selection_markers(header.frame_id, label, header.stamp, box=box)
 
@@ -71,6 +74,12 @@ OUTPUTS = (
            lambda answer, header: xyz_to_pointcloud2(answer.target_points, header, colors=answer.target_colors()),
            lambda header: xyz_to_pointcloud2(_NONE, header, colors=_NONE),
            switch="publish_colored", default=False, what="the target with packed rgb"),
+    Output("target_labeled", PointCloud2,
+           lambda answer, header: xyz_to_pointcloud2(answer.target_points, header, colors=answer.target_colors(),
+                                                     normals=answer.target_normals(), labels=answer.target_instances),
+           lambda header: xyz_to_pointcloud2(_NONE, header, colors=_NONE, normals=_NONE, labels=_NO_LABELS),
+           switch="publish_labeled", default=False,
+           what="the target with packed rgb, normals and each point's instance label"),
     Output("background", PointCloud2, lambda answer, header: xyz_to_pointcloud2(answer.background_points, header),
            lambda header: xyz_to_pointcloud2(_NONE, header),
            switch="publish_background", default=True, what="the other Gaussians"),

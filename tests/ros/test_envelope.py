@@ -37,3 +37,23 @@ def test_a_bad_id_or_stamp_is_an_error_that_keeps_a_good_id(fields, message, kep
     envelope = open_envelope(json.dumps({"text": "mug", **fields}))
     assert message in envelope.error and envelope.id == kept_id and envelope.stamp is None
     assert "\n" not in envelope.error
+
+
+def test_texts_become_one_query_each_with_the_other_fields():
+    envelope = open_envelope(json.dumps({"texts": ["mug", "tray"], "mode": "best", "id": "both"}))
+    assert envelope.error is None and envelope.id == "both"
+    requests = [parse_request(query) for query in envelope.texts]
+    assert [(r.text, r.mode) for r in requests] == [("mug", "best"), ("tray", "best")]
+    assert open_envelope('{"text": "mug", "id": 1}').texts == ()
+
+
+@pytest.mark.parametrize("fields, message", [
+    ({"texts": [], "id": "a"}, "query texts must be a list of 1 to 16 strings, got []"),
+    ({"texts": "mug", "id": "a"}, "query texts must be a list"),
+    ({"texts": ["mug", 3], "id": "a"}, "query texts must be a list"),
+    ({"texts": ["x"] * 17, "id": "a"}, "query texts must be a list of 1 to 16"),
+    ({"texts": ["mug"], "text": "tray", "id": "a"}, 'a query has "text" or "texts", not both'),
+])
+def test_bad_texts_are_an_error_that_keeps_the_id(fields, message):
+    envelope = open_envelope(json.dumps(fields))
+    assert message in envelope.error and envelope.id == "a" and envelope.texts == ()

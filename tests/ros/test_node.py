@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import PointCloud2, PointField
 from visualization_msgs.msg import Marker
 
-from msg_adapters import pointcloud2_to_normals, pointcloud2_to_xyz
+from msg_adapters import pointcloud2_to_labels, pointcloud2_to_normals, pointcloud2_to_xyz
 from pairgs_ros.ros.client import QueryClient
 from pairgs_ros.ros.outputs import OUTPUTS
 from pairgs_ros.ros.qos import latched_qos
@@ -58,7 +58,7 @@ def running(toy_model):
     folder, toy, cache, model = toy_model
     with client_and_node("--params-file", str(ROOT / "params" / "pairgs.yaml"),
                          "-p", f"scene_dir:={folder}", "-p", f"cache_dir:={cache}", "-p", "publish_colored:=true",
-                         "-p", "publish_normals:=true", "-p", "frame_id:=robot_base",
+                         "-p", "publish_normals:=true", "-p", "publish_labeled:=true", "-p", "frame_id:=robot_base",
                          "-p", f"scene_scale:={SIM3['scale']}", "-p", f"scene_rotation:={SIM3['rotation']}",
                          "-p", f"scene_translation:={SIM3['translation']}") as (client, node):
         outputs = Outputs(client)
@@ -141,6 +141,27 @@ def test_normals_layout_and_orientation(running):
     up = Sim3(**SIM3).matrix[:, 2] / SIM3["scale"]  # the scene's z in the frame
     upper = np.array([toy.names[label] == "red ball" for label in toy.labels[index]]) & (outwards @ up > 0.2)
     assert upper.sum() > 50 and (np.einsum("ij,ij->i", normals, outwards)[upper] > 0.9).all()
+
+
+def test_plural_and_several_texts_label_each_instance(running):
+    client, outputs, _, _, toy, _, _ = running
+
+    def labeled(query):
+        last, points, _ = client.ask(query)
+        assert client.spin_until(lambda: outputs.stamped("target_labeled", last["stamp"]) is not None, 10)
+        cloud = outputs.stamped("target_labeled", last["stamp"])
+        np.testing.assert_array_equal(pointcloud2_to_xyz(cloud), points)
+        labels = pointcloud2_to_labels(cloud)
+        objects = [np.bincount(toy.labels[_gaussians_of(points[labels == i], toy)]) for i in np.unique(labels)]
+        assert all(counts.max() > 0.9 * counts.sum() for counts in objects)  # one object per label
+        return last, [toy.names[int(np.argmax(counts))] for counts in objects], [int(np.argmax(c)) for c in objects]
+
+    last, names, objects = labeled({"text": "red balls", "id": "plural"})
+    assert len(last["nodes"]) == 2 and names == ["red ball", "red ball"] and len(set(objects)) == 2
+    last, names, _ = labeled({"texts": ["red balls", "book"], "id": "both"})
+    assert last["texts"] == ["red balls", "book"] and names == ["red ball", "red ball", "book"]
+    assert [answer["labels"] for answer in last["answers"]] == [[0, 1], [2]]
+    assert last["points"] == sum(answer["points"] for answer in last["answers"])
 
 
 def test_pose_and_oriented_box(running):

@@ -7,6 +7,7 @@ import yaml
 from std_msgs.msg import Header, UInt32
 
 from conftest import ROOT
+from msg_adapters import pointcloud2_to_labels, pointcloud2_to_normals, pointcloud2_to_xyz, unpack_rgb
 from pairgs_ros.query import QueryRequest
 from pairgs_ros.ros import outputs
 from pairgs_ros.ros.outputs import Output, create_publishers, publish_answer, publish_empty
@@ -42,6 +43,7 @@ class Answer:
         self.request = QueryRequest("red ball")
         self.result = type("Result", (), {"nodes": [3], "score": 0.31})()
         self.pose = principal_pose(self.target_points)
+        self.target_instances = np.arange(n, dtype=np.int32) % 2
 
     def target_normals(self):
         return np.tile(np.float32([0, 0, 1]), (len(self.target_points), 1))
@@ -84,6 +86,15 @@ def test_an_answer_publishes_the_outputs_switched_on_and_clear_publishes_every_e
     publish_empty(publishers, Header())
     assert publishers["target"].messages[-1].width == 0 and publishers["target_colored"].messages[-1].width == 0
     assert publishers["target_pose"].messages[-1].pose.orientation.w == 0.0  # the no-target pose
+
+
+def test_the_labeled_cloud_has_colour_normals_and_the_instance_of_each_point():
+    answer = Answer()
+    cloud = next(o for o in outputs.OUTPUTS if o.topic == "target_labeled").make(answer, Header())
+    np.testing.assert_array_equal(pointcloud2_to_xyz(cloud), answer.target_points)
+    np.testing.assert_array_equal(pointcloud2_to_normals(cloud), answer.target_normals())
+    np.testing.assert_array_equal(pointcloud2_to_labels(cloud), answer.target_instances)
+    assert unpack_rgb(cloud).tolist()[0] == [128, 128, 128]
 
 
 def test_docs_list_every_output():
