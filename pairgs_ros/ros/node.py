@@ -256,8 +256,11 @@ class PairGSNode(LifecycleNodeMixin, Node):
             self.get_logger().error(f"rebuild failed, the previous model stays: {_message(exc)}")
             self.status.update(build=None, stage=None, progress=None, rebuild_error=_message(exc))
             return
-        if self.status.state.loaded is not None:  # not cleaned up meanwhile
-            self.status.update(loaded=loaded, build=None, stage=None, progress=None)
+        with self.answering.lock:
+            current = self.status.state.loaded
+            if current is not None:  # not cleaned up meanwhile; an edit made while it built stays
+                self.status.update(loaded=self._prepare(loaded.with_edits(current.edits)), build=None, stage=None,
+                                   progress=None)
 
     @staticmethod
     def _reply(response, success: bool, message: str):

@@ -103,3 +103,17 @@ def test_move_target_moves_the_last_target(own_cache):
         assert client.answers[-1]["moved"] == client.status["edits"]["moved"] > 0
         after = client.ask("book")[1]
         np.testing.assert_allclose(np.sort(after, axis=0), np.sort(before + [0.25, 0, 0], axis=0), atol=1e-5)
+
+
+def test_an_edit_made_while_rebuilding_stays(own_cache):
+    folder, toy, cache = own_cache
+    with _node(folder, cache) as (client, node):
+        _ready(client, node)
+        selected = client.ask("mug")[0]["selected"]
+        assert client.trigger("rebuild")[0]
+        # Made while the model builds: the rebuilt scene reads the log once built (or, when the edit
+        # comes after that, takes the served scene's edits).
+        assert client.trigger("remove_target")[0]
+        assert client.spin_until(lambda: client.status.get("rebuilding") is False, 120)
+        assert client.status["cache_hit"] is False and client.status["gaussians"] == len(toy.scene) - selected
+        assert client.ask("mug")[0]["match"] is False
