@@ -37,7 +37,7 @@ class SceneEditor:
 
     def remove_target(self) -> Tuple[bool, str]:
         """The last target leaves the scene."""
-        return self._edit(lambda loaded, target: Edit("remove", target[1], what=target[0]))
+        return self._edit(lambda target: Edit("remove", target[1], what=target[0]))
 
     def move_target(self, frame_id: str, rotation, translation) -> Tuple[bool, str]:
         """The last target moved by a rigid motion given in ``frame_id`` (the clouds' frame, or
@@ -47,7 +47,7 @@ class SceneEditor:
             return False, (f"move_target is in frame {frame_id!r}; give it in {settings.frame_id!r}, the frame of "
                            f"the clouds (tf2 can transform it there)")
 
-        def move(loaded, target):
+        def move(target):
             scene_rotation, scene_translation = scene_motion(settings.answer.sim3, rotation, translation)
             return Edit("move", target[1], scene_rotation, scene_translation, what=target[0])
 
@@ -75,6 +75,7 @@ class SceneEditor:
         return loaded
 
     def _edit(self, make: Callable) -> Tuple[bool, str]:
+        """``make(last target)`` -> the Edit, added, saved and served."""
         with self._answering.lock:
             loaded = self._loaded()
             if isinstance(loaded, str):
@@ -83,7 +84,7 @@ class SceneEditor:
             if target is None or not len(target[1]):
                 return False, "no target to edit: ask for one first (the last answer selected nothing)"
             try:
-                edit = make(loaded, target)
+                edit = make(target)
                 edits = loaded.edits.added(edit)
                 edits.save(loaded.edits_path)
             except PairGSError as exc:
