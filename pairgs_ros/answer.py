@@ -25,7 +25,9 @@ from typing import Any, Callable, Dict, Optional, Union
 
 import numpy as np
 
-from .completion import Completion, complete
+from .cache import default_cache_dir
+from .completion import Completion, complete, selection_instances
+from .edits import EditLog, apply_edits, edits_path
 from .errors import BuildCancelled, PairGSError, PathLike
 from .io.discovery import SceneFiles, discover
 from .io.features import read_meta
@@ -75,6 +77,7 @@ class Answer:
     split : target and background indices after the target options
     pose : the target's centroid and principal axes (None for an empty target)
     target_points : (K, 3) float32
+    target_instances : (K,) int32, the selected node each target point came from (below)
     """
 
     def __init__(self, loaded: "LoadedScene", request: QueryRequest, result: QueryResult,
@@ -89,6 +92,16 @@ class Answer:
         """(B, 3) float32: gathered when first asked for (the node may not publish it; B is most
         of the scene)."""
         return self._points[self.split.background]
+
+    @cached_property
+    def target_instances(self) -> np.ndarray:
+        """(K,) int32: for each target point, the position in ``result.nodes`` of the selected
+        node it belongs to: one instance per selected node (a plural answer's objects are 0, 1,
+        …; the selected nodes are never nested, so each point has one). A Gaussian completion
+        added belongs to the node it was grown from."""
+        if self.completion is not None:
+            return self.completion.instance[np.searchsorted(self.completion.indices, self.split.target)]
+        return selection_instances(self._loaded.model.tree, self.result.nodes)[self.split.target]
 
     def target_normals(self) -> np.ndarray:
         """(K, 3) float32 unit normals of the target, rotated into the frame."""
@@ -140,11 +153,18 @@ class LoadedScene:
     engine : the query engine (the model with its text encoder)
     cache_hit : whether the model came from the cache
     seconds : wall time of loading (and building)
+    edits : the EditLog applied (:mod:`pairgs_ros.edits`); ``scene`` and ``model`` are edited
+    edits_path : where the log is kept (None: edits cannot be kept)
+    original : (N,) int64 index in the scene file of each Gaussian of ``scene``
     """
 
     def __init__(self, scene: GaussianScene, model, engine: QueryEngine, cache_hit: bool = False,
-                 seconds: float = 0.0):
-        self.scene, self.model, self.engine = scene, model, engine
+                 seconds: float = 0.0, edits: Optional[EditLog] = None, edits_path: Optional[str] = None):
+        self._unedited = (scene, model)
+        self.edits, self.edits_path = edits or EditLog(len(scene)), edits_path
+        scene, model, self.original = apply_edits(scene, model, self.edits)
+        self.scene, self.model = scene, model
+        self.engine = engine if engine.model is model else QueryEngine(model, engine.encoder)
         self.cache_hit, self.seconds = cache_hit, seconds
         self._frame: tuple = (None, None)  # (sim3, points): one tuple, replaced whole (answers run in threads)
 
@@ -178,10 +198,17 @@ class LoadedScene:
         split = make_target(selected, points, self.scene.opacities, settings.target, self.model.gaussian_weight)
         return Answer(self, request, result, completion, split, points, settings.sim3)
 
+    def with_edits(self, edits: EditLog) -> "LoadedScene":
+        """This scene with ``edits`` (in place of the edits applied now), from the unedited
+        scene and model: no rebuild, and nothing written (``EditLog.save`` keeps them)."""
+        scene, model = self._unedited
+        return LoadedScene(scene, model, self.engine, self.cache_hit, self.seconds, edits, self.edits_path)
+
     def summary(self) -> Dict[str, Any]:
-        """What was loaded: Gaussians, tree nodes, cache hit, seconds, per-stage timings."""
+        """What was loaded: Gaussians (after edits), tree nodes, cache hit, seconds, per-stage
+        timings, and the edits (:meth:`EditLog.summary`)."""
         return {"gaussians": len(self.scene), "nodes": len(self.model.tree), "cache_hit": self.cache_hit,
-                "build_s": round(self.seconds, 3), "timings": self.model.timings}
+                "build_s": round(self.seconds, 3), "timings": self.model.timings, "edits": self.edits.summary()}
 
 
 def in_thread(function: Callable[[], Any], name: str) -> Future:
@@ -246,7 +273,7 @@ def load_scene(scene_dir: Optional[PathLike] = None, params: Optional[PairGSPara
                files: Optional[SceneFiles] = None, text_encoder: str = "auto", clip_checkpoint: Optional[str] = None,
                cache_dir: Optional[str] = None, build: bool = True, device="auto", progress: bool = False,
                on_stage: Optional[Callable[[str], None]] = None, cancel: Optional[threading.Event] = None,
-               refresh: bool = False) -> LoadedScene:
+               refresh: bool = False, edits: bool = True) -> LoadedScene:
     """Read a scene's Gaussians, build its model (or load it from the cache) and its text encoder.
 
     ``build`` False takes the cached model only (PairGSError when there is none or it is stale).
@@ -256,7 +283,8 @@ def load_scene(scene_dir: Optional[PathLike] = None, params: Optional[PairGSPara
     loaded in parallel with the model; when it fails, the build stops and its error is raised.
     ``on_stage(name)`` is called as each stage starts (``cache``, ``load``, ``IN`` … ``SR``,
     ``encoder``); setting ``cancel`` stops a build with BuildCancelled and writes nothing;
-    ``refresh`` rebuilds even when a current model is cached.
+    ``refresh`` rebuilds even when a current model is cached. With ``edits`` the scene's edit
+    log (:mod:`pairgs_ros.edits`, beside the model) is applied when there is one.
     """
     from .pipeline import build as build_model, check_files, load_cached
 
@@ -289,7 +317,9 @@ def load_scene(scene_dir: Optional[PathLike] = None, params: Optional[PairGSPara
         if encoder.done() and encoder.exception() is not None:
             raise encoder.exception() from None
         raise
+    log_path = edits_path(cache_dir or default_cache_dir(files), files)
+    log = EditLog.load(log_path, len(scene)) if edits else None
     stage("encoder")
     engine = QueryEngine(model, encoder.result())
     return LoadedScene(scene, model, engine, cache_hit=not any(name in STAGES for name in stages),
-                       seconds=time.perf_counter() - started)
+                       seconds=time.perf_counter() - started, edits=log, edits_path=log_path)

@@ -71,6 +71,21 @@ class CompletionGraph:
     def from_arrays(cls, arrays, prefix: str = "") -> "CompletionGraph":
         return cls(**{name: arrays[prefix + name] for name in cls.FIELDS})
 
+    def subset(self, present: np.ndarray) -> "CompletionGraph":
+        """The graph over the Gaussians where ``present`` (N,) bool is set, renumbered as
+        ``np.flatnonzero(present)`` (a scene edit removed the others): their edges go, and an
+        anchor that went leaves its loose Gaussian without one."""
+        renumber = np.full(len(present), -1, np.int64)
+        renumber[present] = np.arange(int(present.sum()))
+        edge_a, edge_b = renumber[self.edge_a], renumber[self.edge_b]
+        edges = (edge_a >= 0) & (edge_b >= 0)
+        kept = present[self.loose]
+        anchor = np.where(self.anchor >= 0, renumber[np.maximum(self.anchor, 0)], -1)[kept]
+        return CompletionGraph(loose=renumber[self.loose[kept]], features=self.features[present],
+                               edge_a=edge_a[edges].astype(np.int32), edge_b=edge_b[edges].astype(np.int32),
+                               affinity=self.affinity[edges], anchor=anchor.astype(np.int32),
+                               anchor_affinity=np.where(anchor >= 0, self.anchor_affinity[kept], 0).astype(np.float16))
+
 
 def in_valid_node(tree: ClusterTree, node_valid: np.ndarray) -> np.ndarray:
     """(N,) bool: the Gaussian is a member of at least one node with a feature."""

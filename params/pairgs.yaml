@@ -12,7 +12,7 @@
     clip_checkpoint: ""           # local OpenCLIP checkpoint file; nothing is ever downloaded
     # --- everything below the model knobs can be set at run time (ros2 param set); from the next query
     # --- output frame: p_frame = scene_scale * R(scene_rotation) * p_scene + scene_translation
-    frame_id: "map"
+    frame_id: "pairgs_scene"      # tf2 places it: pairgs register prints the static_transform_publisher command
     scene_scale: 1.0
     scene_rotation: [0.0, 0.0, 0.0, 1.0]   # quaternion x, y, z, w
     scene_translation: [0.0, 0.0, 0.0]
@@ -20,6 +20,7 @@
     publish_background: true      # ~/background: every other Gaussian
     publish_colored: false        # ~/target_colored: x, y, z + packed rgb
     publish_normals: false        # ~/target_normals: x, y, z, normal_x, normal_y, normal_z (point_step 24)
+    publish_labeled: false        # ~/target_labeled: x, y, z, rgb, normals and the instance label (point_step 32)
     # --- grasp-ready target
     target_complete: true         # add the Gaussians the tree left out that belong with the selection (base, handle)
     target_min_opacity: 0.0       # drop target Gaussians less opaque than this
