@@ -119,6 +119,13 @@ class Answer:
         return self.result.indices if self.completion is None else self.completion.indices
 
     @property
+    def claimed(self) -> np.ndarray:
+        """(C,) int64 sorted: every Gaussian the answer takes to be the object, what a scene edit
+        removes or moves: the selected nodes' members (also the faint ones completion leaves out
+        of the target) and the Gaussians completion added."""
+        return np.union1d(self.result.indices, self.selected)
+
+    @property
     def empty_reason(self) -> Optional[str]:
         """Why the target is empty (None when it is not): nothing matched, or the target options
         dropped every selected Gaussian."""

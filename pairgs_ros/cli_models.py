@@ -108,7 +108,7 @@ def _cmd_query(args: argparse.Namespace) -> int:
     result, text = answer.result, requests[0].text
     print(f"target: {len(answer.split.target)} Gaussians after the target options, of {len(result.indices)} "
           f"selected (dropped: {answer.split.dropped or 'none'})")
-    if not result.match:
+    if not result.nodes:  # rejected as absent, or a part the tree has no node for
         print(f"{text!r}: nothing selected ({result.reason})")
     for node, level, score in zip(result.nodes, result.levels, result.scores):
         print(f"{text!r}: node {node} (level {level}, score {score:.3f}, {loaded.model.tree.size(node)} Gaussians)")

@@ -51,7 +51,9 @@ def test_a_plural_answer_labels_each_instance(loaded):
     assert len(answer.target_instances) == len(answer.target_points) == 300
     objects = [np.bincount(toy.labels[answer.split.target[answer.target_instances == instance]])
                for instance in (0, 1)]
-    assert all(counts.max() > 0.9 * counts.sum() for counts in objects)  # each instance is one ball
+    # each instance is one ball (completion adds a few of the table's Gaussians where a ball
+    # touches it: the labels of the balls' own Gaussians tell the instances apart)
+    assert all(counts[1:3].max() > 0.9 * counts[1:3].sum() for counts in objects)
     assert {int(np.argmax(counts)) for counts in objects} == {1, 2}  # the two balls of TOY_OBJECTS
     assert not len(scene.answer("a purple elephant").target_instances)
 

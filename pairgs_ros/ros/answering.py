@@ -109,10 +109,9 @@ class Answering:
             return
         if request.texts:
             answer = CombinedAnswer(answers, loaded.frame_points(settings.answer.sim3))
-            selection = answer.selection
         else:
-            answer, selection = answers[0], answers[0].selected
-        self.last_target = (", ".join(part.request.text for part in answers), loaded.original[selection])
+            answer = answers[0]
+        self.last_target = (", ".join(part.request.text for part in answers), loaded.original[answer.claimed])
         header = self._header(request, settings.frame_id)
         publish_answer(self.publishers, answer, header, settings.publish)
         self.mailbox.record({**answer.to_dict(), "latency_ms": round(1000 * (time.perf_counter() - received), 2),

@@ -57,7 +57,7 @@ def ask_command(text: str, node: str = "/pairgs", out: Optional[str] = None, tim
         raise PairGSError(f"the node answered with an error: {last['error']}", node)
     if as_json:
         print(json.dumps(last))
-    elif last.get("match"):
+    elif last.get("nodes"):
         print(f"{text!r}: {len(points)} points, score {last['match_score']:.3f}, levels "
               f"{','.join(str(level) for level in last['levels'])}")
     else:

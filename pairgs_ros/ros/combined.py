@@ -41,6 +41,11 @@ class CombinedAnswer:
         """(S,) int64 sorted Gaussians (served scene) that any text selected (after completion)."""
         return np.unique(np.concatenate([answer.selected for answer in self.answers]))
 
+    @property
+    def claimed(self) -> np.ndarray:
+        """(C,) int64 sorted Gaussians (served scene) that any text claimed (``Answer.claimed``)."""
+        return np.unique(np.concatenate([answer.claimed for answer in self.answers]))
+
     @cached_property
     def background_points(self) -> np.ndarray:
         """(B, 3) float32: the Gaussians in every text's background."""

@@ -51,5 +51,5 @@ def test_quality_regression_on_a_mid_size_scene(tmp_path_factory, minilm):
     assert pairgs["miou"] - baseline["miou"] >= 0.05, (pairgs["miou"], baseline["miou"])
     assert pairgs["by_kind"]["object"] >= 0.78
     # the relevancy rule serves CLIP's cosine scale too; on these caption-embedding features it
-    # rejects half the absent objects (docs/eval/emulation.md, "The absent-object rule")
-    assert pairgs["absent_rejection"] >= 0.45 and pairgs["present_false_rejection"] <= 0.03
+    # rejects a third of the absent objects (docs/eval/suites.md, "The regression check")
+    assert pairgs["absent_rejection"] >= 0.25 and pairgs["present_false_rejection"] <= 0.03

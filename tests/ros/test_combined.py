@@ -28,12 +28,12 @@ def test_instances_are_numbered_across_the_texts(loaded):
     book = combined.target_instances == 2
     assert np.mean(toy.labels[answers[1].split.target] == toy.names.index("book")) > 0.9
     assert book.sum() == len(answers[1].target_points)
-    selected = np.union1d(answers[0].result.indices, answers[1].result.indices)
+    selected = np.union1d(answers[0].selected, answers[1].selected)  # after completion
     assert len(combined.background_points) == len(toy.scene) - len(selected)
     report = json.loads(json.dumps(combined.to_dict()))
     assert report["texts"] == ["red balls", "book", "a purple elephant"] and report["match"] is True
     assert [a["labels"] for a in report["answers"]] == [[0, 1], [2], []]
-    assert report["answers"][2]["match"] is False and report["points"] == len(combined.target_points)
+    assert report["answers"][2]["nodes"] == [] and report["points"] == len(combined.target_points)
     header = type("Header", (), {"frame_id": "pairgs_scene", "stamp": None})()
     markers = next(o for o in OUTPUTS if o.topic == "markers").make(combined, header)
     assert markers.markers[-1].text.endswith(", a purple elephant: no match")

@@ -55,32 +55,32 @@ def test_removed_target_stays_removed_across_a_restart_until_reset(own_cache):
         _ready(client, node)
         assert client.trigger("remove_target") == (False, "no target to edit: ask for one first (the last answer "
                                                           "selected nothing)")
-        last, mug, _ = client.ask("mug")
-        assert last["match"] and len(mug)
+        last, book, _ = client.ask("book")
+        assert last["match"] and len(book)
         selected = last["selected"]
         success, message = client.trigger("remove_target")
-        assert success and message == f"{selected} Gaussians of 'mug' removed from the scene", message
+        assert success and message == f"{selected} Gaussians of 'book' removed from the scene", message
         assert client.spin_until(lambda: client.answers[-1].get("edit") == "remove", 10)
         assert client.answers[-1]["removed"] == selected and client.target.width == 0  # the stale target cleared
         assert client.status["gaussians"] == len(toy.scene) - selected
         assert client.status["edits"] == {"edits": 1, "removed": selected, "moved": 0}
         assert client.trigger("remove_target")[0] is False  # the last target is gone
-        last, points, _ = client.ask("mug")
+        last, points, _ = client.ask("book")
         assert last["match"] is False and len(points) == 0
         background = _background_of(client, last)
         assert len(background) == len(toy.scene) - selected
-        assert not (np.abs(background[:, None, :] - mug[None, :10, :]).sum(axis=2) < 1e-7).any()
+        assert not (np.abs(background[:, None, :] - book[None, :10, :]).sum(axis=2) < 1e-7).any()
     assert len(EditLog.load(log_path, len(toy.scene)).edits) == 1
 
     with _node(folder, cache) as (client, node):  # a restart serves the edited scene
         _ready(client, node)
         assert client.status["gaussians"] == len(toy.scene) - selected and client.status["cache_hit"] is True
-        last, points, _ = client.ask("mug")
+        last, points, _ = client.ask("book")
         assert last["match"] is False and len(points) == 0
         assert client.trigger("reset_edits") == (True, "edits undone: the scene is served as it was built")
         assert client.status["gaussians"] == len(toy.scene) and client.status["edits"]["edits"] == 0
-        last, points, _ = client.ask("mug")
-        assert last["match"] and len(points) == len(mug)
+        last, points, _ = client.ask("book")
+        assert last["match"] and len(points) == len(book)
     assert not os.path.exists(log_path)
 
 
@@ -109,11 +109,11 @@ def test_an_edit_made_while_rebuilding_stays(own_cache):
     folder, toy, cache = own_cache
     with _node(folder, cache) as (client, node):
         _ready(client, node)
-        selected = client.ask("mug")[0]["selected"]
+        selected = client.ask("book")[0]["selected"]
         assert client.trigger("rebuild")[0]
         # Made while the model builds: the rebuilt scene reads the log once built (or, when the edit
         # comes after that, takes the served scene's edits).
         assert client.trigger("remove_target")[0]
         assert client.spin_until(lambda: client.status.get("rebuilding") is False, 120)
         assert client.status["cache_hit"] is False and client.status["gaussians"] == len(toy.scene) - selected
-        assert client.ask("mug")[0]["match"] is False
+        assert client.ask("book")[0]["match"] is False

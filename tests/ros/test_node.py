@@ -153,9 +153,12 @@ def test_plural_and_several_texts_label_each_instance(running):
         cloud = outputs.stamped("target_labeled", last["stamp"])
         np.testing.assert_array_equal(pointcloud2_to_xyz(cloud), points)
         labels = pointcloud2_to_labels(cloud)
-        objects = [np.bincount(toy.labels[_gaussians_of(points[labels == i], toy)]) for i in np.unique(labels)]
+        # per label the objects' own Gaussians (completion adds a few of the table's, label 0, where
+        # an object stands on it)
+        objects = [np.bincount(toy.labels[_gaussians_of(points[labels == i], toy)], minlength=len(toy.names))[1:]
+                   for i in np.unique(labels)]
         assert all(counts.max() > 0.9 * counts.sum() for counts in objects)  # one object per label
-        return last, [toy.names[int(np.argmax(counts))] for counts in objects], [int(np.argmax(c)) for c in objects]
+        return last, [toy.names[1 + int(np.argmax(c))] for c in objects], [1 + int(np.argmax(c)) for c in objects]
 
     last, names, objects = labeled({"text": "red balls", "id": "plural"})
     assert len(last["nodes"]) == 2 and names == ["red ball", "red ball"] and len(set(objects)) == 2
