@@ -123,7 +123,11 @@ class Answer:
         """(C,) int64 sorted: every Gaussian the answer takes to be the object, what a scene edit
         removes or moves: the selected nodes' members (also the faint ones completion leaves out
         of the target) and the Gaussians completion added."""
-        return np.union1d(self.result.indices, self.selected)
+        if self.completion is None or not len(self.completion.removed):
+            return self.selected
+        # the completed selection and its removed members are disjoint sorted runs: a stable sort
+        # merges them in linear time (np.union1d would sort the whole selection again)
+        return np.sort(np.concatenate([self.selected, self.completion.removed]), kind="stable")
 
     @property
     def empty_reason(self) -> Optional[str]:
