@@ -36,7 +36,7 @@ from .errors import PairGSError, PathLike
 from .io.atomic import atomic_path
 from .io.discovery import SceneFiles
 from .io.scene import GaussianScene
-from .transform import Sim3
+from .transform import Sim3, rigid_motion
 
 EDITS_FORMAT = "pairgs-edits/1"
 #: A node that lost more than this fraction of its Gaussians to removals no longer answers.
@@ -67,7 +67,7 @@ class Edit:
         if self.kind not in KINDS:
             raise PairGSError(f"edit kind must be one of {', '.join(KINDS)}, got {self.kind!r}")
         object.__setattr__(self, "indices", np.unique(np.asarray(self.indices, np.int64)))
-        rotation, translation = checked_motion(self.rotation, self.translation)
+        rotation, translation = rigid_motion(self.rotation, self.translation)
         object.__setattr__(self, "rotation", rotation)
         object.__setattr__(self, "translation", translation)
 
@@ -137,20 +137,6 @@ class EditLog:
             raise PairGSError(f"unreadable edit log ({type(exc).__name__}: {exc})", path) from None
 
 
-def checked_motion(rotation: Sequence[float], translation: Sequence[float]) -> Tuple[tuple, tuple]:
-    """(unit quaternion x, y, z, w, translation) of a rigid motion; PairGSError when either is
-    not finite numbers of the right count or the quaternion is zero."""
-    try:
-        quat, shift = np.asarray(rotation, np.float64), np.asarray(translation, np.float64)
-    except (TypeError, ValueError):
-        raise PairGSError("a motion's rotation and translation must be lists of numbers") from None
-    if quat.shape != (4,) or not np.isfinite(quat).all() or np.linalg.norm(quat) < 1e-12:
-        raise PairGSError(f"a motion's rotation must be a non-zero quaternion [x, y, z, w], got {quat.tolist()}")
-    if shift.shape != (3,) or not np.isfinite(shift).all():
-        raise PairGSError(f"a motion's translation must be 3 finite numbers, got {shift.tolist()}")
-    return tuple((quat / np.linalg.norm(quat)).tolist()), tuple(shift.tolist())
-
-
 def edits_path(cache_dir: str, files: SceneFiles) -> str:
     """Where the edit log of this scene lives in ``cache_dir`` (beside its models)."""
     tag = hashlib.sha256(scene_identity(files).encode()).hexdigest()[:16]
@@ -160,7 +146,7 @@ def edits_path(cache_dir: str, files: SceneFiles) -> str:
 def scene_motion(sim3: Sim3, rotation: Sequence[float], translation: Sequence[float]) -> Tuple[tuple, tuple]:
     """A rigid motion given in the output frame of ``sim3`` (p' = R p + t there) as the motion of
     scene coordinates: (quaternion x, y, z, w, translation in scene units)."""
-    rotation, translation = checked_motion(rotation, translation)
+    rotation, translation = rigid_motion(rotation, translation)
     frame_rotation, motion = Rotation.from_quat(sim3.rotation), Rotation.from_quat(rotation)
     scene_rotation = frame_rotation.inv() * motion * frame_rotation
     origin = np.asarray(sim3.translation)

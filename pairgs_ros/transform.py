@@ -7,12 +7,27 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Sequence, Tuple
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import PairGSError
+
+
+def rigid_motion(rotation: Sequence[float], translation: Sequence[float], rotation_name: str = "a motion's rotation",
+                 translation_name: str = "a motion's translation") -> Tuple[tuple, tuple]:
+    """(unit quaternion x, y, z, w, translation) of a rigid motion; PairGSError, naming the
+    fields, when either is not finite numbers of the right count or the quaternion is zero."""
+    try:
+        quat, shift = np.asarray(rotation, np.float64), np.asarray(translation, np.float64)
+    except (TypeError, ValueError):
+        raise PairGSError(f"{rotation_name} and {translation_name} must be lists of numbers") from None
+    if quat.shape != (4,) or not np.isfinite(quat).all() or np.linalg.norm(quat) < 1e-12:
+        raise PairGSError(f"{rotation_name} must be a non-zero quaternion [x, y, z, w], got {quat.tolist()}")
+    if shift.shape != (3,) or not np.isfinite(shift).all():
+        raise PairGSError(f"{translation_name} must be 3 finite numbers, got {shift.tolist()}")
+    return tuple((quat / np.linalg.norm(quat)).tolist()), tuple(shift.tolist())
 
 
 @dataclass(frozen=True)
@@ -31,20 +46,11 @@ class Sim3:
             scale = float("nan")
         if not (np.isfinite(scale) and scale > 0):
             raise PairGSError(f"scene_scale must be a positive number, got {self.scale}")
-        try:
-            quat = np.asarray(self.rotation, np.float64)
-            translation = np.asarray(self.translation, np.float64)
-        except (TypeError, ValueError):
-            raise PairGSError("scene_rotation and scene_translation must be lists of numbers") from None
-        if quat.shape != (4,) or not np.isfinite(quat).all() or np.linalg.norm(quat) < 1e-12:
-            raise PairGSError(f"scene_rotation must be a non-zero quaternion [x, y, z, w], got {list(self.rotation)}")
-        if translation.shape != (3,) or not np.isfinite(translation).all():
-            raise PairGSError(f"scene_translation must be 3 finite numbers, got {list(self.translation)}")
-        quat = quat / np.linalg.norm(quat)
+        rotation, translation = rigid_motion(self.rotation, self.translation, "scene_rotation", "scene_translation")
         object.__setattr__(self, "scale", scale)
-        object.__setattr__(self, "rotation", tuple(quat.tolist()))
-        object.__setattr__(self, "translation", tuple(translation.tolist()))
-        object.__setattr__(self, "_matrix", scale * Rotation.from_quat(quat).as_matrix())
+        object.__setattr__(self, "rotation", rotation)
+        object.__setattr__(self, "translation", translation)
+        object.__setattr__(self, "_matrix", scale * Rotation.from_quat(rotation).as_matrix())
 
     @property
     def matrix(self) -> np.ndarray:
