@@ -37,7 +37,7 @@ from .params import PairGSParams
 
 MODEL_FORMAT = "pairgs-model/4"  # 3: per-Gaussian view weight and view centre; 4: input hashes
 #: Bumped whenever a change to the method changes the model built from the same inputs.
-ALGORITHM_VERSION = "3"  # 3: PairGS-Fast composites views of 960 × 720 and more at a lower resolution; the completion graph
+ALGORITHM_VERSION = "4"  # 3: PairGS-Fast composites views of 960 × 720 and more at a lower resolution; the completion graph; 4: its oversized flags
 #: A kept hash is trusted only for a file last changed at least this long before it was hashed:
 #: file timestamps advance in ticks (FAT's are 2 s long), and a same-size write in the tick of
 #: the hash would leave the stat unchanged (git's "racy" files).
@@ -106,7 +106,7 @@ class SegmentationModel:
                         gaussian_weight=arrays["gaussian_weight"], view_centres=arrays["view_centres"],
                         timings=meta["timings"], info=meta["info"], key=meta["key"], input_hashes=meta["inputs"],
                         completion=CompletionGraph.from_arrays(arrays, "completion_")
-                        if "completion_loose" in arrays else None)
+                        if all("completion_" + name in arrays for name in CompletionGraph.FIELDS) else None)
         except PairGSError as exc:
             raise exc.with_path(path) from None
         except (KeyError, ValueError, TypeError, AttributeError, RecursionError) as exc:

@@ -10,19 +10,29 @@ missing, one of two stacked blocks is absent). After the selection (stage Q):
    edges (stage SP's kNN edges with stage PA's affinity e_ij ≥ ``min_affinity``): a loose
    Gaussian joins when it is connected to the selection through loose Gaussians that each pass
    both tests below;
-2. a loose Gaussian must be **opaque enough** (``min_opacity``), its **lifted feature** (stage
-   IN's, PCA-reduced, L2-normalised) must agree with the selection's mean lifted feature
-   (cosine ≥ ``min_cosine``), and its **anchor** — the node member it is most strongly tied to —
-   must be selected, or its tie weaker than ``min_affinity``: a loose Gaussian goes with the
-   cluster its masks bind it to most, so growth stops at the table's and a sibling part's edge;
-3. **drop** selected Gaussians less opaque than ``min_opacity``: the faint fuzz that straddles
-   silhouettes and contacts, which a planner would take as surface.
+2. a loose Gaussian must be **surface** — at least ``min_opacity`` opaque and not *oversized* —
+   its **lifted feature** (stage IN's, PCA-reduced, L2-normalised) must agree with the
+   selection's mean lifted feature (cosine ≥ ``min_cosine``), and its **anchor** — the node
+   member it is most strongly tied to — must be selected, or its tie weaker than
+   ``min_affinity``: a loose Gaussian goes with the cluster its masks bind it to most, so growth
+   stops at the table's and a sibling part's edge;
+3. **drop** selected Gaussians that are no surface: a planner would take them as surface.
+
+A Gaussian is no surface when it is nearly transparent (below ``min_opacity``: the fuzz just
+outside a trained surface and the remnants under it) or *oversized*: its largest axis is more
+than :data:`OVERSIZE` times the scene's typical size for its spacing (the median over the scene
+of largest axis / distance to the 8th nearest centre). Opacity alone cannot tell: a trained
+capture's surface Gaussians span opacities 0.1–1 (overlapping ones of middling opacity reach full
+coverage together), and the Gaussians that straddle two entities where they meet (an object and
+the table, a brick and its tray) are as opaque as they are, but several times larger than their
+neighbours' spacing, their centre between the two surfaces; growth through them crosses into
+the neighbour.
 
 Growth never enters another node with a feature, so a part query stays on its part. Each added
 Gaussian is attributed to the selected node (instance) its connected component reached first,
 so that plural answers stay separable. Everything is reused from the build (no new feature
-pass): the model keeps the edges with a loose end, their affinities and the reduced lifted
-features (:class:`CompletionGraph`); a query costs one pass over those edges.
+pass): the model keeps the edges with a loose end, their affinities, the reduced lifted features
+and the oversized flags (:class:`CompletionGraph`); a query costs one pass over those edges.
 """
 
 from __future__ import annotations
@@ -33,6 +43,11 @@ from typing import Sequence
 import numpy as np
 
 from .cluster_tree import ClusterTree
+
+#: A Gaussian is oversized beyond this many times the scene's median relative size (module docstring).
+OVERSIZE = 3.0
+#: Relative size: largest axis over the distance to this nearest centre.
+SIZE_NEIGHBOUR = 8
 
 
 @dataclass(frozen=True)
@@ -52,6 +67,8 @@ class CompletionGraph:
     anchor, anchor_affinity : (U,) int32 and float16
         Per loose Gaussian the member of a node with a feature it has its strongest edge with
         (−1 and 0 when it has none), and that edge's affinity.
+    oversized : (N,) bool
+        Gaussians too large for their spacing to be surface (:func:`oversized`).
     """
 
     loose: np.ndarray
@@ -61,8 +78,9 @@ class CompletionGraph:
     affinity: np.ndarray
     anchor: np.ndarray
     anchor_affinity: np.ndarray
+    oversized: np.ndarray
 
-    FIELDS = ("loose", "features", "edge_a", "edge_b", "affinity", "anchor", "anchor_affinity")
+    FIELDS = ("loose", "features", "edge_a", "edge_b", "affinity", "anchor", "anchor_affinity", "oversized")
 
     def to_arrays(self, prefix: str = "") -> dict:
         return {prefix + name: getattr(self, name) for name in self.FIELDS}
@@ -84,7 +102,8 @@ class CompletionGraph:
         return CompletionGraph(loose=renumber[self.loose[kept]], features=self.features[present],
                                edge_a=edge_a[edges].astype(np.int32), edge_b=edge_b[edges].astype(np.int32),
                                affinity=self.affinity[edges], anchor=anchor.astype(np.int32),
-                               anchor_affinity=np.where(anchor >= 0, self.anchor_affinity[kept], 0).astype(np.float16))
+                               anchor_affinity=np.where(anchor >= 0, self.anchor_affinity[kept], 0).astype(np.float16),
+                               oversized=self.oversized[present])
 
 
 def in_valid_node(tree: ClusterTree, node_valid: np.ndarray) -> np.ndarray:
@@ -95,10 +114,33 @@ def in_valid_node(tree: ClusterTree, node_valid: np.ndarray) -> np.ndarray:
     return out
 
 
+def oversized(means: np.ndarray, log_scales: np.ndarray) -> np.ndarray:
+    """(N,) bool: the Gaussian's largest axis (``log_scales`` (N, 3), natural log) over the
+    distance from its centre (``means`` (N, 3)) to the :data:`SIZE_NEIGHBOUR`-th nearest other
+    exceeds :data:`OVERSIZE` times that ratio's median over the scene. Scenes of no more than
+    :data:`SIZE_NEIGHBOUR` Gaussians, and Gaussians with that many at their very centre, have
+    no spacing to compare with: none of them is oversized."""
+    from scipy.spatial import cKDTree
+
+    means = np.asarray(means, np.float64)
+    if len(means) <= SIZE_NEIGHBOUR:
+        return np.zeros(len(means), bool)
+    spacing = cKDTree(means).query(means, k=[SIZE_NEIGHBOUR + 1])[0][:, 0]  # the first is the centre itself
+    spaced = spacing > 0
+    if not spaced.any():
+        return np.zeros(len(means), bool)
+    relative = np.exp(np.asarray(log_scales, np.float64).max(axis=1)[spaced]) / spacing[spaced]
+    out = np.zeros(len(means), bool)
+    out[spaced] = relative > OVERSIZE * np.median(relative)
+    return out
+
+
 def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray, dst: np.ndarray,
-                     affinity: np.ndarray, lifted: np.ndarray) -> CompletionGraph:
+                     affinity: np.ndarray, lifted: np.ndarray, means: np.ndarray,
+                     log_scales: np.ndarray) -> CompletionGraph:
     """The :class:`CompletionGraph` of a build: its tree and node validity, the relation graph's
-    edges ``src`` → ``dst`` (E,) with their ``affinity`` (E,), and the (N, d) lifted features."""
+    edges ``src`` → ``dst`` (E,) with their ``affinity`` (E,), the (N, d) lifted features, and
+    the Gaussians' centres and log scales (N, 3) each."""
     loose = ~in_valid_node(tree, node_valid)
     src, dst, affinity = np.asarray(src), np.asarray(dst), np.asarray(affinity, np.float32)
     keep = loose[src] | loose[dst]
@@ -121,7 +163,7 @@ def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray,
     return CompletionGraph(loose=loose_index, features=features.astype(np.float16),
                            edge_a=src[keep].astype(np.int32), edge_b=dst[keep].astype(np.int32),
                            affinity=affinity[keep].astype(np.float16), anchor=anchor,
-                           anchor_affinity=anchor_affinity)
+                           anchor_affinity=anchor_affinity, oversized=oversized(means, log_scales))
 
 
 @dataclass(frozen=True)
@@ -130,7 +172,7 @@ class CompletionSettings:
 
     min_affinity: float = 0.3
     min_cosine: float = 0.8
-    min_opacity: float = 0.5
+    min_opacity: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -172,8 +214,8 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
 
     instance = selection_instances(tree, nodes)
     selected = instance >= 0
-    opaque = np.asarray(opacities) >= settings.min_opacity
-    removed = np.flatnonzero(selected & ~opaque)
+    surface = (np.asarray(opacities) >= settings.min_opacity) & ~graph.oversized
+    removed = np.flatnonzero(selected & ~surface)
     added = np.zeros(0, np.int64)
     if selected.any() and len(graph.edge_a):
         features = graph.features
@@ -182,7 +224,7 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
         loose = graph.loose
         anchored = np.where(graph.anchor >= 0, selected[np.maximum(graph.anchor, 0)], False)
         free = anchored | (graph.anchor_affinity < settings.min_affinity)
-        agrees = (features[loose].astype(np.float32) @ centre >= settings.min_cosine) & opaque[loose] & free
+        agrees = (features[loose].astype(np.float32) @ centre >= settings.min_cosine) & surface[loose] & free
         active = selected.copy()
         active[loose[agrees]] = True
         keep = (graph.affinity >= settings.min_affinity) & active[graph.edge_a] & active[graph.edge_b]

@@ -24,7 +24,8 @@ def _model():
                                                         edge_a=np.array([2], np.int32), edge_b=np.array([3], np.int32),
                                                         affinity=np.array([0.5], np.float16),
                                                         anchor=np.array([2], np.int32),
-                                                        anchor_affinity=np.array([0.5], np.float16)),
+                                                        anchor_affinity=np.array([0.5], np.float16),
+                                                        oversized=np.array([False, False, True, False])),
                              input_hashes={"/scene/a.ply": {"stat": [1, 2, 3, 4, 5], "hashed_ns": 6, "sha256": "f"}})
 
 
@@ -37,6 +38,7 @@ def test_save_load_round_trip(tmp_path):
     np.testing.assert_array_equal(again.gaussian_weight, np.arange(4))
     assert again.completion.loose.tolist() == [3] and again.completion.affinity.tolist() == [0.5]
     np.testing.assert_array_equal(again.completion.features, np.eye(4, 2))
+    assert again.completion.oversized.tolist() == [False, False, True, False]
 
 
 @pytest.mark.parametrize("damage, reason", [

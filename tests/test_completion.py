@@ -9,13 +9,14 @@ from pairgs_ros.completion import (
     complete,
     completion_graph,
     in_valid_node,
+    oversized,
     selection_instances,
 )
 
 E1, E2 = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]
 
 
-def _scene(table_tie: float = 0.2):
+def _scene(table_tie: float = 0.2, log_scales=None):
     """Twelve Gaussians: node 0 (an object: 0-3), node 1 (the table: 6, 7), node 2 (a second
     object: 10, 11); the rest are in no node. Edges: 3-4-5 grow from the object into two loose
     Gaussians that agree with it, 5-6 a weak tie to the table (a node: never grown into), 5-8 a
@@ -26,9 +27,11 @@ def _scene(table_tie: float = 0.2):
     src = np.array([3, 4, 5, 5, 2, 0, 11])
     dst = np.array([4, 5, 6, 8, 9, 1, 10])
     affinity = np.array([0.9, 0.8, table_tie, 0.9, 0.1, 0.9, 0.9])
-    graph = completion_graph(tree, np.ones(3, bool), src, dst, affinity, features)
+    means = np.stack([np.arange(12) * 1e-3, np.zeros(12), np.zeros(12)], axis=1)  # 1 mm apart on a line
+    log_scales = np.full((12, 3), np.log(1e-3)) if log_scales is None else log_scales
+    graph = completion_graph(tree, np.ones(3, bool), src, dst, affinity, features, means, log_scales)
     opacities = np.full(12, 0.9)
-    opacities[1] = 0.2  # a faint member of the object
+    opacities[1] = 0.05  # a near-transparent member of the object
     return tree, graph, opacities
 
 
@@ -60,7 +63,9 @@ def test_each_threshold_stops_growth():
     # At 0.05 the weak edge 2-9 counts, and so does 5's tie to the table, which then claims it.
     assert complete(graph, tree, [0], opacities, CompletionSettings(min_affinity=0.05)).added.tolist() == [4, 9]
     faint = opacities.copy()
-    faint[4] = 0.3  # the first loose Gaussian is too faint: nothing behind it is reached either
+    faint[4] = 0.3  # a middling opacity is still surface
+    assert complete(graph, tree, [0], faint).added.tolist() == [4, 5]
+    faint[4] = 0.05  # the first loose Gaussian is too faint: nothing behind it is reached either
     assert complete(graph, tree, [0], faint).added.tolist() == []
     assert complete(graph, tree, [0], opacities, CompletionSettings(min_cosine=1.01)).added.tolist() == []
 
@@ -91,3 +96,24 @@ def test_an_empty_selection_or_graph_completes_to_nothing_new():
     bare = dataclasses.replace(graph, edge_a=np.zeros(0, np.int32), edge_b=np.zeros(0, np.int32),
                                affinity=np.zeros(0, np.float16))
     assert complete(bare, tree, [0], opacities).indices.tolist() == [0, 2, 3]
+
+
+def test_a_gaussian_far_larger_than_its_spacing_is_oversized():
+    rng = np.random.default_rng(0)
+    means = rng.uniform(0, 0.1, (400, 3))
+    log_scales = np.log(rng.uniform(0.5, 1.5, (400, 3)) * 0.005)
+    log_scales[7] = np.log(0.05)  # ten times its neighbours' size
+    flags = oversized(means, log_scales)
+    assert flags.nonzero()[0].tolist() == [7]
+    assert not oversized(means[:8], log_scales[:8]).any()  # no 8th neighbour to measure spacing by
+    assert not oversized(np.zeros((20, 3)), log_scales[:20]).any()  # all at one centre: no spacing
+
+
+def test_oversized_gaussians_are_no_surface_neither_kept_nor_grown_through():
+    log_scales = np.full((12, 3), np.log(1e-3))
+    log_scales[[2, 4]] = np.log(2e-2)  # a member of the object and the first loose Gaussian it grows into
+    tree, graph, opacities = _scene(log_scales=log_scales)
+    assert graph.oversized.nonzero()[0].tolist() == [2, 4]
+    done = complete(graph, tree, [0], opacities)
+    assert done.removed.tolist() == [1, 2] and done.added.tolist() == [] and done.indices.tolist() == [0, 3]
+    assert graph.subset(np.arange(12) != 0).oversized.nonzero()[0].tolist() == [1, 3]
