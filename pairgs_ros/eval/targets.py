@@ -3,12 +3,16 @@
 Every method's answer is scored as published — PairGS's through
 :meth:`~pairgs_ros.answer.LoadedScene.answer`, the baselines' selections through the same
 :func:`~pairgs_ros.target.make_target`, both with the default target options — so that the
-figures are those of the cloud ``pairgs query --out`` writes. Per present query:
+figures are those of the cloud ``pairgs query --out`` writes. The truth is the surface of the
+named object or part: its Gaussians at least :data:`SURFACE_OPACITY` opaque. Near-transparent
+ones (fuzz just outside the surface, remnants under it, as a trained capture keeps) give a
+planner no surface to grasp and hide none, so, like boundary noise, they count neither for nor
+against a method in the IoU and the coverage. Per present query:
 
 - ``precision``: the share of target points on the named object or part (boundary noise counts
-  as wrong: a planner cannot tell it apart);
-- ``target_iou3d``: IoU of the target with the truth's Gaussians, boundary noise left out of the
-  union (as the selection's 3D IoU);
+  as wrong: a planner cannot tell it apart; a near-transparent Gaussian counts by its label);
+- ``target_iou3d``: IoU of the target with the truth, boundary noise and near-transparent
+  Gaussians left out of the union;
 - ``coverage``: the share of the truth's Gaussians with a target point within
   :data:`COVERAGE_M`, over the whole truth and over its lowest :data:`BASE_SHARE` of height
   (``base_coverage``: where a grasp meets the table);
@@ -31,6 +35,8 @@ from .benchmark import BenchmarkScene
 COVERAGE_M = 0.005
 #: The base of an object: this share of its height, from its lowest point.
 BASE_SHARE = 0.2
+#: Gaussians less opaque than this are no surface (the near-transparent population of a capture).
+SURFACE_OPACITY = 0.1
 METRICS = ("precision", "target_iou3d", "coverage", "base_coverage", "centroid_mm")
 
 
@@ -38,11 +44,13 @@ def target_metrics(scene: BenchmarkScene, query: Dict, target: np.ndarray) -> Di
     """The metrics of the module docstring for one present query's target indices (K,)."""
     from scipy.spatial import cKDTree
 
-    truth = scene.truth(query)
+    named = scene.truth(query)
     means = scene.inputs.scene.means
+    surface = scene.inputs.scene.opacities >= SURFACE_OPACITY
+    truth = named & surface
     chosen = np.zeros(len(truth), bool)
     chosen[target] = True
-    union = (truth | (chosen & ~scene.noise)).sum()
+    union = (truth | (chosen & surface & ~scene.noise)).sum()
     out = {"target_points": int(chosen.sum()),
            "target_iou3d": float((truth & chosen).sum() / union) if union else 0.0, "precision": None, "centroid_mm": None, "coverage": 0.0, "base_coverage": 0.0}
     if not chosen.any() or not truth.any():
@@ -51,7 +59,7 @@ def target_metrics(scene: BenchmarkScene, query: Dict, target: np.ndarray) -> Di
     near = cKDTree(means[chosen]).query(truth_points, distance_upper_bound=COVERAGE_M)[0] <= COVERAGE_M
     low, high = truth_points[:, 2].min(), truth_points[:, 2].max()
     base = truth_points[:, 2] <= low + BASE_SHARE * (high - low)
-    out.update(precision=float(truth[chosen].mean()), coverage=float(near.mean()), base_coverage=float(near[base].mean()),
+    out.update(precision=float(named[chosen].mean()), coverage=float(near.mean()), base_coverage=float(near[base].mean()),
                centroid_mm=float(1000 * np.linalg.norm(means[chosen].mean(0) - truth_points.mean(0))))
     return out
 
