@@ -5,7 +5,7 @@ points. The steps, each an option of :class:`TargetOptions`:
 
 0. ``target_complete`` (on by default; applied by the answer path, which holds the model): the
    selection is completed first (:mod:`pairgs_ros.completion`: the Gaussians the tree left out
-   that belong with it, less its faint members);
+   that belong with it, less its members that are no surface: near-transparent or oversized);
 1. ``min_opacity`` keeps only Gaussians at least this opaque, in the target and the background;
 2. ``target_min_opacity`` drops faint Gaussians from the target alone;
 3. ``target_drop_unseen`` (on by default) drops target Gaussians no training view saw: they

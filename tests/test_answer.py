@@ -4,6 +4,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pairgs_ros.answer import AnswerSettings, in_thread, load_scene
+from pairgs_ros.completion import CompletionSettings
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.query import QueryRequest
 from pairgs_ros.target import TargetOptions
@@ -93,7 +94,8 @@ def test_completion_is_on_by_default_and_switched_off_by_the_target_options(load
     expected = np.union1d(np.setdiff1d(completed.result.indices, done.removed), done.added)
     np.testing.assert_array_equal(completed.selected, expected)
     np.testing.assert_array_equal(done.instance, np.zeros(len(done.indices)))  # one node, one instance
-    assert np.all(scene.scene.opacities[completed.split.target] >= 0.5)
+    surface = (scene.scene.opacities >= CompletionSettings().min_opacity) & ~scene.model.completion.oversized
+    assert surface[completed.split.target].all()
 
 
 @pytest.mark.parametrize("text, settings, reason", [
