@@ -14,7 +14,7 @@ from .ablations import ABLATIONS
 from .baselines import BASELINES
 from .benchmark import BenchmarkScene, Selections
 from .scoring import ALPHA_MASK
-from .targets import BASE_SHARE, COVERAGE_M
+from .targets import BASE_SHARE, COVERAGE_M, SURFACE_OPACITY
 
 MAIN_TABLE = ("pairgs", "pairgs-fast") + BASELINES
 
@@ -92,7 +92,9 @@ def write_report(report: Dict, out: str) -> None:
         lines.append(f"| {name} | " + " | ".join(f"{m['by_kind'][k]:.3f}" if k in m["by_kind"] else "—"
                                                  for k in kinds) + " |")
     lines += ["", "## Target clouds (as published)", "",
-              "The cloud `pairgs query --out` writes (default target options) against the truth's Gaussians: "
+              "The cloud `pairgs query --out` writes (default target options) against the truth, the named "
+              f"object's or part's Gaussians at least {SURFACE_OPACITY:g} opaque (near-transparent ones count "
+              "neither for nor against): "
               "precision is the share of target points on the named object or part (boundary noise counts as "
               f"wrong), coverage the share of the truth within {1000 * COVERAGE_M:g} mm of a target point (base: "
               f"its lowest {100 * BASE_SHARE:g} % of height), the centroid error the distance between the two "
