@@ -12,7 +12,7 @@ import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable, List, Optional, Tuple, Union
+from typing import TYPE_CHECKING, Callable, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
@@ -30,6 +30,14 @@ SELECTION_MODES = ("best", "plural")
 CANONICAL_NEGATIVES = ("object", "things", "stuff", "texture")
 MAX_QUERY_BYTES = 4096
 REQUEST_FIELDS = ("text", "mode", "min_score")
+#: query and modifier embeddings a QueryEngine keeps
+EMBEDDING_CACHE = 1024
+#: how close to the best node, as a share of the query's contrast (:func:`contrast`), an
+#: ancestor's score must be for the ancestor to be selected instead (docs/method.md, Q)
+ANCESTOR_TOLERANCE = 0.3
+#: cosines of a node with a phrase and with its modifier closer than this share of the phrase's
+#: contrast are a tie in the part check (QueryEngine._part_check)
+PART_TIE = 0.1
 
 
 # --------------------------------------------------------------------------- requests
@@ -255,13 +263,21 @@ def _promote(tree: ClusterTree, scores: np.ndarray, node: int, tolerance: float)
     return best
 
 
+def contrast(scores: np.ndarray) -> float:
+    """How far the best of the finite ``scores`` (M,) stands above their median: the query's own
+    scale, so that tolerances read alike on CLIP's cosines (0.2–0.35) and caption embeddings'
+    (0.9)."""
+    finite = scores[np.isfinite(scores)]
+    return float(finite.max() - np.median(finite)) if len(finite) else 0.0
+
+
 def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best", margin: float = 0.05,
-           min_score: Optional[float] = None, top: int = 5, ancestor_tolerance: float = 0.01,
+           min_score: Optional[float] = None, top: int = 5, ancestor_tolerance: float = ANCESTOR_TOLERANCE,
            max_plural: int = 8, accept: Optional[Callable[[int], bool]] = None) -> QueryResult:
     """Pick node(s) from ``scores`` (M,); an empty selection when nothing reaches ``min_score``.
 
     ``best``: the highest-scoring node, promoted to its highest ancestor within
-    ``ancestor_tolerance`` (0 disables that). ``plural``: the best ``max_plural`` nodes that
+    ``ancestor_tolerance`` × :func:`contrast` of it (0 disables that). ``plural``: the best ``max_plural`` nodes that
     are not nested in one another (each promoted alike) are cut at the largest drop between
     consecutive scores — the things a plural names stand apart from the rest of the scene, not
     within a fixed distance of the best one — and every one within ``margin`` of the best is kept;
@@ -278,7 +294,12 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
     if min_score is not None and scores[order[0]] < min_score:
         return QueryResult(text, mode, [], [], [], np.zeros(0, np.int64), alternatives, False,
                            f"best score {scores[order[0]]:.3f} < min_score {min_score:g}")
-    chosen = [_promote(tree, scores, int(order[0]), ancestor_tolerance)]
+    # The tolerance is a share of the query's contrast, not a cosine: a descendant of the object's
+    # node whose few views happen to match the text better (a fragment's mask, a single caption)
+    # beats it by 0.01–0.04 on CLIP's scale, as much as a wrong object trails the right one, but by
+    # a small share of how far the best node stands above the scene (docs/method.md).
+    tolerance = ancestor_tolerance * contrast(scores)
+    chosen = [_promote(tree, scores, int(order[0]), tolerance)]
     if mode == "plural":
         # The drop is looked for among the best non-nested nodes, accepted or not: the last
         # thing a plural names must stand above whatever comes after it.
@@ -286,7 +307,7 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
         for node in order[1:]:
             if len(chosen) > max_plural:
                 break
-            promoted = _promote(tree, scores, int(node), ancestor_tolerance)
+            promoted = _promote(tree, scores, int(node), tolerance)
             if not any(tree.nested(promoted, c) for c in chosen):
                 chosen.append(promoted)
                 candidates.append(float(scores[node]))
@@ -324,6 +345,7 @@ class QueryEngine:
         self.model = model
         self.encoder = encoder
         self._negatives = None
+        self._embeddings: Dict[str, np.ndarray] = {}
 
     def query(self, request: Union[QueryRequest, str], mode: Optional[str] = None, min_score: Optional[float] = None,
               relevancy: bool = False, margin: float = 0.05, reject_absent: bool = True,
@@ -340,7 +362,7 @@ class QueryEngine:
             request = QueryRequest(request, mode or "auto", min_score)
         elif mode is not None or min_score is not None:
             raise PairGSError("mode and min_score belong in the QueryRequest when one is given")
-        embedding = self.encoder.encode([request.text])[0]
+        embedding = self._embedding(request.text)
         scores = score_nodes(self.model.node_features, self.model.node_valid, embedding,
                              self.negatives if relevancy else None)
 
@@ -353,25 +375,40 @@ class QueryEngine:
         if result.nodes:
             value, reason = check(result.nodes[0])
             result = result.checked(value, reason if reject_absent else None)
-        return self._part_check(result, embedding) if check_parts and result.nodes else result
+        return self._part_check(result, embedding, contrast(scores)) if check_parts and result.nodes else result
 
-    def _part_check(self, result: QueryResult, embedding: np.ndarray) -> QueryResult:
-        """``result`` answered with nothing, saying why, when its node is what the phrase's
-        modifier names rather than the phrase: "mug handle" selects the mug node, which the
-        modifier "mug" alone selects too (or a node nested with it) and scores higher than the
-        phrase — the tree has no node for the handle, and the whole mug is not the answer."""
+    def _part_check(self, result: QueryResult, embedding: np.ndarray, spread: float) -> QueryResult:
+        """``result`` answered with nothing (``match`` False), saying why, when its node is what
+        the phrase's modifier names rather than the phrase: "mug handle" selects the mug node,
+        which the modifier "mug" alone selects too (or a node nested with it) and scores higher
+        than the phrase by more than PART_TIE × ``spread`` (the phrase's :func:`contrast`) — the
+        tree has no node for the handle, and the whole mug is not the answer. Closer cosines are
+        a tie and go to the phrase: an object named by a compound ("lego brick") scores its
+        modifier and itself alike on CLIP's scale, a few thousandths apart."""
         modifier = compound_modifier(result.text)
         if modifier is None:
             return result
         node = result.nodes[0]
-        scores = score_nodes(self.model.node_features, self.model.node_valid, self.encoder.encode([modifier])[0])
+        text = self._embedding(modifier)
+        scores = score_nodes(self.model.node_features, self.model.node_valid, text)
         named = select(self.model.tree, scores, modifier).nodes
         phrase = float(self.model.node_features[node] @ embedding)  # cosine, as the modifier's (not relevancy)
-        if not named or not self.model.tree.nested(node, named[0]) or scores[node] < phrase:
+        tolerance = PART_TIE * spread
+        if not named or not self.model.tree.nested(node, named[0]) or scores[node] <= phrase + tolerance:
             return result
-        return QueryResult(result.text, result.mode, [], [], [], np.zeros(0, np.int64), result.alternatives, True,
+        # match False: nothing in the scene is what the phrase names, as for an absent object.
+        return QueryResult(result.text, result.mode, [], [], [], np.zeros(0, np.int64), result.alternatives, False,
                            f"no tree node for {result.text!r} apart from {modifier!r}: its best node's cosine is "
                            f"{scores[node]:.3f} with {modifier!r}, {phrase:.3f} with the phrase", result.match_score)
+
+    def _embedding(self, text: str) -> np.ndarray:
+        """(D,) embedding of ``text``, kept for the engine's life: the part check encodes the same
+        few modifiers ("mug", "camera") for every compound query, and a robot repeats its queries."""
+        if text not in self._embeddings:
+            if len(self._embeddings) >= EMBEDDING_CACHE:
+                self._embeddings.pop(next(iter(self._embeddings)))  # the oldest first
+            self._embeddings[text] = self.encoder.encode([text])[0]
+        return self._embeddings[text]
 
     @property
     def negatives(self) -> np.ndarray:

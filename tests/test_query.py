@@ -5,6 +5,7 @@ from pairgs_ros.cluster_tree import ClusterTree
 from pairgs_ros.encoders import MINILM, check_encoder, make_encoder
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.query import (
+    CANONICAL_NEGATIVES,
     QueryEngine,
     QueryRequest,
     check_query,
@@ -29,14 +30,27 @@ def test_best_and_plural():
     assert best.nodes == [1] and best.indices.tolist() == [0, 1, 2] and best.levels == [2]
     plural = select(tree, scores, "eggs", mode="plural", margin=0.05)
     assert plural.nodes == [1, 2] and plural.indices.tolist() == [0, 1, 2, 3, 4, 5]
-    # A parent within the margin is nested with the best: not added.
-    nested = select(tree, np.array([0.85, 0.9, 0.1, 0.1]), "x", mode="plural", margin=0.1)
+    # A parent within the margin is nested with the best: not added (nor promoted to, here).
+    nested = select(tree, np.array([0.85, 0.9, 0.1, 0.1]), "x", mode="plural", margin=0.1, ancestor_tolerance=0)
     assert nested.nodes == [1]
     # A parent scoring within the tolerance of its child is the better answer (near-copies).
     assert select(tree, np.array([0.895, 0.9, 0.1, 0.1]), "x").nodes == [0]
     assert select(tree, np.array([0.895, 0.9, 0.1, 0.1]), "x", ancestor_tolerance=0).nodes == [1]
     assert [c.node for c in best.alternatives] == [1, 2, 0, 3]
     assert best.alternatives[0].size == 3
+
+
+def test_ancestor_promotion_reads_the_query_s_own_scale():
+    """The same ranking on caption embeddings' cosine scale and on CLIP's (about a third of the
+    contrast, shifted) promotes alike: the tolerance is a share of the best score's lead over the
+    median, not a cosine. A child 0.05 above its parent at 0.9 is a near-copy (0.3 × 0.425 = 0.13
+    of tolerance), and so is one 0.015 above it at 0.37; a child far above its parent stays."""
+    tree = _tree()
+    caption_scale = np.array([0.85, 0.9, 0.1, 0.1])
+    for scores in (caption_scale, 0.3 * caption_scale + 0.1):
+        assert select(tree, scores, "x").nodes == [0]
+        assert select(tree, scores, "x", ancestor_tolerance=0.1).nodes == [1]
+    assert select(tree, np.array([0.5, 0.9, 0.1, 0.1]), "x").nodes == [1]
 
 
 def test_min_score_and_bad_mode():
@@ -165,11 +179,56 @@ def test_a_part_the_tree_has_no_node_for_is_answered_with_nothing_and_why(minilm
                             node_valid=np.ones(4, bool), encoder=minilm.name)
     engine = QueryEngine(model, minilm)
     handle = engine.query("mug handle")
-    assert handle.nodes == [] and len(handle.indices) == 0 and handle.match
+    # match False: the scene holds nothing the phrase names, and the evaluation counts it so.
+    assert handle.nodes == [] and len(handle.indices) == 0 and not handle.match
     assert "no tree node for 'mug handle' apart from 'mug'" in handle.reason
     assert engine.query("mug handle", check_parts=False).nodes == [0]
     assert engine.query("camera body").nodes == [2]  # the part has its node: it scores above "camera"
     assert engine.query("teddy bear").nodes == [3] and engine.query("a mug").nodes == [0]
+
+
+def _engine(minilm, features):
+    from types import SimpleNamespace
+
+    n = len(features)
+    tree = ClusterTree(n, parent=[-1] * n, level=[1] * n, threshold=[0.6] * n,
+                       member_start=list(range(n + 1)), member_index=list(range(n)))
+    model = SimpleNamespace(tree=tree, node_features=np.asarray(features, np.float32), node_valid=np.ones(n, bool),
+                            encoder=minilm.name)
+    return QueryEngine(model, minilm)
+
+
+def test_the_part_check_calls_a_tie_for_the_phrase(minilm):
+    """An object named by a compound ("lego brick") whose node scores its modifier a hair above
+    the phrase (CLIP's cosines differ by thousandths there) is answered; a phrase whose node is
+    clearly what its modifier names is not."""
+    lego, brick, tray, duck = minilm.encode(["lego", "lego brick", "a tray", "a duck"])
+    tied = 1.01 * lego + brick
+    engine = _engine(minilm, [tied / np.linalg.norm(tied), tray, duck])
+    assert engine.query("lego brick").nodes == [0]
+    features = engine.model.node_features
+    assert features[0] @ lego > features[0] @ brick  # the modifier does score higher: a tie, not a win
+    mug = _engine(minilm, minilm.encode(["a mug", "a tray", "a duck"])).query("mug handle")
+    assert mug.nodes == [] and not mug.match and "apart from 'mug'" in mug.reason
+
+
+def test_the_engine_encodes_a_text_once(minilm):
+    calls = []
+
+    class Counting(type(minilm)):
+        def __init__(self):
+            self.__dict__.update(minilm.__dict__)
+
+        def encode(self, texts):
+            calls.extend(texts)
+            return minilm.encode(texts)
+
+    engine = _engine(minilm, minilm.encode(["a mug", "a tray", "a duck"]))
+    engine.encoder = Counting()
+    for _ in range(3):
+        engine.query("mug handle")
+    # The query, its modifier and the canonical negatives, each once.
+    assert sorted(calls) == sorted(["mug", "mug handle", *CANONICAL_NEGATIVES])
 
 
 @pytest.mark.parametrize("preset", ["v1", "v2"])
@@ -177,7 +236,7 @@ def test_the_absent_rule_holds_at_both_cosine_scales(minilm, preset):
     """One relevancy floor for caption-embedding features (cosines near 0.9) and emulated CLIP
     ones (near 0.3): every object's name passes on its features, far-off things do not."""
     from pairgs_ros.encoders import TextEncoder
-    from pairgs_ros.query import CANONICAL_NEGATIVES, absent_check
+    from pairgs_ros.query import absent_check
     from pairgs_ros.synthetic.clip_like import caption_space, mask_feature
     from pairgs_ros.synthetic.layout import build_layout
     from pairgs_ros.synthetic.options import SynthOptions
