@@ -34,7 +34,7 @@ from .io.features import read_meta
 from .io.gaussians import read_gaussians
 from .io.scene import GaussianScene
 from .params import STAGES, PairGSParams
-from .query import QueryEngine, QueryRequest, QueryResult, parse_request
+from .query import ANCESTOR_TOLERANCE, QueryEngine, QueryRequest, QueryResult, parse_request
 from .target import TargetOptions, TargetPose, TargetSplit, make_target, oriented_normals, principal_pose
 from .transform import Sim3
 
@@ -52,6 +52,8 @@ class AnswerSettings:
     margin : plural mode: nodes within this of the best are always selected
     relevancy : score by LangSplat relevancy against canonical negatives instead of cosine
     reject_absent : answer nothing when the best node fails the encoder's absent-object rule
+    ancestor_tolerance : promote the best node to an ancestor this close (a share of the query's
+        contrast, ``query.select``); 0 is the paper's rule
     target : how the selection becomes the published target
     """
 
@@ -61,6 +63,7 @@ class AnswerSettings:
     min_score: Optional[float] = None
     relevancy: bool = False
     reject_absent: bool = True
+    ancestor_tolerance: float = ANCESTOR_TOLERANCE
     target: TargetOptions = field(default_factory=TargetOptions)
 
 
@@ -200,7 +203,8 @@ class LoadedScene:
         if not isinstance(request, QueryRequest):
             request = parse_request(request, mode=settings.query_mode, min_score=settings.min_score)
         result = self.engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
-                                   reject_absent=settings.reject_absent)
+                                   reject_absent=settings.reject_absent,
+                                   ancestor_tolerance=settings.ancestor_tolerance)
         completion = None
         if settings.target.target_complete and self.model.completion is not None:
             completion = complete(self.model.completion, self.model.tree, result.nodes, self.scene.opacities)

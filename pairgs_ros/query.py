@@ -349,11 +349,12 @@ class QueryEngine:
 
     def query(self, request: Union[QueryRequest, str], mode: Optional[str] = None, min_score: Optional[float] = None,
               relevancy: bool = False, margin: float = 0.05, reject_absent: bool = True,
-              check_parts: bool = True) -> QueryResult:
+              check_parts: bool = True, ancestor_tolerance: float = ANCESTOR_TOLERANCE) -> QueryResult:
         """Select the node(s) a request names; ``reject_absent`` answers nothing when the best of
         them fails the encoder's ``absent_rule`` (the object is not in the scene);
         ``check_parts`` answers nothing, with a ``reason``, when a compound phrase ("mug handle")
-        selects what its modifier names (the tree has no node for the part).
+        selects what its modifier names (the tree has no node for the part);
+        ``ancestor_tolerance`` is :func:`select`'s (0: the paper's rule, no promotion).
 
         ``request`` is a :class:`QueryRequest`, or its text with ``mode`` (default ``auto``) and
         ``min_score`` beside it (made into a request, which checks them).
@@ -370,7 +371,7 @@ class QueryEngine:
             return absent_check(self.model.node_features[node], embedding, self.negatives, self.encoder.absent_rule)
 
         result = select(self.model.tree, scores, request.text, mode=request.selection_mode, margin=margin,
-                        min_score=request.min_score,
+                        min_score=request.min_score, ancestor_tolerance=ancestor_tolerance,
                         accept=(lambda node: check(node)[1] is None) if reject_absent else None)
         if result.nodes:
             value, reason = check(result.nodes[0])

@@ -81,6 +81,17 @@ def test_settings_are_the_defaults_a_json_request_overrides(loaded):
         scene.answer('{"text": "red ball", "colour": "red"}')
 
 
+def test_ancestor_promotion_is_an_answer_setting(loaded, monkeypatch):
+    """The setting reaches the selection (0: the paper's rule, which eval's no-promotion runs)."""
+    scene, _ = loaded
+    seen = []
+    query = scene.engine.query
+    monkeypatch.setattr(scene.engine, "query", lambda *a, **k: seen.append(k["ancestor_tolerance"]) or query(*a, **k))
+    scene.answer("red ball", AnswerSettings(ancestor_tolerance=0.0))
+    scene.answer("red ball")
+    assert seen == [0.0, AnswerSettings().ancestor_tolerance] and seen[1] > 0
+
+
 def test_completion_is_on_by_default_and_switched_off_by_the_target_options(loaded):
     scene, toy = loaded
     completed = scene.answer("red ball")

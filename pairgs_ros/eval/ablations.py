@@ -1,5 +1,5 @@
 """PairGS and its ablations in ``pairgs eval``: the paper's pipeline with one setting changed each,
-and the answer path with target completion switched off."""
+and the answer path with target completion or ancestor promotion switched off."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ ABLATIONS = {
     "pairgs-fast": {"variant": "fast"},
     "pairgs-parts": {"part_levels": 3},
     "no-completion": {},
+    "no-promotion": {},
     "centre-index-only": {"index_mode": "center"},
     "no-contribution": {"use_contribution": False},
     "undirected-knn": {"edge_mode": "undirected"},
@@ -25,8 +26,9 @@ ABLATIONS = {
     "hdbscan": {"clustering": "hdbscan"},
     "id-map-view-check": {"view_check": "id-map"},
 }
-#: Ablations of the answer path rather than of the build: their target options.
-TARGET_ABLATIONS = {"no-completion": TargetOptions(target_complete=False)}
+#: Ablations of the answer path rather than of the build: their answer settings.
+ANSWER_ABLATIONS = {"no-completion": AnswerSettings(target=TargetOptions(target_complete=False)),
+                    "no-promotion": AnswerSettings(ancestor_tolerance=0.0)}
 
 
 def run_pairgs(scene: BenchmarkScene, encoder, name: str, shared: Dict) -> Selections:
@@ -39,7 +41,7 @@ def run_pairgs(scene: BenchmarkScene, encoder, name: str, shared: Dict) -> Selec
     if params not in shared:
         shared[params] = run_pipeline(scene.inputs, params, device="cpu", progress=False, lifted=shared[key])
     model = shared[params]
-    settings = AnswerSettings(target=TARGET_ABLATIONS.get(name, TargetOptions()))
+    settings = ANSWER_ABLATIONS.get(name, AnswerSettings())
     indices, targets, records = answer_queries(scene, model, encoder, scores_for_oracle=True, settings=settings)
     return Selections(indices, targets, sum(model.timings.values()), model.node_features.shape[1], records,
                       {"nodes": len(model.tree)})
