@@ -35,6 +35,8 @@ EMBEDDING_CACHE = 1024
 #: how close to the best node, as a share of the query's contrast (:func:`contrast`), an
 #: ancestor's score must be for the ancestor to be selected instead (docs/method.md, Q)
 ANCESTOR_TOLERANCE = 0.3
+#: how the part check's reason begins (an empty answer that says the tree lacks the part)
+NO_PART_NODE = "no tree node for"
 #: cosines of a node with a phrase and with its modifier closer than this share of the phrase's
 #: contrast are a tie in the part check (QueryEngine._part_check)
 PART_TIE = 0.1
@@ -399,7 +401,7 @@ class QueryEngine:
             return result
         # match False: nothing in the scene is what the phrase names, as for an absent object.
         return QueryResult(result.text, result.mode, [], [], [], np.zeros(0, np.int64), result.alternatives, False,
-                           f"no tree node for {result.text!r} apart from {modifier!r}: its best node's cosine is "
+                           f"{NO_PART_NODE} {result.text!r} apart from {modifier!r}: its best node's cosine is "
                            f"{scores[node]:.3f} with {modifier!r}, {phrase:.3f} with the phrase", result.match_score)
 
     def _embedding(self, text: str) -> np.ndarray:

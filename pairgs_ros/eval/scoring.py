@@ -7,8 +7,9 @@ query) pairs of the queries naming something present, mAcc@t the share of pairs 
 the 3D score is the IoU of the selected Gaussians with the targets' Gaussians, boundary noise
 excluded. Queries of kind ``absent`` name nothing in the scene: the right answer is an empty
 selection (``absent_rejection``); an empty answer to a present query counts in
-``present_false_rejection``, also per scene size (Gaussians). Intervals are bootstrapped over
-queries.
+``present_false_rejection``, also per scene size (Gaussians), except a part query answered with
+nothing because the tree has no node for the part (the answer says so; ``parts_without_node``).
+Intervals are bootstrapped over queries.
 """
 
 from __future__ import annotations
@@ -74,11 +75,17 @@ def bootstrap_miou(per_query: List[Dict], other: Optional[List[Dict]] = None,
     return float(low), float(high)
 
 
+def _falsely_rejected(query: Dict) -> bool:
+    """A present query answered with nothing, unless it names a part the tree has no node for and
+    the answer says so (an empty answer with its reason is the right one there)."""
+    return query["rejected"] and not (query["kind"] == "part" and query.get("no_part_node", False))
+
+
 def _rejection_by_size(present: List[Dict]) -> Dict[str, float]:
-    """Share of the present-object queries answered with nothing, per scene size (Gaussians):
-    the absent-object rule's false rejections grow as a smaller scene's node features get noisier."""
+    """Share of the present-object queries falsely rejected, per scene size (Gaussians): the
+    absent-object rule's false rejections grow as a smaller scene's node features get noisier."""
     sizes = sorted({q["gaussians"] for q in present if "gaussians" in q})
-    return {str(size): float(np.mean([q["rejected"] for q in present if q.get("gaussians") == size]))
+    return {str(size): float(np.mean([_falsely_rejected(q) for q in present if q.get("gaussians") == size]))
             for size in sizes}
 
 
@@ -94,6 +101,7 @@ class MethodResult:
     def summary(self) -> Dict:
         present = [q for q in self.per_query if q["kind"] != "absent"]
         absent = [q for q in self.per_query if q["kind"] == "absent"]
+        parts = [q for q in present if q["kind"] == "part"]
         ious = np.array([iou for q in present for iou in q["ious"]])
         by_kind = {}
         for kind in sorted({q["kind"] for q in present}):
@@ -104,7 +112,8 @@ class MethodResult:
                 "macc50": float(np.mean(ious > 0.5)) if len(ious) else 0.0,
                 "iou3d": float(np.mean([q["iou3d"] for q in present])) if present else 0.0,
                 "absent_rejection": float(np.mean([q["rejected"] for q in absent])) if absent else None,
-                "present_false_rejection": float(np.mean([q["rejected"] for q in present])) if present else 0.0,
+                "present_false_rejection": float(np.mean([_falsely_rejected(q) for q in present])) if present else 0.0,
+                "parts_without_node": float(np.mean([q.get("no_part_node", False) for q in parts])) if parts else None,
                 "present_false_rejection_by_size": _rejection_by_size(present),
                 "by_kind": by_kind, "targets": summarize_targets(self.per_query), "feature_dim": self.feature_dim,
                 "seconds": float(np.mean(self.seconds)) if self.seconds else 0.0,

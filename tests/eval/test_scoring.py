@@ -28,6 +28,18 @@ def test_false_rejections_are_reported_per_scene_size():
     assert summary["present_false_rejection"] == 1 / 3 and summary["absent_rejection"] == 1.0
 
 
+def test_a_part_answered_with_no_node_and_its_reason_is_not_a_false_rejection():
+    def query(kind, no_part_node):
+        return {"kind": kind, "gaussians": 20000, "rejected": True, "no_part_node": no_part_node, "ious": [0.0],
+                "iou3d": 0.0}
+
+    # "mug handle" without a node is answered rightly; "a rabbit figurine" taken for a part is not.
+    summary = MethodResult(per_query=[query("part", True), query("object", True), query("part", False),
+                                      query("paraphrase", False)]).summary()
+    assert summary["present_false_rejection"] == 0.75 and summary["parts_without_node"] == 0.5
+    assert summary["present_false_rejection_by_size"] == {"20000": 0.75}
+
+
 def test_bootstrap_interval_pools_view_ious_and_ignores_absent_queries():
     per_query = [{"kind": "object", "ious": [0.2, 0.4]}, {"kind": "part", "ious": [0.9]},
                  {"kind": "object", "ious": [0.5, 0.7, 0.6]}, {"kind": "absent", "ious": [0.0, 0.0]}]
