@@ -276,7 +276,8 @@ def contrast(scores: np.ndarray) -> float:
 def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best", margin: float = 0.05,
            min_score: Optional[float] = None, top: int = 5, ancestor_tolerance: float = ANCESTOR_TOLERANCE,
            max_plural: int = 8, accept: Optional[Callable[[int], bool]] = None) -> QueryResult:
-    """Pick node(s) from ``scores`` (M,); an empty selection when nothing reaches ``min_score``.
+    """Pick node(s) from ``scores`` (M,); an empty selection when nothing reaches ``min_score``
+    (the best node's score, before promotion: an ancestor it is promoted to may score a little lower).
 
     ``best``: the highest-scoring node, promoted to its highest ancestor within
     ``ancestor_tolerance`` × :func:`contrast` of it (0 disables that). ``plural``: the best ``max_plural`` nodes that
@@ -378,13 +379,13 @@ class QueryEngine:
         if result.nodes:
             value, reason = check(result.nodes[0])
             result = result.checked(value, reason if reject_absent else None)
-        return self._part_check(result, embedding, contrast(scores)) if check_parts and result.nodes else result
+        return self._part_check(result, embedding) if check_parts and result.nodes else result
 
-    def _part_check(self, result: QueryResult, embedding: np.ndarray, spread: float) -> QueryResult:
+    def _part_check(self, result: QueryResult, embedding: np.ndarray) -> QueryResult:
         """``result`` answered with nothing (``match`` False), saying why, when its node is what
         the phrase's modifier names rather than the phrase: "mug handle" selects the mug node,
         which the modifier "mug" alone selects too (or a node nested with it) and scores higher
-        than the phrase by more than PART_TIE × ``spread`` (the phrase's :func:`contrast`) — the
+        than the phrase by more than PART_TIE × the phrase's cosine :func:`contrast` — the
         tree has no node for the handle, and the whole mug is not the answer. Closer cosines are
         a tie and go to the phrase: an object named by a compound ("lego brick") scores its
         modifier and itself alike on CLIP's scale, a few thousandths apart."""
@@ -392,11 +393,12 @@ class QueryEngine:
         if modifier is None:
             return result
         node = result.nodes[0]
-        text = self._embedding(modifier)
-        scores = score_nodes(self.model.node_features, self.model.node_valid, text)
+        features, valid = self.model.node_features, self.model.node_valid
+        scores = score_nodes(features, valid, self._embedding(modifier))
         named = select(self.model.tree, scores, modifier).nodes
-        phrase = float(self.model.node_features[node] @ embedding)  # cosine, as the modifier's (not relevancy)
-        tolerance = PART_TIE * spread
+        # Cosines on both sides (and the phrase's contrast in cosines), also when the query scored by relevancy.
+        phrase = float(features[node] @ embedding)
+        tolerance = PART_TIE * contrast(score_nodes(features, valid, embedding))
         if not named or not self.model.tree.nested(node, named[0]) or scores[node] <= phrase + tolerance:
             return result
         # match False: nothing in the scene is what the phrase names, as for an absent object.

@@ -208,8 +208,10 @@ def test_the_part_check_calls_a_tie_for_the_phrase(minilm):
     assert engine.query("lego brick").nodes == [0]
     features = engine.model.node_features
     assert features[0] @ lego > features[0] @ brick  # the modifier does score higher: a tie, not a win
-    mug = _engine(minilm, minilm.encode(["a mug", "a tray", "a duck"])).query("mug handle")
-    assert mug.nodes == [] and not mug.match and "apart from 'mug'" in mug.reason
+    # Scored by relevancy, the check still compares cosines with the phrase's cosine contrast.
+    assert engine.query("lego brick", relevancy=True).nodes == [0]
+    mug = _engine(minilm, minilm.encode(["a mug", "a tray", "a duck"]))
+    assert all(mug.query("mug handle", relevancy=r).nodes == [] for r in (False, True))
 
 
 def test_the_engine_encodes_a_text_once(minilm):
