@@ -15,13 +15,14 @@ switch it off), the target options (:mod:`pairgs_ros.target`) and the pose follo
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import threading
 import time
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Callable, Dict, Optional, Union
+from typing import Any, Callable, Dict, Optional, Tuple, Union
 
 import numpy as np
 
@@ -161,7 +162,8 @@ class LoadedScene:
     ----------
     scene : the Gaussians
     model : the segmentation model (cluster tree and node features)
-    engine : the query engine (the model with its text encoder)
+    engine : the query engine of the edited model (the model as built answers first; see
+        :meth:`answer`)
     cache_hit : whether the model came from the cache
     seconds : wall time of loading (and building)
     edits : the EditLog applied (:mod:`pairgs_ros.edits`); ``scene`` and ``model`` are edited
@@ -171,11 +173,12 @@ class LoadedScene:
 
     def __init__(self, scene: GaussianScene, model, engine: QueryEngine, cache_hit: bool = False,
                  seconds: float = 0.0, edits: Optional[EditLog] = None, edits_path: Optional[str] = None):
-        self._unedited = (scene, model)
+        built = engine if engine.model is model else QueryEngine(model, engine.encoder)
+        self._built = (scene, model, built)
         self.edits, self.edits_path = edits or EditLog(len(scene)), edits_path
         scene, model, self.original = apply_edits(scene, model, self.edits)
         self.scene, self.model = scene, model
-        self.engine = engine if engine.model is model else QueryEngine(model, engine.encoder)
+        self.engine = built if model is built.model else QueryEngine(model, engine.encoder)
         self.cache_hit, self.seconds = cache_hit, seconds
         self._frame: tuple = (None, None)  # (sim3, points): one tuple, replaced whole (answers run in threads)
 
@@ -196,24 +199,86 @@ class LoadedScene:
 
     def answer(self, request: Union[str, QueryRequest], settings: AnswerSettings = AnswerSettings()) -> Answer:
         """Answer ``request``: plain text or JSON ``{"text", "mode", "min_score"}`` (parsed with the
-        settings' defaults), or a QueryRequest. PairGSError (one line) for a bad request."""
+        settings' defaults), or a QueryRequest. PairGSError (one line) for a bad request.
+
+        The request is answered on the scene as built; after edits, what that answer claims is
+        served where it is now (moved Gaussians at their new place, removed ones left out), and
+        an answer that mostly claims removed Gaussians is empty, its ``reason`` naming the
+        removal (:meth:`EditLog.removal`) — unless the edited scene holds another node scoring
+        within ``settings.margin`` of it (a second instance of the object)."""
         if not isinstance(request, QueryRequest):
             request = parse_request(request, mode=settings.query_mode, min_score=settings.min_score)
-        result = self.engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
-                                   reject_absent=settings.reject_absent)
-        completion = None
-        if settings.target.target_complete and self.model.completion is not None:
-            completion = complete(self.model.completion, self.model.tree, result.nodes, self.scene.opacities)
+        scene, model, engine = self._built
+        result = engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
+                              reject_absent=settings.reject_absent)
+        completion = self._completion(scene, model, result, settings)
+        if self.edits.edits:
+            result, completion = self._after_edits(request, result, completion, settings)
         points = self.frame_points(settings.sim3)
         selected = result.indices if completion is None else completion.indices
         split = make_target(selected, points, self.scene.opacities, settings.target, self.model.gaussian_weight)
         return Answer(self, request, result, completion, split, points, settings.sim3)
 
+    @staticmethod
+    def _completion(scene: GaussianScene, model, result: QueryResult,
+                    settings: AnswerSettings) -> Optional[Completion]:
+        if not settings.target.target_complete or model.completion is None:
+            return None
+        return complete(model.completion, model.tree, result.nodes, scene.opacities)
+
+    def _after_edits(self, request: QueryRequest, result: QueryResult, completion: Optional[Completion],
+                     settings: AnswerSettings) -> Tuple[QueryResult, Optional[Completion]]:
+        """The answer on the scene as built (scene-file indices) as the edited scene serves it:
+        its selected nodes that were mostly removed leave it (a plural keeps the instances still
+        there), and the rest is renumbered."""
+        tree = self._built[1].tree
+        gone = [self.edits.removal(tree.members(node)) for node in result.nodes]
+        if gone and all(gone):
+            others = self.engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
+                                       reject_absent=settings.reject_absent)
+            if others.nodes and others.score >= result.score - settings.margin:
+                return others, self._completion(self.scene, self.model, others, settings)
+            return result.checked(result.match_score, gone[0]), None
+        if any(gone):
+            keep = [position for position, reason in enumerate(gone) if reason is None]
+            nodes = [result.nodes[position] for position in keep]
+            result = dataclasses.replace(result, nodes=nodes, levels=[result.levels[position] for position in keep],
+                                         scores=[result.scores[position] for position in keep],
+                                         indices=np.sort(np.concatenate([tree.members(node) for node in nodes])))
+            if completion is not None:
+                renumbered = np.full(len(gone), -1, np.int32)
+                renumbered[keep] = np.arange(len(keep))
+                instance = renumbered[completion.instance]
+                indices = completion.indices[instance >= 0]
+                completion = Completion(indices, instance[instance >= 0],
+                                        np.intersect1d(completion.added, indices, assume_unique=True),
+                                        np.intersect1d(completion.removed, result.indices, assume_unique=True))
+        result = dataclasses.replace(result, indices=self._served(result.indices)[0])
+        if completion is not None:
+            indices, kept = self._served(completion.indices)
+            completion = Completion(indices, completion.instance[kept], self._served(completion.added)[0],
+                                    self._served(completion.removed)[0])
+        return result, completion
+
+    def _served(self, indices: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """(K,) sorted scene-file indices -> the indices in ``scene`` of those still there, and
+        (K,) bool which those are."""
+        position = self._renumbered[indices]
+        kept = position >= 0
+        return position[kept], kept
+
+    @cached_property
+    def _renumbered(self) -> np.ndarray:
+        """(N0,) int64: per Gaussian of the scene file its index in ``scene``, −1 if removed."""
+        renumbered = np.full(self.edits.gaussians, -1, np.int64)
+        renumbered[self.original] = np.arange(len(self.original))
+        return renumbered
+
     def with_edits(self, edits: EditLog) -> "LoadedScene":
-        """This scene with ``edits`` (in place of the edits applied now), from the unedited
-        scene and model: no rebuild, and nothing written (``EditLog.save`` keeps them)."""
-        scene, model = self._unedited
-        return LoadedScene(scene, model, self.engine, self.cache_hit, self.seconds, edits, self.edits_path)
+        """This scene with ``edits`` (in place of the edits applied now), from the scene and
+        model as built: no rebuild, and nothing written (``EditLog.save`` keeps them)."""
+        scene, model, engine = self._built
+        return LoadedScene(scene, model, engine, self.cache_hit, self.seconds, edits, self.edits_path)
 
     def summary(self) -> Dict[str, Any]:
         """What was loaded: Gaussians (after edits), tree nodes, cache hit, seconds, per-stage

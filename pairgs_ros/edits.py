@@ -6,9 +6,12 @@ their index in the scene file (so that the log outlives any model of the scene),
 :func:`apply_edits` makes the edited scene and model from the unedited ones:
 
 - ``remove``: the Gaussians leave the scene, and the tree's nodes lose them (a query cannot
-  return them, the background no longer holds them). A node that lost more than
-  :data:`STALE_FRACTION` of its Gaussians stops answering: its feature described mostly what
-  was removed;
+  return them, the background no longer holds them). A query is answered on the scene as
+  built first (:meth:`~pairgs_ros.answer.LoadedScene.answer`): when that answer claims mostly
+  removed Gaussians (:data:`REMOVED_SHARE`), it is answered as removed, the reason naming the
+  edit (:meth:`EditLog.removal`), not with a neighbour whose feature merely shared some of
+  the object's views. In the edited model, where a second instance of the object is looked
+  for, a node that lost more than :data:`STALE_FRACTION` of its Gaussians does not answer;
 - ``move``: a rigid motion (scene coordinates) of the Gaussians' centres, rotations and view
   centres (so that their normals keep facing the side they were seen from).
 
@@ -25,7 +28,7 @@ import json
 import os
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Sequence, Tuple
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -41,6 +44,9 @@ from .transform import Sim3, rigid_motion
 EDITS_FORMAT = "pairgs-edits/1"
 #: A node that lost more than this fraction of its Gaussians to removals no longer answers.
 STALE_FRACTION = 0.1
+#: A query whose answer on the scene as built claims more removed Gaussians than this share is
+#: answered as removed.
+REMOVED_SHARE = 0.5
 KINDS = ("remove", "move")
 
 
@@ -94,11 +100,34 @@ class EditLog:
         return dataclasses.replace(self, edits=self.edits + (edit,))
 
     @cached_property
+    def removed_by(self) -> np.ndarray:
+        """(N,) int64: per Gaussian of the scene file the position in ``edits`` of the removal
+        that took it, −1 for those still there."""
+        removed_by = np.full(self.gaussians, -1, np.int64)
+        for position, edit in enumerate(self.edits):
+            if edit.kind == "remove":
+                removed_by[edit.indices] = position
+        return removed_by
+
+    def removal(self, indices: np.ndarray) -> Optional[str]:
+        """Why a selection of the scene as built, ``indices`` (K,) int64 into the scene file, is
+        gone: when more than :data:`REMOVED_SHARE` of it was removed, a reason naming the removal
+        that took most of it; None otherwise (and for an empty selection)."""
+        taken = self.removed_by[indices]
+        taken = taken[taken >= 0]
+        if not len(indices) or len(taken) <= REMOVED_SHARE * len(indices):
+            return None
+        position = int(np.bincount(taken).argmax())
+        return (f"removed from the scene: {len(taken)} of its {len(indices)} Gaussians went with edit "
+                f"{position + 1} (remove {self.edits[position].what!r})")
+
+    @cached_property
     def _summary(self) -> dict:
-        removed = np.zeros(self.gaussians, bool)
         moved = np.zeros(self.gaussians, bool)
         for edit in self.edits:
-            (removed if edit.kind == "remove" else moved)[edit.indices] = True
+            if edit.kind == "move":
+                moved[edit.indices] = True
+        removed = self.removed_by >= 0
         return {"edits": len(self.edits), "removed": int(removed.sum()), "moved": int((moved & ~removed).sum())}
 
     def summary(self) -> dict:

@@ -26,23 +26,58 @@ def _selection(loaded, text):
     return loaded.original[answer.result.indices]
 
 
-def test_removed_target_is_gone_from_queries_and_background(loaded):
+def test_removed_target_is_answered_as_removed_and_gone_from_the_background(loaded):
     loaded, toy = loaded
-    book = _selection(loaded, "book")
-    assert len(book) and loaded.answer("book").result.match
-    edited = loaded.with_edits(loaded.edits.added(Edit("remove", book, what="book")))
-    assert len(edited.scene) == len(toy.scene) - len(book)
-    assert not np.isin(edited.original, book).any()
-    # the book rather than the mug: the toy's box shares the mug's masks in a quarter of the views
-    # and, once the mug is gone, answers "mug" above the absent-object floor
-    answer = edited.answer("book")
-    assert not answer.result.match and not len(answer.target_points)
-    np.testing.assert_array_equal(np.sort(answer.background_points, axis=0),
-                                  np.sort(toy.scene.means[np.setdiff1d(np.arange(len(toy.scene)), book)], axis=0))
-    for text in ("blue box", "mug", "red balls"):  # the others are answered as before
-        np.testing.assert_array_equal(np.sort(_selection(edited, text)), np.sort(_selection(loaded, text)))
-    assert edited.summary()["edits"] == {"edits": 1, "removed": len(book), "moved": 0}
-    assert edited.with_edits(EditLog(len(toy.scene))).answer("book").result.match  # undone
+    mug = loaded.original[loaded.answer("mug").claimed]
+    assert len(mug) and loaded.answer("mug").result.match
+    edited = loaded.with_edits(loaded.edits.added(Edit("remove", mug, what="mug")))
+    assert len(edited.scene) == len(toy.scene) - len(mug)
+    assert not np.isin(edited.original, mug).any()
+    # the toy's box shares the mug's masks in a quarter of the views: asked on the edited model
+    # alone, "mug" would get the box; the scene as built says the mug was removed
+    for text in ("mug", "the coffee mug", "mugs"):
+        answer = edited.answer(text)
+        assert not answer.result.match and not len(answer.target_points) and not len(answer.claimed)
+        assert answer.empty_reason == answer.result.reason
+        assert answer.result.reason.startswith("removed from the scene: ")
+        assert answer.result.reason.endswith(" Gaussians went with edit 1 (remove 'mug')")
+    np.testing.assert_array_equal(np.sort(edited.answer("mug").background_points, axis=0),
+                                  np.sort(toy.scene.means[np.setdiff1d(np.arange(len(toy.scene)), mug)], axis=0))
+    for text in ("blue box", "book", "red balls"):  # the others are answered as before
+        np.testing.assert_array_equal(_selection(edited, text), _selection(loaded, text))
+        np.testing.assert_array_equal(edited.original[edited.answer(text).claimed], loaded.answer(text).claimed)
+    assert edited.summary()["edits"] == {"edits": 1, "removed": len(mug), "moved": 0}
+    assert edited.with_edits(EditLog(len(toy.scene))).answer("mug").result.match  # undone
+
+
+def test_a_second_instance_answers_once_the_first_is_removed(loaded):
+    loaded, _ = loaded
+    first = loaded.answer("red ball")
+    plural = loaded.answer("red balls")
+    assert len(first.result.nodes) == 1 and len(plural.result.nodes) == 2
+    edited = loaded.with_edits(loaded.edits.added(Edit("remove", first.claimed, what="red ball")))
+    second = edited.answer("red ball")  # the other ball scores within the plural margin of the first
+    assert second.result.match and second.result.nodes != first.result.nodes
+    assert not np.isin(edited.original[second.claimed], first.claimed).any()
+    left = edited.answer("red balls")  # the plural keeps the instance still there, labelled 0
+    assert left.result.nodes == second.result.nodes and set(left.target_instances) == {0}
+    np.testing.assert_array_equal(edited.original[left.split.target], edited.original[second.split.target])
+
+
+def test_a_query_the_edits_do_not_touch_is_selected_once(loaded, monkeypatch):
+    from pairgs_ros.query import QueryEngine
+
+    loaded, _ = loaded
+    calls = []
+    query = QueryEngine.query
+    monkeypatch.setattr(QueryEngine, "query", lambda self, *args, **kwargs: calls.append(1) or query(self, *args,
+                                                                                                       **kwargs))
+    loaded.answer("book")
+    assert len(calls) == 1
+    edited = loaded.with_edits(loaded.edits.added(Edit("remove", loaded.answer("mug").claimed, what="mug")))
+    calls.clear()
+    edited.answer("book")
+    assert len(calls) == 1
 
 
 def test_stale_nodes_stop_answering(loaded):

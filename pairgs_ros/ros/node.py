@@ -205,7 +205,9 @@ class PairGSNode(LifecycleNodeMixin, Node):
     # ------------------------------------------------------------------ building
 
     def _load(self, cancel: threading.Event, refresh: bool):
-        """The scene loaded through the answer path (model built or from the cache, encoder)."""
+        """The scene loaded through the answer path (model built or from the cache, encoder).
+        A rebuild (``refresh``) neither reads the edit log nor prepares the scene: ``_rebuilt``
+        serves it with the served scene's edits, the latest, and prepares that once."""
         values = self.parameters.values()
         try:
             files = discover(self._scene_dir())
@@ -213,13 +215,14 @@ class PairGSNode(LifecycleNodeMixin, Node):
                                 text_encoder=values["text_encoder"],
                                 clip_checkpoint=values["clip_checkpoint"] or None,
                                 cache_dir=values["cache_dir"] or None, device=values["device"],
-                                on_stage=self._on_stage, cancel=cancel, refresh=refresh)
+                                on_stage=self._on_stage, cancel=cancel, refresh=refresh, edits=not refresh)
         finally:
             # What is loaded now lives as long as the scene: keep it out of the cyclic collector's
             # sight (see main), so that a full collection over it never pauses a query.
             gc.freeze()
             gc.enable()
-        self._prepare(loaded)
+        if not refresh:
+            self._prepare(loaded)
         self.get_logger().info(f"model ready in {loaded.seconds:.1f} s: {len(loaded.scene)} Gaussians, "
                                f"{len(loaded.model.tree)} tree nodes "
                                f"({'from the cache' if loaded.cache_hit else 'built'})")

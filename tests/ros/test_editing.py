@@ -55,33 +55,43 @@ def test_removed_target_stays_removed_across_a_restart_until_reset(own_cache):
         _ready(client, node)
         assert client.trigger("remove_target") == (False, "no target to edit: ask for one first (the last answer "
                                                           "selected nothing)")
-        last, book, _ = client.ask("book")
-        assert last["match"] and len(book)
+        last, mug, _ = client.ask("mug")
+        assert last["match"] and len(mug)
         selected = last["selected"]
         success, message = client.trigger("remove_target")
-        assert success and message == f"{selected} Gaussians of 'book' removed from the scene", message
+        assert success and message == f"{selected} Gaussians of 'mug' removed from the scene", message
         assert client.spin_until(lambda: client.answers[-1].get("edit") == "remove", 10)
         assert client.answers[-1]["removed"] == selected and client.target.width == 0  # the stale target cleared
         assert client.status["gaussians"] == len(toy.scene) - selected
         assert client.status["edits"] == {"edits": 1, "removed": selected, "moved": 0}
         assert client.trigger("remove_target")[0] is False  # the last target is gone
-        last, points, _ = client.ask("book")
-        assert last["match"] is False and len(points) == 0
+        for text in ("mug", "the coffee mug"):  # not the box, which shares some of the mug's views
+            last, points, _ = client.ask(text)
+            assert last["match"] is False and len(points) == 0 and _removed(last["reason"])
         background = _background_of(client, last)
         assert len(background) == len(toy.scene) - selected
-        assert not (np.abs(background[:, None, :] - book[None, :10, :]).sum(axis=2) < 1e-7).any()
+        assert not (np.abs(background[:, None, :] - mug[None, :10, :]).sum(axis=2) < 1e-7).any()
+        last, points, _ = client.ask({"texts": ["mug", "book"]})  # a batch: the book only
+        mug_part, book_part = last["answers"]
+        assert mug_part["points"] == 0 and _removed(mug_part["reason"]) and book_part["match"]
+        assert len(points) == book_part["points"] > 0
     assert len(EditLog.load(log_path, len(toy.scene)).edits) == 1
 
     with _node(folder, cache) as (client, node):  # a restart serves the edited scene
         _ready(client, node)
         assert client.status["gaussians"] == len(toy.scene) - selected and client.status["cache_hit"] is True
-        last, points, _ = client.ask("book")
-        assert last["match"] is False and len(points) == 0
+        last, points, _ = client.ask("mug")
+        assert last["match"] is False and len(points) == 0 and _removed(last["reason"])
         assert client.trigger("reset_edits") == (True, "edits undone: the scene is served as it was built")
         assert client.status["gaussians"] == len(toy.scene) and client.status["edits"]["edits"] == 0
-        last, points, _ = client.ask("book")
-        assert last["match"] and len(points) == len(book)
+        last, points, _ = client.ask("mug")
+        assert last["match"] and len(points) == len(mug)
     assert not os.path.exists(log_path)
+
+
+def _removed(reason):
+    """Whether a status ``reason`` says the mug's removal took the answer."""
+    return reason.startswith("removed from the scene: ") and reason.endswith("went with edit 1 (remove 'mug')")
 
 
 def test_move_target_moves_the_last_target(own_cache):
