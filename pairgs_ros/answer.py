@@ -21,7 +21,7 @@ import threading
 import time
 from concurrent.futures import Future
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Any, Callable, Dict, Optional, Tuple, Union
 
 import numpy as np
@@ -76,7 +76,7 @@ class Answer:
         completion graph); ``completion.instance`` says which selected node each of its
         Gaussians belongs to
     split : target and background indices after the target options
-    pose : the target's centroid and principal axes (None for an empty target)
+    pose : the target's centroid and principal axes (None for an empty target; below)
     target_points : (K, 3) float32
     target_instances : (K,) int32, the selected node each target point came from (below)
     """
@@ -85,8 +85,14 @@ class Answer:
                  completion: Optional[Completion], split: TargetSplit, points: np.ndarray, sim3: Sim3):
         self.request, self.result, self.completion, self.split = request, result, completion, split
         self.target_points = points[split.target]
-        self.pose: Optional[TargetPose] = principal_pose(self.target_points)
         self._loaded, self._sim3, self._points = loaded, sim3, points
+
+    @cached_property
+    def pose(self) -> Optional[TargetPose]:
+        """The target's centroid and principal axes (None for an empty target), computed when
+        first asked for: the node publishes the target cloud before it (tens of milliseconds for
+        a 240k-point table)."""
+        return principal_pose(self.target_points)
 
     @cached_property
     def background_points(self) -> np.ndarray:
@@ -106,12 +112,11 @@ class Answer:
 
     def target_normals(self) -> np.ndarray:
         """(K, 3) float32 unit normals of the target, rotated into the frame."""
-        rotation = self._sim3.matrix / self._sim3.scale
-        return (self._loaded.normals[self.split.target] @ rotation.T).astype(np.float32)
+        return self._loaded.frame_normals(self._sim3)[self.split.target]
 
     def target_colors(self) -> np.ndarray:
         """(K, 3) float32 rgb in [0, 1] of the target (the SH DC colour)."""
-        return np.asarray(self._loaded.scene.colors[self.split.target], np.float32)
+        return self._loaded.colors[self.split.target]
 
     @property
     def selected(self) -> np.ndarray:
@@ -180,7 +185,9 @@ class LoadedScene:
         self.scene, self.model = scene, model
         self.engine = built if model is built.model else QueryEngine(model, engine.encoder)
         self.cache_hit, self.seconds = cache_hit, seconds
-        self._frame: tuple = (None, None)  # (sim3, points): one tuple, replaced whole (answers run in threads)
+        # (sim3, points) and (sim3, normals): each one tuple, replaced whole (answers run in threads)
+        self._frame: tuple = (None, None)
+        self._frame_normals: tuple = (None, None)
 
     @cached_property
     def normals(self) -> np.ndarray:
@@ -188,6 +195,20 @@ class LoadedScene:
         (a query answered without normals never needs them)."""
         return oriented_normals(self.scene.quats, self.scene.log_scales, self.scene.means, self.model.view_centres,
                                 self.model.gaussian_weight)
+
+    @cached_property
+    def colors(self) -> np.ndarray:
+        """(N, 3) float32 rgb in [0, 1] (the SH DC colour), computed when first asked for."""
+        return self.scene.colors
+
+    def frame_normals(self, sim3: Sim3) -> np.ndarray:
+        """(N, 3) float32 :attr:`normals` rotated into the frame of ``sim3``, computed once per
+        sim(3): rotating a 240k-point target's normals per answer took 150 ms on a busy machine."""
+        cached_sim3, normals = self._frame_normals
+        if cached_sim3 != sim3:
+            normals = (self.normals @ (sim3.matrix / sim3.scale).T).astype(np.float32)
+            self._frame_normals = (sim3, normals)
+        return normals
 
     def frame_points(self, sim3: Sim3) -> np.ndarray:
         """(N, 3) float32 centres in the frame of ``sim3``, computed once per sim(3)."""
@@ -319,9 +340,30 @@ def _query_encoder(name: str, checkpoint: Optional[str]):
         import torch
 
         torch.set_num_threads(1)
-    encoder = make_encoder(name, checkpoint=checkpoint)
+    encoder = RememberingEncoder(make_encoder(name, checkpoint=checkpoint))
     encoder.encode(["warm up"])  # the first forward pass is slow; not the first query's
     return encoder
+
+
+class RememberingEncoder:
+    """A text encoder that keeps the embeddings of the last ``size`` texts it encoded (the
+    encoder's other attributes are its own).
+
+    A robot asks for the same few objects again and again, and one forward pass of MiniLM or
+    CLIP costs about 20 ms on a busy CPU, the largest part of such a query (docs/ros.md,
+    latency); an embedding never changes for a loaded encoder.
+    """
+
+    def __init__(self, encoder, size: int = 256):
+        self.encoder = encoder
+        self._one = lru_cache(maxsize=size)(lambda text: encoder.encode([text])[0])
+
+    def encode(self, texts) -> np.ndarray:
+        """(n, dim) float32 L2-normalised embeddings (a new array: callers may change it)."""
+        return np.stack([self._one(text) for text in texts])
+
+    def __getattr__(self, name: str):
+        return getattr(self.encoder, name)
 
 
 def preprocessed_checkpoint(meta: Dict) -> Optional[str]:

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from pairgs_ros.answer import AnswerSettings, in_thread, load_scene
+from pairgs_ros.answer import AnswerSettings, RememberingEncoder, in_thread, load_scene
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.query import QueryRequest
 from pairgs_ros.target import TargetOptions
@@ -69,6 +69,10 @@ def test_the_sim3_moves_points_normals_and_pose_together(loaded):
     np.testing.assert_allclose(np.linalg.norm(moved.target_normals(), axis=1), 1, atol=1e-5)
     np.testing.assert_allclose(moved.pose.centroid, sim3.apply(plain.pose.centroid[None])[0], atol=1e-4)
     assert moved.target_colors().shape == (len(moved.target_points), 3)
+    np.testing.assert_array_equal(plain.target_colors(), scene.scene.colors[plain.split.target])
+    # the frame's normals are rotated once per sim(3), then the same array serves every answer
+    assert scene.frame_normals(sim3) is scene.frame_normals(sim3)
+    np.testing.assert_allclose(scene.frame_normals(Sim3()), scene.normals, atol=1e-6)
 
 
 def test_settings_are_the_defaults_a_json_request_overrides(loaded):
@@ -135,3 +139,27 @@ def test_the_clip_checkpoint_the_features_were_made_with_is_found_while_it_holds
     weights.unlink()
     assert preprocessed_checkpoint(meta) is None
     assert preprocessed_checkpoint({"preprocess": "x", "checkpoints": []}) is None
+
+
+def test_the_query_encoder_remembers_the_texts_it_encoded(minilm):
+    calls = []
+
+    class Counting:
+        name, absent_rule = minilm.name, minilm.absent_rule
+
+        def encode(self, texts):
+            calls.append(list(texts))
+            return minilm.encode(texts)
+
+    encoder = RememberingEncoder(Counting(), size=2)
+    first = encoder.encode(["red mug", "blue box"])
+    np.testing.assert_allclose(first, minilm.encode(["red mug", "blue box"]), atol=1e-6)
+    first[:] = 0  # a caller changing its array changes nothing remembered
+    np.testing.assert_allclose(encoder.encode(["blue box", "red mug"]), minilm.encode(["blue box", "red mug"]),
+                               atol=1e-6)
+    assert calls == [["red mug"], ["blue box"]]
+    encoder.encode(["book"])  # past ``size`` the least recently asked text is forgotten
+    encoder.encode(["red mug"])
+    encoder.encode(["blue box"])
+    assert calls[2:] == [["book"], ["blue box"]]
+    assert encoder.name == minilm.name and encoder.absent_rule is minilm.absent_rule

@@ -157,8 +157,8 @@ def _case_pipeline(n: int, variant: str, views: int = 100, width: int = 320, hei
 
 
 def _case_node(n: int = 300_000, queries: int = 200) -> Dict:
-    """Restart from cache to ready, query → target cloud latency in another process, and Ctrl-C
-    to exit."""
+    """Restart from cache to ready, query → target cloud latency in another process (over all
+    queries, and over each text's first ask), and Ctrl-C to exit."""
     import random
     import shutil
     import signal
@@ -192,9 +192,11 @@ def _case_node(n: int = 300_000, queries: int = 200) -> Dict:
             node.wait(timeout=30)
             exit_s = time.perf_counter() - stopped
         ms = 1000 * np.asarray(latencies)
+        first = ms[:len(texts)]  # each text asked for the first time: its embedding not yet remembered
         return {"gaussians": n, "queries": queries, "restart_to_ready_s": restart_s, "sigint_to_exit_s": exit_s,
                 "latency_p50_ms": float(np.percentile(ms, 50)), "latency_p99_ms": float(np.percentile(ms, 99)),
-                "latency_max_ms": float(ms.max()), "mean_points": float(np.mean(points))}
+                "latency_max_ms": float(ms.max()), "first_ask_p50_ms": float(np.percentile(first, 50)),
+                "first_ask_max_ms": float(first.max()), "mean_points": float(np.mean(points))}
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 

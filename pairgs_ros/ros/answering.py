@@ -111,9 +111,9 @@ class Answering:
             answer = CombinedAnswer(answers, loaded.frame_points(settings.answer.sim3))
         else:
             answer = answers[0]
-        self.last_target = (", ".join(part.request.text for part in answers), loaded.original[answer.claimed])
         header = self._header(request, settings.frame_id)
         publish_answer(self.publishers, answer, header, settings.publish)
+        self.last_target = (", ".join(part.request.text for part in answers), loaded.original[answer.claimed])
         self.mailbox.record({**answer.to_dict(), "latency_ms": round(1000 * (time.perf_counter() - received), 2),
                              "stamp": [header.stamp.sec, header.stamp.nanosec]}, request, "answered")
 

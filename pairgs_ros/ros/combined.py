@@ -30,11 +30,16 @@ class CombinedAnswer:
         self.answers = list(answers)
         self._points = points
         self.target_points = np.concatenate([answer.target_points for answer in self.answers]).reshape(-1, 3)
-        self.pose = principal_pose(self.target_points)
         offsets = np.cumsum([0] + [len(answer.result.nodes) for answer in self.answers])
         self.instances = [list(range(offsets[i], offsets[i + 1])) for i in range(len(self.answers))]
         self.target_instances = np.concatenate(
             [answer.target_instances + offset for answer, offset in zip(self.answers, offsets)]).astype(np.int32)
+
+    @cached_property
+    def pose(self):
+        """The whole target's TargetPose (None when empty), computed when first asked for (the
+        target cloud is published before it)."""
+        return principal_pose(self.target_points)
 
     @property
     def selection(self) -> np.ndarray:

@@ -26,7 +26,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from ..answer import load_scene
@@ -39,7 +39,7 @@ from .answering import Answering
 from .build import BuildThread
 from .editing import SceneEditor
 from .listener import QueryListener, spin_quietly
-from .outputs import create_publishers
+from .outputs import OUTPUTS, create_publishers
 from .parameters import NodeParameters
 from .qos import latched_qos
 from .status import StatusBoard
@@ -75,6 +75,7 @@ class PairGSNode(LifecycleNodeMixin, Node):
         self.answering = Answering(self.status, lambda: self.parameters.settings, self._now, self.get_logger())
         self.builds = BuildThread()
         self._stopping = threading.Event()
+        self._warmed_up = False  # whether _prepare has answered its warm-up query in this process
         self._transition_lock = threading.Lock()
         self.status.publish()
         diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -229,9 +230,19 @@ class PairGSNode(LifecycleNodeMixin, Node):
         return loaded
 
     def _prepare(self, loaded):
-        """``loaded`` with what queries need computed now, not in the first query."""
-        loaded.frame_points(self.parameters.settings.answer.sim3)
-        loaded.normals  # likewise (publish_normals may be switched on at any time)
+        """``loaded`` with what queries need computed now, not in the first query: the frame's
+        points, normals and colours (any output may be switched on at any time), and, once per
+        process, one answer made into every output's message, unpublished: the first answer's
+        lazy imports and first calls cost 360 ms at 300k Gaussians."""
+        settings = self.parameters.settings
+        loaded.frame_points(settings.answer.sim3)
+        loaded.frame_normals(settings.answer.sim3)
+        loaded.colors
+        if not self._warmed_up:
+            answer = loaded.answer("warm up", settings.answer)
+            for output in OUTPUTS:
+                output.make(answer, Header(frame_id=settings.frame_id))
+            self._warmed_up = True
         return loaded
 
     def _on_stage(self, stage: str) -> None:
