@@ -223,10 +223,11 @@ class LoadedScene:
         settings' defaults), or a QueryRequest. PairGSError (one line) for a bad request.
 
         The request is answered on the scene as built; after edits, what that answer claims is
-        served where it is now (moved Gaussians at their new place, removed ones left out), and
-        an answer that mostly claims removed Gaussians is empty, its ``reason`` naming the
-        removal (:meth:`EditLog.removal`) — unless the edited scene holds another node scoring
-        within ``settings.margin`` of it (a second instance of the object)."""
+        served where it is now (moved Gaussians at their new place, removed ones left out). A
+        selected node whose Gaussians were mostly removed leaves the answer; when every one did,
+        the answer is empty, its ``reason`` naming the removal (:meth:`EditLog.removal`), unless
+        the edited scene holds another node scoring within ``settings.margin`` of the best (a
+        second instance of the object)."""
         if not isinstance(request, QueryRequest):
             request = parse_request(request, mode=settings.query_mode, min_score=settings.min_score)
         scene, model, engine = self._built
