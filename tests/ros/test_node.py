@@ -85,6 +85,7 @@ def test_ready_from_cache(running):
     status = client.status
     assert status["state"] == "ready" and status["lifecycle"] == "active" and status["cache_hit"] is True
     assert status["gaussians"] == 15000 and status["nodes"] > 0 and status["build_s"] > 0
+    assert status["queries_answered"] == 0 and not client.targets  # the warm-up answer at load is not published
 
 
 def test_target_layout_and_points(running):
