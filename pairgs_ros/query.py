@@ -251,17 +251,24 @@ def score_nodes(features: np.ndarray, valid: np.ndarray, text: np.ndarray,
     return np.where(valid, scores, -np.inf).astype(np.float64)
 
 
-def _promote(tree: ClusterTree, scores: np.ndarray, node: int, tolerance: float) -> int:
-    """The highest ancestor of ``node`` scoring within ``tolerance`` of it (``node`` itself if none).
+def _promote(tree: ClusterTree, scores: np.ndarray, node: int, tolerance: float, floor: float) -> int:
+    """The highest ancestor of ``node`` scoring within ``tolerance`` of it (``node`` itself if none)
+    that holds no child scoring below ``floor``.
 
     A cluster carried down the tree sheds a few boundary Gaussians per level, so a chain of
     near-copies scores almost alike and the deepest would win by noise alone; a real part
-    (the strap of a camera) scores clearly apart from its parent and stays selected.
+    (the strap of a camera) scores clearly apart from its parent and stays selected. An ancestor
+    with a child nearer the scene's median than the best score holds another thing besides (a
+    box and the mug SAM merged it with in some views): neither it nor any above it is the answer.
     """
     best = node
     for ancestor in tree.ancestors(node):
-        if scores[ancestor] >= scores[node] - tolerance:
-            best = ancestor
+        if scores[ancestor] < scores[node] - tolerance:
+            continue
+        children = scores[tree.children(ancestor)]
+        if np.any(children[np.isfinite(children)] < floor):
+            break
+        best = ancestor
     return best
 
 
@@ -301,8 +308,9 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
     # node whose few views happen to match the text better (a fragment's mask, a single caption)
     # beats it by 0.01–0.04 on CLIP's scale, as much as a wrong object trails the right one, but by
     # a small share of how far the best node stands above the scene (docs/method.md).
-    tolerance = ancestor_tolerance * contrast(scores)
-    chosen = [_promote(tree, scores, int(order[0]), tolerance)]
+    spread = contrast(scores)
+    tolerance, floor = ancestor_tolerance * spread, float(scores[order[0]]) - spread / 2
+    chosen = [_promote(tree, scores, int(order[0]), tolerance, floor)]
     if mode == "plural":
         # The drop is looked for among the best non-nested nodes, accepted or not: the last
         # thing a plural names must stand above whatever comes after it.
@@ -310,7 +318,7 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
         for node in order[1:]:
             if len(chosen) > max_plural:
                 break
-            promoted = _promote(tree, scores, int(node), tolerance)
+            promoted = _promote(tree, scores, int(node), tolerance, floor)
             if not any(tree.nested(promoted, c) for c in chosen):
                 chosen.append(promoted)
                 candidates.append(float(scores[node]))
@@ -407,13 +415,16 @@ class QueryEngine:
                            f"{scores[node]:.3f} with {modifier!r}, {phrase:.3f} with the phrase", result.match_score)
 
     def _embedding(self, text: str) -> np.ndarray:
-        """(D,) embedding of ``text``, kept for the engine's life: the part check encodes the same
-        few modifiers ("mug", "camera") for every compound query, and a robot repeats its queries."""
-        if text not in self._embeddings:
+        """(D,) embedding of ``text``, the last EMBEDDING_CACHE texts kept: the part check encodes
+        the same few modifiers ("mug", "camera") for every compound query, a robot repeats its
+        queries, and one forward pass costs about 20 ms on a busy CPU (docs/ros.md, latency)."""
+        embedding = self._embeddings.pop(text, None)  # re-inserted last: the least recently asked goes first
+        if embedding is None:
             if len(self._embeddings) >= EMBEDDING_CACHE:
-                self._embeddings.pop(next(iter(self._embeddings)))  # the oldest first
-            self._embeddings[text] = self.encoder.encode([text])[0]
-        return self._embeddings[text]
+                self._embeddings.pop(next(iter(self._embeddings)))
+            embedding = self.encoder.encode([text])[0]
+        self._embeddings[text] = embedding
+        return embedding
 
     @property
     def negatives(self) -> np.ndarray:

@@ -70,6 +70,10 @@ def test_the_sim3_moves_points_normals_and_pose_together(loaded):
     np.testing.assert_allclose(np.linalg.norm(moved.target_normals(), axis=1), 1, atol=1e-5)
     np.testing.assert_allclose(moved.pose.centroid, sim3.apply(plain.pose.centroid[None])[0], atol=1e-4)
     assert moved.target_colors().shape == (len(moved.target_points), 3)
+    np.testing.assert_array_equal(plain.target_colors(), scene.scene.colors[plain.split.target])
+    # the frame's normals are rotated once per sim(3), then the same array serves every answer
+    assert scene.frame_normals(sim3) is scene.frame_normals(sim3)
+    np.testing.assert_allclose(scene.frame_normals(Sim3()), scene.normals, atol=1e-6)
 
 
 def test_settings_are_the_defaults_a_json_request_overrides(loaded):
@@ -148,3 +152,4 @@ def test_the_clip_checkpoint_the_features_were_made_with_is_found_while_it_holds
     weights.unlink()
     assert preprocessed_checkpoint(meta) is None
     assert preprocessed_checkpoint({"preprocess": "x", "checkpoints": []}) is None
+

@@ -23,6 +23,13 @@ def _tree():
                        member_index=[0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, 6, 7])
 
 
+def _forest():
+    # _tree's nodes, and 4: {8, 9}, 5: {10, 11} two more roots (a scene's median sits low)
+    return ClusterTree(12, parent=[-1, 0, 0, -1, -1, -1], level=[1, 2, 2, 1, 1, 1], threshold=[0.6, 0.7, 0.7] + [0.6] * 3,
+                       member_start=[0, 6, 9, 12, 14, 16, 18],
+                       member_index=[0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11])
+
+
 def test_best_and_plural():
     tree = _tree()
     scores = np.array([0.5, 0.9, 0.88, 0.2])
@@ -34,8 +41,9 @@ def test_best_and_plural():
     nested = select(tree, np.array([0.85, 0.9, 0.1, 0.1]), "x", mode="plural", margin=0.1, ancestor_tolerance=0)
     assert nested.nodes == [1]
     # A parent scoring within the tolerance of its child is the better answer (near-copies).
-    assert select(tree, np.array([0.895, 0.9, 0.1, 0.1]), "x").nodes == [0]
-    assert select(tree, np.array([0.895, 0.9, 0.1, 0.1]), "x", ancestor_tolerance=0).nodes == [1]
+    near_copies = np.array([0.895, 0.9, 0.89, 0.1, 0.1, 0.1])
+    assert select(_forest(), near_copies, "x").nodes == [0]
+    assert select(_forest(), near_copies, "x", ancestor_tolerance=0).nodes == [1]
     assert [c.node for c in best.alternatives] == [1, 2, 0, 3]
     assert best.alternatives[0].size == 3
 
@@ -43,14 +51,25 @@ def test_best_and_plural():
 def test_ancestor_promotion_reads_the_query_s_own_scale():
     """The same ranking on caption embeddings' cosine scale and on CLIP's (about a third of the
     contrast, shifted) promotes alike: the tolerance is a share of the best score's lead over the
-    median, not a cosine. A child 0.05 above its parent at 0.9 is a near-copy (0.3 × 0.425 = 0.13
+    median, not a cosine. A child 0.05 above its parent at 0.9 is a near-copy (0.3 × 0.45 = 0.135
     of tolerance), and so is one 0.015 above it at 0.37; a child far above its parent stays."""
-    tree = _tree()
-    caption_scale = np.array([0.85, 0.9, 0.1, 0.1])
+    tree = _forest()
+    caption_scale = np.array([0.85, 0.9, 0.8, 0.1, 0.1, 0.1])
     for scores in (caption_scale, 0.3 * caption_scale + 0.1):
         assert select(tree, scores, "x").nodes == [0]
         assert select(tree, scores, "x", ancestor_tolerance=0.1).nodes == [1]
-    assert select(tree, np.array([0.5, 0.9, 0.1, 0.1]), "x").nodes == [1]
+    assert select(tree, np.array([0.5, 0.9, 0.8, 0.1, 0.1, 0.1]), "x").nodes == [1]
+
+
+def test_an_ancestor_holding_another_thing_is_not_promoted_to():
+    """Root 0 holds the box (1) and the mug (2) SAM merged it with in some views: it scores
+    within the tolerance of the box, but its other child sits near the scene's median."""
+    tree = ClusterTree(8, parent=[-1, 0, 0, -1, -1, -1, -1], level=[1, 2, 2, 1, 1, 1, 1], threshold=[0.6] * 7,
+                       member_start=[0, 4, 6, 8, 9, 10, 11, 12], member_index=[0, 1, 2, 3, 0, 1, 2, 3, 4, 5, 6, 7])
+    scores = np.array([0.78, 0.85, 0.34, 0.34, 0.33, 0.33, 0.33])
+    assert select(tree, scores, "blue box").nodes == [1]
+    scores[2] = 0.8  # both children are the box: the root is its near-copy
+    assert select(tree, scores, "blue box").nodes == [0]
 
 
 def test_min_score_and_bad_mode():
@@ -231,6 +250,28 @@ def test_the_engine_encodes_a_text_once(minilm):
         engine.query("mug handle")
     # The query, its modifier and the canonical negatives, each once.
     assert sorted(calls) == sorted(["mug", "mug handle", *CANONICAL_NEGATIVES])
+
+
+def test_the_engine_forgets_the_least_recently_asked_text_first(minilm, monkeypatch):
+    import pairgs_ros.query as query
+
+    calls = []
+
+    class Counting(type(minilm)):
+        def __init__(self):
+            self.__dict__.update(minilm.__dict__)
+
+        def encode(self, texts):
+            calls.extend(texts)
+            return minilm.encode(texts)
+
+    monkeypatch.setattr(query, "EMBEDDING_CACHE", 2)
+    engine = _engine(minilm, minilm.encode(["a mug", "a tray", "a duck"]))
+    engine.encoder = Counting()
+    for text in ["mug", "tray", "mug", "duck", "mug", "tray"]:
+        engine.query(text, check_parts=False, reject_absent=False)
+    asked = [text for text in calls if text not in CANONICAL_NEGATIVES]
+    assert asked == ["mug", "tray", "duck", "tray"]  # "mug", asked again, outlived "tray"
 
 
 @pytest.mark.parametrize("preset", ["v1", "v2"])

@@ -26,7 +26,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from ..answer import load_scene
@@ -39,7 +39,7 @@ from .answering import Answering
 from .build import BuildThread
 from .editing import SceneEditor
 from .listener import QueryListener, spin_quietly
-from .outputs import create_publishers
+from .outputs import OUTPUTS, create_publishers
 from .parameters import NodeParameters
 from .qos import latched_qos
 from .status import StatusBoard
@@ -75,6 +75,7 @@ class PairGSNode(LifecycleNodeMixin, Node):
         self.answering = Answering(self.status, lambda: self.parameters.settings, self._now, self.get_logger())
         self.builds = BuildThread()
         self._stopping = threading.Event()
+        self._warmed_up = False  # whether _prepare has answered its warm-up query in this process
         self._transition_lock = threading.Lock()
         self.status.publish()
         diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -205,7 +206,9 @@ class PairGSNode(LifecycleNodeMixin, Node):
     # ------------------------------------------------------------------ building
 
     def _load(self, cancel: threading.Event, refresh: bool):
-        """The scene loaded through the answer path (model built or from the cache, encoder)."""
+        """The scene loaded through the answer path (model built or from the cache, encoder).
+        A rebuild (``refresh``) neither reads the edit log nor prepares the scene: ``_rebuilt``
+        serves it with the served scene's edits, the latest, and prepares that once."""
         values = self.parameters.values()
         try:
             files = discover(self._scene_dir())
@@ -213,22 +216,33 @@ class PairGSNode(LifecycleNodeMixin, Node):
                                 text_encoder=values["text_encoder"],
                                 clip_checkpoint=values["clip_checkpoint"] or None,
                                 cache_dir=values["cache_dir"] or None, device=values["device"],
-                                on_stage=self._on_stage, cancel=cancel, refresh=refresh)
+                                on_stage=self._on_stage, cancel=cancel, refresh=refresh, edits=not refresh)
         finally:
             # What is loaded now lives as long as the scene: keep it out of the cyclic collector's
             # sight (see main), so that a full collection over it never pauses a query.
             gc.freeze()
             gc.enable()
-        self._prepare(loaded)
+        if not refresh:
+            self._prepare(loaded)
         self.get_logger().info(f"model ready in {loaded.seconds:.1f} s: {len(loaded.scene)} Gaussians, "
                                f"{len(loaded.model.tree)} tree nodes "
                                f"({'from the cache' if loaded.cache_hit else 'built'})")
         return loaded
 
     def _prepare(self, loaded):
-        """``loaded`` with what queries need computed now, not in the first query."""
-        loaded.frame_points(self.parameters.settings.answer.sim3)
-        loaded.normals  # likewise (publish_normals may be switched on at any time)
+        """``loaded`` with what queries need computed now, not in the first query: the frame's
+        points, normals and colours (any output may be switched on at any time), and, once per
+        process, one answer made into every output's message, unpublished: the first answer's
+        lazy imports and first calls cost 360 ms at 300k Gaussians."""
+        settings = self.parameters.settings
+        loaded.frame_points(settings.answer.sim3)
+        loaded.frame_normals(settings.answer.sim3)
+        loaded.colors
+        if not self._warmed_up:
+            answer = loaded.answer("warm up", settings.answer)
+            for output in OUTPUTS:
+                output.make(answer, Header(frame_id=settings.frame_id))
+            self._warmed_up = True
         return loaded
 
     def _on_stage(self, stage: str) -> None:
