@@ -8,7 +8,11 @@ Written once here and used by the numba and the torch back ends:
 - continuous image position u = fx·x/z + cx, v = fy·y/z + cy; pixel (x, y) is sampled at
   (x + 0.5, y + 0.5);
 - footprint: the pixels whose centre lies within ``radius = ceil(3·√λ_max(Σ'))`` of (u, v) in
-  x and in y (a square box), where λ_max = mid + √max(0.1, mid² − det);
+  x and in y (a square box), where λ_max = mid + √max(0.1, mid² − det), cut on each axis to
+  ``ceil(√(2·ln(255·o) + margin)·√Σ'_xx)`` in x (``Σ'_yy`` in y), the box of the ellipse
+  where α = o·exp(−q/2) can reach 1/255 (q ≤ 2·ln(255·o)). Outside it every α is below 1/255
+  and skipped, so the cut changes no result, only the pixels read; faint or elongated Gaussians
+  get a much smaller box (opaque round ones keep theirs: 3.3 σ > 3 σ);
 - α = min(0.99, o·exp(−½ dᵀΣ'⁻¹d)), d = pixel centre − (u, v); an α < 1/255 is skipped; a
   positive exponent (numerically impossible but guarded in the reference) is skipped too;
 - front to back by z (ties by index); weight w = α·T with T the transmittance before the
@@ -38,6 +42,9 @@ ALPHA_MIN = 1.0 / 255.0
 T_MIN = 1e-4
 COV2D_BLUR = 0.3
 SIGMA_EXTENT = 3.0
+#: added to the squared Mahalanobis radius where α = 1/255: float32 rounding of the exponent
+#: (large for elongated footprints) must never leave a pixel the compositing keeps out of the box
+ALPHA_EXTENT_MARGIN = 0.2
 DEFAULT_NEAR = 0.01
 FRUSTUM_CLAMP = 1.3
 
@@ -107,7 +114,9 @@ class Projected:
     depth : (N,) float32
         Camera-space z.
     radius : (N,) int32
-        Footprint half-width in pixels; 0 for a culled Gaussian.
+        Half-width in pixels of the square 3 σ box; 0 for a culled Gaussian.
+    extent : (N, 2) int32
+        Half-widths in x and y of the footprint box: ``radius`` cut to where α can reach 1/255.
     opacity : (N,) float32
     center_px : (N,) int64
         Flat index y·W + x of the pixel holding the projected centre, −1 when z ≤ near or the
@@ -118,6 +127,7 @@ class Projected:
     conic: torch.Tensor
     depth: torch.Tensor
     radius: torch.Tensor
+    extent: torch.Tensor
     opacity: torch.Tensor
     center_px: torch.Tensor
 
@@ -210,6 +220,9 @@ def project(prepared: PreparedScene, camera: Camera, near: float = DEFAULT_NEAR)
     lambda_max = mid + torch.sqrt(torch.clamp(mid * mid - det, min=0.1))
     radius = torch.ceil(SIGMA_EXTENT * torch.sqrt(lambda_max)).to(torch.int32)
     radius = torch.where(ok, radius, torch.zeros_like(radius))
+    reach = torch.sqrt(2.0 * torch.log(torch.clamp(255.0 * prepared.opacities, min=1.0)) + ALPHA_EXTENT_MARGIN)
+    extent = torch.minimum(radius[:, None], torch.ceil(reach[:, None] * torch.sqrt(torch.stack([a, c], 1))
+                                                       ).to(torch.int32))
     u = camera.fx * p[:, 0] * inv_z + camera.cx
     v = camera.fy * p[:, 1] * inv_z + camera.cy
     inside = in_front & (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height)
@@ -217,7 +230,7 @@ def project(prepared: PreparedScene, camera: Camera, near: float = DEFAULT_NEAR)
     vi = torch.clamp(torch.floor(v), 0, camera.height - 1).to(torch.int64)
     center_px = torch.where(inside, vi * camera.width + ui, torch.full_like(ui, -1))
     opacity = torch.where(ok, prepared.opacities, torch.zeros_like(prepared.opacities))
-    return Projected(xy=torch.stack([u, v], dim=1), conic=conic, depth=z, radius=radius,
+    return Projected(xy=torch.stack([u, v], dim=1), conic=conic, depth=z, radius=radius, extent=extent,
                      opacity=opacity, center_px=center_px)
 
 
@@ -266,13 +279,16 @@ def _project_kernel(means, cov3d, opacities, rot, trans, fx, fy, cx, cy, width, 
         inv_det = f32(1.0) / det
         mid = f32(0.5) * (a + c)
         radius = np.ceil(f32(SIGMA_EXTENT) * np.sqrt(mid + np.sqrt(max(f32(0.1), mid * mid - det))))
+        reach = np.sqrt(f32(2.0) * np.log(max(f32(1.0), f32(255.0) * opacities[i])) + f32(ALPHA_EXTENT_MARGIN))
+        rx = min(radius, np.ceil(reach * np.sqrt(a)))
+        ry = min(radius, np.ceil(reach * np.sqrt(c)))
         splat[i, 0], splat[i, 1] = u, v
         splat[i, 2], splat[i, 3], splat[i, 4] = c * inv_det, -b * inv_det, a * inv_det
         splat[i, 5] = opacities[i]
-        x0 = max(f32(0.0), np.ceil(u - radius - f32(0.5)))
-        x1 = min(f32(width - 1), np.floor(u + radius - f32(0.5)))
-        y0 = max(f32(0.0), np.ceil(v - radius - f32(0.5)))
-        y1 = min(f32(height - 1), np.floor(v + radius - f32(0.5)))
+        x0 = max(f32(0.0), np.ceil(u - rx - f32(0.5)))
+        x1 = min(f32(width - 1), np.floor(u + rx - f32(0.5)))
+        y0 = max(f32(0.0), np.ceil(v - ry - f32(0.5)))
+        y1 = min(f32(height - 1), np.floor(v + ry - f32(0.5)))
         if x0 <= x1 and y0 <= y1:
             bounds[i, 0], bounds[i, 1], bounds[i, 2], bounds[i, 3] = np.int32(x0), np.int32(x1), np.int32(y0), np.int32(y1)
 
@@ -349,13 +365,13 @@ def depth_order(projected: Projected) -> torch.Tensor:
 
 def footprint_bounds(projected: Projected, width: int, height: int):
     """Inclusive pixel ranges (x0, x1, y0, y1), each (N,) int64, of the footprint box clipped to
-    the image: pixel x is inside when |x + 0.5 − u| ≤ radius. Empty when x0 > x1 or y0 > y1."""
-    r = projected.radius.to(projected.xy.dtype)
+    the image: pixel x is inside when |x + 0.5 − u| ≤ extent_x. Empty when x0 > x1 or y0 > y1."""
+    rx, ry = projected.extent.to(projected.xy.dtype).unbind(1)
     u, v = projected.xy[:, 0], projected.xy[:, 1]
-    x0 = torch.clamp(torch.ceil(u - r - 0.5), min=0).to(torch.int64)
-    x1 = torch.clamp(torch.floor(u + r - 0.5), max=width - 1).to(torch.int64)
-    y0 = torch.clamp(torch.ceil(v - r - 0.5), min=0).to(torch.int64)
-    y1 = torch.clamp(torch.floor(v + r - 0.5), max=height - 1).to(torch.int64)
+    x0 = torch.clamp(torch.ceil(u - rx - 0.5), min=0).to(torch.int64)
+    x1 = torch.clamp(torch.floor(u + rx - 0.5), max=width - 1).to(torch.int64)
+    y0 = torch.clamp(torch.ceil(v - ry - 0.5), min=0).to(torch.int64)
+    y1 = torch.clamp(torch.floor(v + ry - 0.5), max=height - 1).to(torch.int64)
     return x0, x1, y0, y1
 
 

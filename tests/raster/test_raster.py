@@ -21,7 +21,8 @@ from pairgs_ros.raster import (
     view_stats,
     write_overlay_png,
 )
-from pairgs_ros.raster.conventions import CompositeResult, project, project_cpu
+from pairgs_ros.raster import numba_backend
+from pairgs_ros.raster.conventions import CompositeResult, _depth_keys, footprint_bounds, project, project_cpu
 from pairgs_ros.raster import multiview
 from pairgs_ros.raster.multiview import fast_resolution, sample_at
 from pairgs_ros.raster.stats import composite
@@ -118,6 +119,48 @@ def test_projections_agree():
     np.testing.assert_allclose(t.xy.numpy()[live], c.splat[live, :2], rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(t.conic.numpy()[live], c.splat[live, 2:5], rtol=1e-4, atol=1e-6)
     np.testing.assert_array_equal(t.center_px.numpy(), c.center_px)
+    x0, x1, y0, y1 = footprint_bounds(t, camera.width, camera.height)
+    boxes = np.stack([x0.numpy(), x1.numpy(), y0.numpy(), y1.numpy()], 1)[live]
+    assert (boxes == c.bounds[live]).all(axis=1).mean() > 0.99
+
+
+def _square_box_projection(projected, radius, width, height):
+    """``projected`` with every live Gaussian's box widened to the square 3 σ box of ``radius``
+    (the box before its cut to α ≥ 1/255), depth keys recomputed."""
+    live = projected.splat[:, 5] > 0
+    u, v, r = projected.splat[:, 0], projected.splat[:, 1], radius.astype(np.float32)
+    box = np.stack([np.maximum(0, np.ceil(u - r - 0.5)), np.minimum(width - 1, np.floor(u + r - 0.5)),
+                    np.maximum(0, np.ceil(v - r - 0.5)), np.minimum(height - 1, np.floor(v + r - 0.5))], 1)
+    bounds = np.where(live[:, None], box, projected.bounds).astype(np.int32)
+    key = np.empty_like(projected.key)
+    _depth_keys(projected.depth.view(np.uint32), projected.splat, bounds, key)
+    return dataclasses.replace(projected, bounds=bounds, key=key)
+
+
+@pytest.mark.parametrize("source", ["elongated", "real"])
+def test_footprint_cut_to_alpha_changes_no_result(source, request):
+    # The footprint box is cut to where α can reach 1/255; compositing the uncut square box
+    # must give bit for bit the same result, with more pixels read.
+    if source == "real":
+        from pairgs_ros.io.gaussians import read_gaussians
+
+        scene = read_gaussians(str(request.getfixturevalue("real_data") / "donut_fused.ply"))
+        low, high = np.percentile(scene.means, [1, 99], axis=0)
+        camera = Camera(look_at(0.5 * (low + high) + [0, -1.6 * np.linalg.norm(high - low), 0.3],
+                                0.5 * (low + high)), 220.0, 220.0, 80.0, 60.0, 160, 120, "cam")
+    else:
+        scene, camera = cube_scene(3000, seed=6, scale=(0.003, 0.3)), _camera(width=96, height=72, fx=90, fy=90)
+    prepared = prepare(scene, "cpu")
+    rng = np.random.default_rng(0)
+    masks = rng.integers(-1, 5, (camera.height, camera.width))
+    table = rng.normal(size=(5, 4)).astype(np.float32)
+    cut = project_cpu(prepared, camera)
+    square = _square_box_projection(cut, project(prepared, camera).radius.numpy(), camera.width, camera.height)
+    a, b = (numba_backend.rasterize(p, camera.width, camera.height, colors=prepared.colors.numpy(), mask_ids=masks,
+                                    mask_features=table) for p in (cut, square))
+    for field in ("weight", "max_px", "id_map", "alpha", "rgb", "feature_sum", "feature_weight"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+    assert a.weight.max() > 0 and a.footprint_pairs < 0.8 * b.footprint_pairs
 
 
 def _one(mean, opacity=0.9, scale=0.1):
