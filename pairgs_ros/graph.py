@@ -45,7 +45,12 @@ class PCA:
 
 
 def fit_pca(features: np.ndarray, dim: int = 6, weights: Optional[np.ndarray] = None) -> PCA:
-    """Weighted PCA of (M, D) rows; fewer rows or dimensions than ``dim`` pad with zero components."""
+    """Weighted PCA of (M, D) rows; fewer rows or dimensions than ``dim`` pad with zero components.
+
+    From the eigenvectors of the (D, D) weighted covariance, not an SVD of the rows: a build's
+    150 views × 100 masks × 512 dimensions took seconds to decompose, its covariance a tenth of
+    that. Each component's largest entry is made positive (an eigenvector's sign is arbitrary).
+    """
     x = np.asarray(features, np.float64)
     if x.ndim != 2 or len(x) == 0:
         raise PairGSError(f"PCA needs a non-empty (M, D) array, got shape {x.shape}")
@@ -54,11 +59,12 @@ def fit_pca(features: np.ndarray, dim: int = 6, weights: Optional[np.ndarray] = 
         raise PairGSError("PCA weights must be (M,) non-negative with a positive sum")
     mean = (w[:, None] * x).sum(0) / w.sum()
     centred = (x - mean) * np.sqrt(w / w.sum())[:, None]
-    _, singular, vt = np.linalg.svd(centred, full_matrices=False)
+    variance, vectors = np.linalg.eigh(centred.T @ centred)
+    variance, vt = np.clip(variance[::-1], 0, None), vectors[:, ::-1].T
+    vt *= np.where(vt[np.arange(len(vt)), np.abs(vt).argmax(1)] < 0, -1.0, 1.0)[:, None]
     components = np.zeros((dim, x.shape[1]))
-    used = min(dim, len(vt))
+    used = min(dim, len(x), len(vt))
     components[:used] = vt[:used]
-    variance = singular ** 2
     explained = np.zeros(dim)
     explained[:used] = variance[:used] / max(variance.sum(), 1e-30)
     return PCA(mean.astype(np.float32), components.astype(np.float32), explained.astype(np.float32))
