@@ -89,6 +89,11 @@ def test_weighted_pca():
     pca = fit_pca(x, dim=3)
     np.testing.assert_allclose(np.abs(pca.components[:, :3]), np.eye(3), atol=0.1)
     assert pca.transform(x).shape == (500, 3) and pca.explained[0] > pca.explained[1]
+    # the principal directions and variance shares of an SVD of the centred rows, signs fixed
+    _, singular, vt = np.linalg.svd(x - x.mean(0), full_matrices=False)
+    np.testing.assert_allclose(np.abs((pca.components * vt[:3]).sum(1)), 1, atol=1e-5)
+    np.testing.assert_allclose(pca.explained, singular[:3] ** 2 / (singular ** 2).sum(), rtol=1e-4)
+    assert (pca.components[np.arange(3), np.abs(pca.components).argmax(1)] > 0).all()
     weighted = fit_pca(np.array([[0.0, 0], [1, 0], [0, 1]]), dim=1, weights=np.array([1.0, 100, 0]))
     np.testing.assert_allclose(weighted.mean, [100 / 101, 0], rtol=1e-6)
     small = fit_pca(np.eye(2, 5), dim=6)
