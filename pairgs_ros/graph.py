@@ -4,7 +4,8 @@
   λ = mean kNN distance in semantic space / mean kNN distance in position space, so that both
   parts of z have the same neighbourhood scale.
 - Edges: each node's k nearest neighbours in z (self excluded): a directed graph of out-degree k,
-  or, as ablations, its symmetrised or mutual version.
+  or, as ablations, its symmetrised or mutual version. Only Gaussians with relation evidence are
+  nodes (:func:`related`): one that no view gives a mask has affinity 0 to every neighbour.
 - Affinity on those edges only (docs/method.md, PA):
   e_ij = Σ_{v∈J} [m_iv = m_jv ≠ NOISE] ω_iv ω_jv / Σ_{v∈J} ω_iv ω_jv, J the views where both are
   visible and not both NOISE (a view where exactly one is NOISE counts only in the denominator).
@@ -135,11 +136,24 @@ def knn_torch(z: torch.Tensor, k: int, chunk: Optional[int] = None) -> torch.Ten
     return out
 
 
-def knn_edges(z: np.ndarray, k: int = 10, mode: str = "directed", device="cpu") -> EdgeSet:
+def related(codes: np.ndarray) -> np.ndarray:
+    """(N,) int64 ids of the Gaussians with a real mask in at least one view of the (N, V) codes.
+
+    Any other Gaussian has affinity 0 to every neighbour (no view where both hold a mask), so it
+    can never join a cluster; as somebody's kNN neighbour it would only make that Gaussian
+    non-core at every threshold. Trained scenes hold many of them (under the surface, fuzz that
+    no mask covers), so they are left out of the graph rather than proposed as neighbours.
+    """
+    return np.flatnonzero((np.asarray(codes) >= 0).any(axis=1))
+
+
+def knn_edges(z: np.ndarray, k: int = 10, mode: str = "directed", device="cpu",
+              ids: Optional[np.ndarray] = None) -> EdgeSet:
     """Edges i→j to the k nearest neighbours of i in z (self excluded).
 
     ``mode``: ``directed`` (out-degree exactly k), ``undirected`` (i→j and j→i for every kNN pair)
-    or ``mutual`` (only pairs that are in each other's k nearest).
+    or ``mutual`` (only pairs that are in each other's k nearest). ``ids`` (len(z),) names the
+    node of each row of z in the edges (default: the row number), for a graph over a subset.
     """
     if mode not in EDGE_MODES:
         raise PairGSError(f"unknown edge mode {mode!r}; choose one of {', '.join(EDGE_MODES)}")
@@ -164,7 +178,13 @@ def knn_edges(z: np.ndarray, k: int = 10, mode: str = "directed", device="cpu") 
             both = np.unique(np.concatenate([key, reverse]))
             src, dst = both // n, both % n
     order = np.argsort(src, kind="stable")
-    return EdgeSet(src=src[order], dst=dst[order], k=k, mode=mode)
+    src, dst = src[order], dst[order]
+    if ids is not None:
+        ids = np.asarray(ids, np.int64)
+        if ids.shape != (n,):
+            raise PairGSError(f"ids must name each of the {n} rows of z, got shape {ids.shape}")
+        src, dst = ids[src], ids[dst]
+    return EdgeSet(src=src, dst=dst, k=k, mode=mode)
 
 
 @numba.njit(parallel=True, cache=True)

@@ -156,22 +156,33 @@ def _stage_in(inputs: SceneInputs, params: PairGSParams, device, progress: bool,
                         use_parts=params.part_levels > 0)
 
 
-def _stage_sp(inputs: SceneInputs, stats, params: PairGSParams, device):
-    from .graph import knn_edges, node_descriptors
+def _relation_codes(stats, params: PairGSParams) -> np.ndarray:
+    """The (N, V) mask codes m_iv that relate Gaussians (stage PA), by ``index_mode``."""
+    from .graph import centre_only_codes
 
-    descriptors = node_descriptors(stats.lifted, inputs.scene.means, k=params.k, sample_size=params.lambda_sample,
-                                   seed=params.seed, scale=None if params.scale_position else 1.0)
-    return descriptors, knn_edges(descriptors.z, k=params.k, mode=params.edge_mode, device=device)
+    return stats.m_iv if params.index_mode == "max" else centre_only_codes(stats.m_iv, stats.m_center)
+
+
+def _stage_sp(inputs: SceneInputs, stats, params: PairGSParams, device):
+    from .graph import knn_edges, node_descriptors, related
+
+    nodes = related(_relation_codes(stats, params))
+    if len(nodes) <= params.k:
+        raise PairGSError(f"only {len(nodes)} of {len(stats.m_iv)} Gaussians fall inside a mask in some view; "
+                          f"relating them needs more than k = {params.k} (do the masks cover the scene?)")
+    descriptors = node_descriptors(stats.lifted[nodes], inputs.scene.means[nodes], k=params.k,
+                                   sample_size=params.lambda_sample, seed=params.seed,
+                                   scale=None if params.scale_position else 1.0)
+    return descriptors, knn_edges(descriptors.z, k=params.k, mode=params.edge_mode, device=device, ids=nodes)
 
 
 def _stage_pa(stats, edges, params: PairGSParams, device):
-    from .graph import affinity, centre_only_codes
+    from .graph import affinity
     from .raster.conventions import INVISIBLE
 
-    codes = stats.m_iv if params.index_mode == "max" else centre_only_codes(stats.m_iv, stats.m_center)
     weight = stats.weight if params.use_contribution else (stats.m_iv != INVISIBLE).astype(np.float32)
     part = affinity(edges, stats.m_iv_part, weight, device=device) if params.part_levels else None
-    return affinity(edges, codes, weight, device=device), part
+    return affinity(edges, _relation_codes(stats, params), weight, device=device), part
 
 
 def _stage_hc(edges, weights, part_weights, n, params: PairGSParams):

@@ -12,6 +12,7 @@ from pairgs_ros.graph import (
     knn_edges,
     knn_torch,
     node_descriptors,
+    related,
 )
 from pairgs_ros.raster import INVISIBLE, NOISE
 
@@ -61,6 +62,19 @@ def test_knn_out_degree_and_modes():
     exact = knn_torch(torch.tensor(z), 10).numpy()
     agree = np.mean([len(set(exact[i]) & set(edges.dst[edges.src == i]) - {i}) / 10 for i in range(300)])
     assert agree > 0.98
+
+
+def test_related_gaussians_and_a_graph_over_them():
+    codes = np.array([[I, N, 2], [N, N, N], [I, I, I], [0, I, N]], np.int16)
+    assert related(codes).tolist() == [0, 3]
+    rng = np.random.default_rng(2)
+    z = rng.normal(size=(40, 4)).astype(np.float32)
+    ids = np.arange(40) * 3 + 1  # rows of z are every third Gaussian of a larger scene
+    plain, mapped = knn_edges(z, k=5), knn_edges(z, k=5, ids=ids)
+    assert (mapped.src == ids[plain.src]).all() and (mapped.dst == ids[plain.dst]).all()
+    assert set(knn_edges(z, k=5, mode="undirected", ids=ids).dst.tolist()) <= set(ids.tolist())
+    with pytest.raises(PairGSError, match="ids must name each of the 40 rows"):
+        knn_edges(z, k=5, ids=ids[:-1])
 
 
 def test_knn_bad_input():

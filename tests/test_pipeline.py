@@ -193,3 +193,22 @@ def test_part_evidence_equal_to_the_object_level_changes_nothing(toy_scene_dir):
         PairGSParams(part_levels=11)
     with pytest.raises(PairGSError, match="part level's masks"):
         run_pipeline(load_inputs(discover(folder)), PairGSParams(part_levels=2), device="cpu", progress=False)
+
+
+def test_gaussians_no_view_gives_a_mask_are_left_out_of_the_graph():
+    from types import SimpleNamespace
+
+    from pairgs_ros.pipeline import _stage_sp
+
+    rng = np.random.default_rng(3)
+    n, views = 60, 4
+    m_iv = rng.integers(0, 3, (n, views)).astype(np.int16)
+    m_iv[:5] = [-1, -2, -1, -2]  # NOISE or INVISIBLE in every view: affinity 0 to anything
+    stats = SimpleNamespace(m_iv=m_iv, m_center=m_iv.copy(), lifted=rng.normal(size=(n, 6)).astype(np.float32))
+    inputs = SimpleNamespace(scene=SimpleNamespace(means=rng.normal(size=(n, 3)).astype(np.float32)))
+    _, edges = _stage_sp(inputs, stats, PairGSParams(), "cpu")
+    assert not np.isin(np.concatenate([edges.src, edges.dst]), np.arange(5)).any()
+    assert (np.bincount(edges.src, minlength=n)[5:] == PairGSParams().k).all()
+    stats.m_iv[5:] = -1
+    with pytest.raises(PairGSError, match="only 0 of 60 Gaussians fall inside a mask"):
+        _stage_sp(inputs, stats, PairGSParams(), "cpu")
