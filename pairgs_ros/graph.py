@@ -237,6 +237,20 @@ def affinity(edges: EdgeSet, codes: np.ndarray, weight: np.ndarray, device="cpu"
     return affinity_torch(as_t(edges.src), as_t(edges.dst), as_t(codes), as_t(weight)).cpu().numpy()
 
 
+def relation_codes(m_iv: np.ndarray, m_center: np.ndarray, m_max: np.ndarray) -> np.ndarray:
+    """The mask codes that relate Gaussians in PA: m_iv, except that a view whose max-weight pixel
+    has no mask while the centre has one gives the centre's mask instead of NOISE.
+
+    NOISE is there for a Gaussian that straddles two masks. A trained capture's Gaussians are
+    large and overlap, so the max-weight pixel lies a few pixels off the centre wherever the
+    neighbours in front cover it, and SAM leaves pixels unmasked along its edges and in holes:
+    the peak then lands on an unmasked pixel without any second mask in sight. As NOISE, such
+    views cost an object Gaussian its affinity to its neighbours in about 10 % of its visible
+    views (more for larger Gaussians), and a quarter of an object's Gaussians ended in no cluster.
+    """
+    return np.where((m_iv == NOISE) & (m_center >= 0) & (m_max < 0), m_center, m_iv).astype(np.int16)
+
+
 def centre_only_codes(m_iv: np.ndarray, m_center: np.ndarray) -> np.ndarray:
     """Ablation "centre index only": the mask at the projected centre, without the max-pixel
     check (INVISIBLE kept; a centre without a mask is NOISE)."""

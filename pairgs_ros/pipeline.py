@@ -158,9 +158,11 @@ def _stage_in(inputs: SceneInputs, params: PairGSParams, device, progress: bool,
 
 def _relation_codes(stats, params: PairGSParams) -> np.ndarray:
     """The (N, V) mask codes m_iv that relate Gaussians (stage PA), by ``index_mode``."""
-    from .graph import centre_only_codes
+    from .graph import centre_only_codes, relation_codes
 
-    return stats.m_iv if params.index_mode == "max" else centre_only_codes(stats.m_iv, stats.m_center)
+    if params.index_mode == "max":
+        return relation_codes(stats.m_iv, stats.m_center, stats.m_max)
+    return centre_only_codes(stats.m_iv, stats.m_center)
 
 
 def _stage_sp(inputs: SceneInputs, stats, params: PairGSParams, device):

@@ -13,6 +13,7 @@ from pairgs_ros.graph import (
     knn_torch,
     node_descriptors,
     related,
+    relation_codes,
 )
 from pairgs_ros.raster import INVISIBLE, NOISE
 
@@ -44,6 +45,14 @@ def test_centre_only_codes():
     m_iv = np.array([[I, N, 2, N]], np.int16)
     m_center = np.array([[5, 1, 2, -1]], np.int16)
     assert centre_only_codes(m_iv, m_center).tolist() == [[I, 1, 2, N]]
+
+
+def test_relation_codes_keep_the_centre_when_the_peak_has_no_mask():
+    m_iv = np.array([[I, N, N, N, 2]], np.int16)
+    m_center = np.array([[5, 1, 1, -1, 2]], np.int16)
+    m_max = np.array([[5, -1, 3, 4, 2]], np.int16)
+    # invisible stays; peak unmasked -> centre's mask; two masks -> NOISE; centre unmasked -> NOISE
+    assert relation_codes(m_iv, m_center, m_max).tolist() == [[I, 1, N, N, 2]]
 
 
 def test_knn_out_degree_and_modes():

@@ -73,6 +73,8 @@ class MultiViewStats:
         Reconciled mask index (NOISE −1, INVISIBLE −2); −2 everywhere for views without masks.
     m_center : (N, V) int16
         Mask id at the projected centre (−1 none), for the centre-index-only ablation.
+    m_max : (N, V) int16
+        Mask id at the max-weight pixel (−1 none), for the relation codes of stage PA.
     id_maps : list of (H, W) int32
         Per view the Gaussian of largest weight per pixel (−1 none), at the resolution composited
         (PairGS-Fast: :func:`fast_resolution`); empty unless kept.
@@ -90,6 +92,7 @@ class MultiViewStats:
     weight: np.ndarray
     m_iv: np.ndarray
     m_center: np.ndarray
+    m_max: np.ndarray
     id_maps: List[np.ndarray]
     names: List[str]
     lifted: Optional[np.ndarray] = None
@@ -193,9 +196,10 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
     weight = np.empty((n, n_views), np.float32)
     m_iv = np.empty((n, n_views), np.int16)
     m_center = np.empty((n, n_views), np.int16)
-    outputs = [weight, m_iv, m_center]
+    m_max = np.empty((n, n_views), np.int16)
+    outputs = [weight, m_iv, m_center, m_max]
     block = min(n_views, _BLOCK_VIEWS)
-    rows = [np.empty((block, n), np.float32), np.empty((block, n), np.int16), np.empty((block, n), np.int16)]
+    rows = [np.empty((block, n), np.float32)] + [np.empty((block, n), np.int16) for _ in range(3)]
     m_iv_part = None
     if part_masks:
         m_iv_part = np.empty((n, n_views), np.int16)
@@ -227,12 +231,12 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
             if view.part_mask_ids is None:
                 raise PairGSError(f"view {view.camera.name!r}: no part-level mask map (every view needs one)")
             part = sample(check_mask_shape(view.part_mask_ids, view.camera))
-            rows[3][r] = reconcile_masks(part, weight_v, out.center_px, out.max_px)[2]
+            rows[4][r] = reconcile_masks(part, weight_v, out.center_px, out.max_px)[2]
         if mask is None:
-            rows[1][r], rows[2][r] = INVISIBLE, -1
+            rows[1][r], rows[2][r], rows[3][r] = INVISIBLE, -1, -1
         else:
-            centre, _, reconciled = reconcile_masks(sample(mask), weight_v, out.center_px, out.max_px)
-            rows[1][r], rows[2][r] = reconciled, centre
+            centre, peak, reconciled = reconcile_masks(sample(mask), weight_v, out.center_px, out.max_px)
+            rows[1][r], rows[2][r], rows[3][r] = reconciled, centre, peak
             if lift is not None and lifted is None:
                 lifted = np.zeros((n, np.shape(view.features)[1]), np.float32)
                 lifted_weight = np.zeros(n, np.float32)
@@ -248,5 +252,5 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
     if lifted is not None:
         has = lifted_weight > 0
         lifted[has] /= lifted_weight[has, None]
-    return MultiViewStats(weight=weight, m_iv=m_iv, m_center=m_center, id_maps=id_maps, names=names,
+    return MultiViewStats(weight=weight, m_iv=m_iv, m_center=m_center, m_max=m_max, id_maps=id_maps, names=names,
                           lifted=lifted, lifted_weight=lifted_weight, evaluations=evaluations, m_iv_part=m_iv_part)
