@@ -37,7 +37,7 @@ from .params import PairGSParams
 
 MODEL_FORMAT = "pairgs-model/4"  # 3: per-Gaussian view weight and view centre; 4: input hashes
 #: Bumped whenever a change to the method changes the model built from the same inputs.
-# 4: the relation graph leaves out Gaussians no view gives a mask.
+# 4: the relation graph leaves out Gaussians no view gives a mask, and relates by graph.relation_codes.
 ALGORITHM_VERSION = "4"  # 3: PairGS-Fast composites views of 960 × 720 and more at a lower resolution; the completion graph
 #: A kept hash is trusted only for a file last changed at least this long before it was hashed:
 #: file timestamps advance in ticks (FAT's are 2 s long), and a same-size write in the tick of

@@ -204,7 +204,8 @@ def test_gaussians_no_view_gives_a_mask_are_left_out_of_the_graph():
     n, views = 60, 4
     m_iv = rng.integers(0, 3, (n, views)).astype(np.int16)
     m_iv[:5] = [-1, -2, -1, -2]  # NOISE or INVISIBLE in every view: affinity 0 to anything
-    stats = SimpleNamespace(m_iv=m_iv, m_center=m_iv.copy(), m_max=m_iv.copy(), lifted=rng.normal(size=(n, 6)).astype(np.float32))
+    lifted = rng.normal(size=(n, 6)).astype(np.float32)
+    stats = SimpleNamespace(m_iv=m_iv, m_center=m_iv.copy(), m_max=m_iv.copy(), lifted=lifted)
     inputs = SimpleNamespace(scene=SimpleNamespace(means=rng.normal(size=(n, 3)).astype(np.float32)))
     _, edges = _stage_sp(inputs, stats, PairGSParams(), "cpu")
     assert not np.isin(np.concatenate([edges.src, edges.dst]), np.arange(5)).any()
