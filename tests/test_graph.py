@@ -12,6 +12,8 @@ from pairgs_ros.graph import (
     knn_edges,
     knn_torch,
     node_descriptors,
+    related,
+    relation_codes,
 )
 from pairgs_ros.raster import INVISIBLE, NOISE
 
@@ -45,6 +47,14 @@ def test_centre_only_codes():
     assert centre_only_codes(m_iv, m_center).tolist() == [[I, 1, 2, N]]
 
 
+def test_relation_codes_keep_the_centre_when_the_peak_has_no_mask():
+    m_iv = np.array([[I, N, N, N, 2]], np.int16)
+    m_center = np.array([[5, 1, 1, -1, 2]], np.int16)
+    m_max = np.array([[5, -1, 3, 4, 2]], np.int16)
+    # invisible stays; peak unmasked -> centre's mask; two masks -> NOISE; centre unmasked -> NOISE
+    assert relation_codes(m_iv, m_center, m_max).tolist() == [[I, 1, N, N, 2]]
+
+
 def test_knn_out_degree_and_modes():
     rng = np.random.default_rng(0)
     z = rng.normal(size=(300, 9)).astype(np.float32)
@@ -61,6 +71,19 @@ def test_knn_out_degree_and_modes():
     exact = knn_torch(torch.tensor(z), 10).numpy()
     agree = np.mean([len(set(exact[i]) & set(edges.dst[edges.src == i]) - {i}) / 10 for i in range(300)])
     assert agree > 0.98
+
+
+def test_related_gaussians_and_a_graph_over_them():
+    codes = np.array([[I, N, 2], [N, N, N], [I, I, I], [0, I, N]], np.int16)
+    assert related(codes).tolist() == [0, 3]
+    rng = np.random.default_rng(2)
+    z = rng.normal(size=(40, 4)).astype(np.float32)
+    ids = np.arange(40) * 3 + 1  # rows of z are every third Gaussian of a larger scene
+    plain, mapped = knn_edges(z, k=5), knn_edges(z, k=5, ids=ids)
+    assert (mapped.src == ids[plain.src]).all() and (mapped.dst == ids[plain.dst]).all()
+    assert set(knn_edges(z, k=5, mode="undirected", ids=ids).dst.tolist()) <= set(ids.tolist())
+    with pytest.raises(PairGSError, match="ids must name each of the 40 rows"):
+        knn_edges(z, k=5, ids=ids[:-1])
 
 
 def test_knn_bad_input():
