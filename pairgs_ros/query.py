@@ -381,13 +381,27 @@ class QueryEngine:
         def check(node: int) -> Tuple[float, Optional[str]]:
             return absent_check(self.model.node_features[node], embedding, self.negatives, self.encoder.absent_rule)
 
-        result = select(self.model.tree, scores, request.text, mode=request.selection_mode, margin=margin,
-                        min_score=request.min_score, ancestor_tolerance=ancestor_tolerance,
-                        accept=(lambda node: check(node)[1] is None) if reject_absent else None)
-        if result.nodes:
-            value, reason = check(result.nodes[0])
-            result = result.checked(value, reason if reject_absent else None)
-        return self._part_check(result, embedding) if check_parts and result.nodes else result
+        def selected(tolerance: float) -> QueryResult:
+            result = select(self.model.tree, scores, request.text, mode=request.selection_mode, margin=margin,
+                            min_score=request.min_score, ancestor_tolerance=tolerance,
+                            accept=(lambda node: check(node)[1] is None) if reject_absent else None)
+            if result.nodes:
+                value, reason = check(result.nodes[0])
+                result = result.checked(value, reason if reject_absent else None)
+            return result
+
+        result = selected(ancestor_tolerance)
+        if not (check_parts and result.nodes):
+            return result
+        checked = self._part_check(result, embedding)
+        if not checked.nodes and result.nodes[0] != result.alternatives[0].node:
+            # Promotion must not turn a part into its object: the part's own node ("mug handle"
+            # scoring 0.15 above the mug on caption embeddings, within the tolerance) answers.
+            unpromoted = selected(0.0)
+            if unpromoted.nodes:
+                kept = self._part_check(unpromoted, embedding)
+                checked = kept if kept.nodes else checked
+        return checked
 
     def _part_check(self, result: QueryResult, embedding: np.ndarray) -> QueryResult:
         """``result`` answered with nothing (``match`` False), saying why, when its node is what
