@@ -104,12 +104,14 @@ class SegmentationModel:
             if not isinstance(meta, dict) or meta.get("format") != MODEL_FORMAT:
                 raise PairGSError(f"not a model of format {MODEL_FORMAT}", path)
             tree = ClusterTree.from_arrays(arrays, "tree_")
+            missing = [f"completion_{name}" for name in CompletionGraph.FIELDS if f"completion_{name}" not in arrays]
+            if 0 < len(missing) < len(CompletionGraph.FIELDS):  # none: an older version's model, rebuilt by its key
+                raise PairGSError(f"model file lacks {missing[0]}", path)
             model = cls(tree=tree, node_features=arrays["node_features"], node_valid=arrays["node_valid"],
                         encoder=meta["encoder"], params=PairGSParams.from_dict(meta["params"]),
                         gaussian_weight=arrays["gaussian_weight"], view_centres=arrays["view_centres"],
                         timings=meta["timings"], info=meta["info"], key=meta["key"], input_hashes=meta["inputs"],
-                        completion=CompletionGraph.from_arrays(arrays, "completion_")
-                        if all("completion_" + name in arrays for name in CompletionGraph.FIELDS) else None)
+                        completion=None if missing else CompletionGraph.from_arrays(arrays, "completion_"))
         except PairGSError as exc:
             raise exc.with_path(path) from None
         except (KeyError, ValueError, TypeError, AttributeError, RecursionError) as exc:

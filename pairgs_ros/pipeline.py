@@ -365,7 +365,8 @@ def load_cached(scene: Optional[PathLike], params: Optional[PairGSParams] = None
         raise PairGSError(f"unreadable model cache (run 'pairgs build' to rebuild it): {exc.message}",
                           path) from None
     if model.key != cache_key(params, file_hashes(input_files(files), model.input_hashes)):
-        raise PairGSError("the cached model is stale (inputs changed); run 'pairgs build' again", path)
+        raise PairGSError("the cached model is stale (inputs, parameters or algorithm version changed); "
+                          "run 'pairgs build' again", path)
     model.info["cache"] = path
     return model
 

@@ -35,8 +35,6 @@ EMBEDDING_CACHE = 1024
 #: how close to the best node, as a share of the query's contrast (:func:`contrast`), an
 #: ancestor's score must be for the ancestor to be selected instead (docs/method.md, Q)
 ANCESTOR_TOLERANCE = 0.3
-#: how the part check's reason begins (an empty answer that says the tree lacks the part)
-NO_PART_NODE = "no tree node for"
 #: cosines of a node with a phrase and with its modifier closer than this share of the phrase's
 #: contrast are a tie in the part check (QueryEngine._part_check)
 PART_TIE = 0.1
@@ -202,6 +200,10 @@ class QueryResult:
     nodes, levels, scores : the selected node(s), best first
     indices : (K,) int64 sorted Gaussian indices of the selection (the union of its nodes)
     alternatives : the top-5 nodes by score, selected or not
+    match, reason, match_score : whether something in the scene matches, why not, the value the
+        absent-object rule tested
+    part_missing : answered with nothing because the tree has no node for the part a compound
+        phrase names (``reason`` says so)
     """
 
     text: str
@@ -214,6 +216,7 @@ class QueryResult:
     match: bool = True
     reason: Optional[str] = None
     match_score: Optional[float] = None
+    part_missing: bool = False
 
     @property
     def score(self) -> float:
@@ -425,8 +428,9 @@ class QueryEngine:
             return result
         # match False: nothing in the scene is what the phrase names, as for an absent object.
         return QueryResult(result.text, result.mode, [], [], [], np.zeros(0, np.int64), result.alternatives, False,
-                           f"{NO_PART_NODE} {result.text!r} apart from {modifier!r}: its best node's cosine is "
-                           f"{scores[node]:.3f} with {modifier!r}, {phrase:.3f} with the phrase", result.match_score)
+                           f"no tree node for {result.text!r} apart from {modifier!r}: its best node's cosine is "
+                           f"{scores[node]:.3f} with {modifier!r}, {phrase:.3f} with the phrase", result.match_score,
+                           part_missing=True)
 
     def _embedding(self, text: str) -> np.ndarray:
         """(D,) embedding of ``text``, the last EMBEDDING_CACHE texts kept: the part check encodes

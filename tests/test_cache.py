@@ -41,6 +41,17 @@ def test_save_load_round_trip(tmp_path):
     assert again.completion.oversized.tolist() == [False, False, True, False]
 
 
+def test_a_model_without_completion_arrays_loads_without_completion_and_one_lacking_some_is_refused(tmp_path):
+    path = tmp_path / "m.npz"
+    _model().save(path)
+    arrays = dict(np.load(path))
+    np.savez(path, **{name: value for name, value in arrays.items() if not name.startswith("completion_")})
+    assert SegmentationModel.load(path).completion is None  # an older version's model: its key rebuilds it
+    np.savez(path, **{name: value for name, value in arrays.items() if name != "completion_oversized"})
+    with pytest.raises(PairGSError, match="model file lacks completion_oversized"):
+        SegmentationModel.load(path)
+
+
 @pytest.mark.parametrize("damage, reason", [
     ("truncate", "not a readable .npz file (BadZipFile"),  # an interrupted copy
     ("flip", "Bad CRC-32 for file 'model_meta.npy'"),  # one flipped bit inside a stored array

@@ -199,7 +199,7 @@ def test_a_part_the_tree_has_no_node_for_is_answered_with_nothing_and_why(minilm
     engine = QueryEngine(model, minilm)
     handle = engine.query("mug handle")
     # match False: the scene holds nothing the phrase names, and the evaluation counts it so.
-    assert handle.nodes == [] and len(handle.indices) == 0 and not handle.match
+    assert handle.nodes == [] and len(handle.indices) == 0 and not handle.match and handle.part_missing
     assert "no tree node for 'mug handle' apart from 'mug'" in handle.reason
     assert engine.query("mug handle", check_parts=False).nodes == [0]
     assert engine.query("camera body").nodes == [2]  # the part has its node: it scores above "camera"

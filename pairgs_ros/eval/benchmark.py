@@ -21,7 +21,7 @@ from ..io.discovery import discover
 from ..io.jsonfile import read_json
 from ..params import PairGSParams
 from ..pipeline import SceneInputs, load_inputs
-from ..query import NO_PART_NODE, QueryEngine
+from ..query import QueryEngine
 
 
 @dataclass
@@ -116,7 +116,7 @@ def answer_queries(scene, model, encoder, scores_for_oracle: bool, settings=None
         answer = loaded.answer(query["text"], settings or AnswerSettings())
         result = answer.result
         record = {"rejected": not result.match, "reason": result.reason, "match_score": result.match_score,
-                  "no_part_node": (result.reason or "").startswith(NO_PART_NODE),
+                  "no_part_node": result.part_missing,
                   "nodes": result.nodes, "levels": result.levels}
         if scores_for_oracle and query["targets"]:
             ious = tree_oracle(model.tree, scene.truth(query), valid)

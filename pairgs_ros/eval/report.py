@@ -82,7 +82,8 @@ def write_report(report: Dict, out: str) -> None:
              f"selection on each held-out view, mask = alpha > {ALPHA_MASK}, IoU with the ground truth per (view, "
              "query); mIoU over queries naming a present object, 95 % intervals by bootstrap over queries. "
              f"Absent objects are rejected by the encoder's rule {rule[0]} ≥ {rule[1]:g} (lang-per-gaussian: "
-             "by its threshold)." if rule else "", "",
+             "by its threshold); present rejected counts present queries answered with nothing, apart from "
+             "a part the tree has no node for, which the answer says." if rule else "", "",
              "## Methods (as the paper's Table 1)", ""] + _table(report, MAIN_TABLE)
     lines += ["", "## Ablations", ""] + _table(report, [n for n in ABLATIONS])
     kinds = sorted({k for m in methods.values() for k in m["by_kind"]})

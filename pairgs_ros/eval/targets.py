@@ -7,7 +7,8 @@ figures are those of the cloud ``pairgs query --out`` writes. The truth is the s
 named object or part: its Gaussians at least :data:`SURFACE_OPACITY` opaque. Near-transparent
 ones (fuzz just outside the surface, remnants under it, as a trained capture keeps) give a
 planner no surface to grasp and hide none, so, like boundary noise, they count neither for nor
-against a method in the IoU and the coverage. Per present query:
+against a method in the IoU and in the truth the coverage is measured over (a target point covers
+whatever its opacity: the planner receives it). Per present query:
 
 - ``precision``: the share of target points on the named object or part (boundary noise counts
   as wrong: a planner cannot tell it apart; a near-transparent Gaussian counts by its label);

@@ -7,8 +7,8 @@ silhouettes, Gaussians under the surface) and floaters. This module draws each o
 mesh surfaces a training camera sees; docs/eval/emulation.md gives each property's reason and
 its measured statistic. Labels stay exact: a Gaussian on or under an entity's surface is that
 entity's; a large Gaussian straddling two entities is labelled with the entity it was spawned on
-and flagged as boundary noise (3D scores leave it out, as they leave out v1's); the room and the
-floaters are background (−1).
+and flagged as boundary noise (the 3D IoUs leave it out, as they leave out v1's; target precision
+counts it as wrong); the room and the floaters are background (−1).
 """
 
 from __future__ import annotations
