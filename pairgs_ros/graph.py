@@ -254,10 +254,10 @@ def relation_codes(m_iv: np.ndarray, m_center: np.ndarray, m_max: np.ndarray) ->
     views cost an object Gaussian its affinity to its neighbours in about 10 % of its visible
     views (more for larger Gaussians), and a quarter of an object's Gaussians ended in no cluster.
     """
-    return np.where((m_iv == NOISE) & (m_center >= 0) & (m_max < 0), m_center, m_iv).astype(np.int16)
+    return np.where((m_iv == NOISE) & (m_center >= 0) & (m_max < 0), m_center, m_iv).astype(np.int16, copy=False)
 
 
 def centre_only_codes(m_iv: np.ndarray, m_center: np.ndarray) -> np.ndarray:
     """Ablation "centre index only": the mask at the projected centre, without the max-pixel
     check (INVISIBLE kept; a centre without a mask is NOISE)."""
-    return np.where(m_iv == INVISIBLE, INVISIBLE, np.where(m_center >= 0, m_center, NOISE)).astype(np.int16)
+    return np.where(m_iv == INVISIBLE, INVISIBLE, np.where(m_center >= 0, m_center, NOISE)).astype(np.int16, copy=False)

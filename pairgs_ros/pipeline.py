@@ -166,25 +166,28 @@ def _relation_codes(stats, params: PairGSParams) -> np.ndarray:
 
 
 def _stage_sp(inputs: SceneInputs, stats, params: PairGSParams, device):
+    """(node descriptors, kNN edges, the (N, V) mask codes that relate Gaussians, which PA reuses)."""
     from .graph import knn_edges, node_descriptors, related
 
-    nodes = related(_relation_codes(stats, params))
+    codes = _relation_codes(stats, params)
+    nodes = related(codes)
     if len(nodes) <= params.k:
+        cause = _outside_cameras(inputs) or "do the masks cover the scene?"
         raise PairGSError(f"only {len(nodes)} of {len(stats.m_iv)} Gaussians fall inside a mask in some view; "
-                          f"relating them needs more than k = {params.k} (do the masks cover the scene?)")
+                          f"relating them needs more than k = {params.k}: {cause}")
     descriptors = node_descriptors(stats.lifted[nodes], inputs.scene.means[nodes], k=params.k,
                                    sample_size=params.lambda_sample, seed=params.seed,
                                    scale=None if params.scale_position else 1.0)
-    return descriptors, knn_edges(descriptors.z, k=params.k, mode=params.edge_mode, device=device, ids=nodes)
+    return descriptors, knn_edges(descriptors.z, k=params.k, mode=params.edge_mode, device=device, ids=nodes), codes
 
 
-def _stage_pa(stats, edges, params: PairGSParams, device):
+def _stage_pa(stats, edges, codes: np.ndarray, params: PairGSParams, device):
     from .graph import affinity
     from .raster.conventions import INVISIBLE
 
     weight = stats.weight if params.use_contribution else (stats.m_iv != INVISIBLE).astype(np.float32)
     part = affinity(edges, stats.m_iv_part, weight, device=device) if params.part_levels else None
-    return affinity(edges, _relation_codes(stats, params), weight, device=device), part
+    return affinity(edges, codes, weight, device=device), part
 
 
 def _stage_hc(edges, weights, part_weights, n, params: PairGSParams):
@@ -234,8 +237,8 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     else:
         stats, pca = lifted.stats, lifted.pca
         timer.timings["IN"] = lifted.seconds
-    descriptors, edges = timer.run("SP", _stage_sp, inputs, stats, params, device)
-    weights, part_weights = timer.run("PA", _stage_pa, stats, edges, params, device)
+    descriptors, edges, codes = timer.run("SP", _stage_sp, inputs, stats, params, device)
+    weights, part_weights = timer.run("PA", _stage_pa, stats, edges, codes, params, device)
     tree = timer.run("HC", _stage_hc, edges, weights, part_weights, len(inputs.scene), params)
     # PairGS-Fast's ID maps are coarser than the masks: SR compares the masks sampled at them.
     masks = [sample_at(lv.mask_ids, *ids.shape) for lv, ids in zip(inputs.levels, stats.id_maps)]

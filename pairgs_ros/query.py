@@ -236,6 +236,8 @@ class QueryResult:
                "alternatives": [c.__dict__ for c in self.alternatives]}
         if self.reason:
             out["reason"] = self.reason
+        if self.part_missing:
+            out["part_missing"] = True
         return out
 
 
@@ -307,10 +309,9 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
     if min_score is not None and scores[order[0]] < min_score:
         return QueryResult(text, mode, [], [], [], np.zeros(0, np.int64), alternatives, False,
                            f"best score {scores[order[0]]:.3f} < min_score {min_score:g}")
-    # The tolerance is a share of the query's contrast, not a cosine: a descendant of the object's
-    # node whose few views happen to match the text better (a fragment's mask, a single caption)
-    # beats it by 0.01–0.04 on CLIP's scale, as much as a wrong object trails the right one, but by
-    # a small share of how far the best node stands above the scene (docs/method.md).
+    # A share of the query's contrast, not a cosine: a fragment of the object's node whose few views
+    # match the text better beats it by 0.01–0.04 on CLIP's scale, as much as a wrong object trails
+    # the right one, but by a small share of the best node's lead over the scene (docs/method.md).
     spread = contrast(scores)
     tolerance, floor = ancestor_tolerance * spread, float(scores[order[0]]) - spread / 2
     chosen = [_promote(tree, scores, int(order[0]), tolerance, floor)]
@@ -398,12 +399,9 @@ class QueryEngine:
             return result
         checked = self._part_check(result, embedding)
         if not checked.nodes and result.nodes[0] != result.alternatives[0].node:
-            # Promotion must not turn a part into its object: the part's own node ("mug handle"
-            # scoring 0.15 above the mug on caption embeddings, within the tolerance) answers.
-            unpromoted = selected(0.0)
-            if unpromoted.nodes:
-                kept = self._part_check(unpromoted, embedding)
-                checked = kept if kept.nodes else checked
+            unpromoted = selected(0.0)  # promotion must not turn a part into its object (docs/method.md)
+            kept = self._part_check(unpromoted, embedding) if unpromoted.nodes else unpromoted
+            checked = kept if kept.nodes else checked
         return checked
 
     def _part_check(self, result: QueryResult, embedding: np.ndarray) -> QueryResult:

@@ -206,10 +206,15 @@ def test_gaussians_no_view_gives_a_mask_are_left_out_of_the_graph():
     m_iv[:5] = [-1, -2, -1, -2]  # NOISE or INVISIBLE in every view: affinity 0 to anything
     lifted = rng.normal(size=(n, 6)).astype(np.float32)
     stats = SimpleNamespace(m_iv=m_iv, m_center=m_iv.copy(), m_max=m_iv.copy(), lifted=lifted)
-    inputs = SimpleNamespace(scene=SimpleNamespace(means=rng.normal(size=(n, 3)).astype(np.float32)))
-    _, edges = _stage_sp(inputs, stats, PairGSParams(), "cpu")
+    class Scene(SimpleNamespace):
+        __len__ = lambda self: len(self.means)  # noqa: E731
+
+    # No camera: every Gaussian lies outside every view, which the error names as the cause.
+    inputs = SimpleNamespace(scene=Scene(means=rng.normal(size=(n, 3)).astype(np.float32)), cameras=[])
+    _, edges, codes = _stage_sp(inputs, stats, PairGSParams(), "cpu")
+    np.testing.assert_array_equal(codes, m_iv)  # peaks and centres agree here: the codes are m_iv
     assert not np.isin(np.concatenate([edges.src, edges.dst]), np.arange(5)).any()
     assert (np.bincount(edges.src, minlength=n)[5:] == PairGSParams().k).all()
     stats.m_iv[5:] = -1
-    with pytest.raises(PairGSError, match="only 0 of 60 Gaussians fall inside a mask"):
+    with pytest.raises(PairGSError, match="only 0 of 60 Gaussians fall inside a mask .*: 60 of 60 Gaussians lie outside"):
         _stage_sp(inputs, stats, PairGSParams(), "cpu")

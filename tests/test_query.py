@@ -233,6 +233,25 @@ def test_the_part_check_calls_a_tie_for_the_phrase(minilm):
     assert all(mug.query("mug handle", relevancy=r).nodes == [] for r in (False, True))
 
 
+def test_a_part_promoted_to_its_object_is_answered_by_its_own_node(minilm):
+    """The handle's node (2) scores within the promotion's tolerance of the mug (0), but the mug
+    node is what "mug" names: the part check would empty the promoted answer, so the handle's
+    own node answers."""
+    from types import SimpleNamespace
+
+    mug, handle, tray, duck, book = minilm.encode(["a mug", "mug handle", "a tray", "a duck", "a book"])
+    whole = mug + 0.3 * handle
+    tree = ClusterTree(12, parent=[-1, 0, 0, -1, -1, -1], level=[1, 2, 2, 1, 1, 1], threshold=[0.6] * 6,
+                       member_start=[0, 6, 10, 12, 14, 16, 18],
+                       member_index=[0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11])
+    features = np.stack([whole / np.linalg.norm(whole), mug, handle, tray, duck, book]).astype(np.float32)
+    model = SimpleNamespace(tree=tree, node_features=features, node_valid=np.ones(6, bool), encoder=minilm.name)
+    engine = QueryEngine(model, minilm)
+    assert engine.query("mug handle", check_parts=False).nodes == [0]  # promoted to the mug
+    answer = engine.query("mug handle")
+    assert answer.nodes == [2] and answer.match and not answer.part_missing
+
+
 def test_the_engine_encodes_a_text_once(minilm):
     calls = []
 

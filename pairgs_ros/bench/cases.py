@@ -137,8 +137,8 @@ def _case_pipeline(n: int, variant: str, views: int = 100, width: int = 320, hei
             # HC against DBSCAN run once per threshold on the whole graph, on the same edges.
             from ..pipeline import _stage_pa, _stage_sp
 
-            _, edges = _stage_sp(inputs, lifted.stats, params, "cpu")
-            weights, _ = _stage_pa(lifted.stats, edges, params, "cpu")
+            _, edges, codes = _stage_sp(inputs, lifted.stats, params, "cpu")
+            weights, _ = _stage_pa(lifted.stats, edges, codes, params, "cpu")
             started = time.perf_counter()
             tree_dbscan(edges.src, edges.dst, weights, n, k=params.k, thresholds=params.thresholds,
                         rho_min=params.rho_min)
