@@ -252,7 +252,8 @@ def test_a_part_promoted_to_its_object_is_answered_by_its_own_node(minilm):
     assert answer.nodes == [2] and answer.match and not answer.part_missing
 
 
-def test_the_engine_encodes_a_text_once(minilm):
+def _counting_engine(minilm):
+    """An engine on three flat nodes, and the list of every text its encoder encodes."""
     calls = []
 
     class Counting(type(minilm)):
@@ -265,6 +266,11 @@ def test_the_engine_encodes_a_text_once(minilm):
 
     engine = _engine(minilm, minilm.encode(["a mug", "a tray", "a duck"]))
     engine.encoder = Counting()
+    return engine, calls
+
+
+def test_the_engine_encodes_a_text_once(minilm):
+    engine, calls = _counting_engine(minilm)
     for _ in range(3):
         engine.query("mug handle")
     # The query, its modifier and the canonical negatives, each once.
@@ -274,19 +280,8 @@ def test_the_engine_encodes_a_text_once(minilm):
 def test_the_engine_forgets_the_least_recently_asked_text_first(minilm, monkeypatch):
     import pairgs_ros.query as query
 
-    calls = []
-
-    class Counting(type(minilm)):
-        def __init__(self):
-            self.__dict__.update(minilm.__dict__)
-
-        def encode(self, texts):
-            calls.extend(texts)
-            return minilm.encode(texts)
-
     monkeypatch.setattr(query, "EMBEDDING_CACHE", 2)
-    engine = _engine(minilm, minilm.encode(["a mug", "a tray", "a duck"]))
-    engine.encoder = Counting()
+    engine, calls = _counting_engine(minilm)
     for text in ["mug", "tray", "mug", "duck", "mug", "tray"]:
         engine.query(text, check_parts=False, reject_absent=False)
     asked = [text for text in calls if text not in CANONICAL_NEGATIVES]
