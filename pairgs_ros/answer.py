@@ -119,7 +119,7 @@ class Answer:
 
     def target_colors(self) -> np.ndarray:
         """(K, 3) float32 rgb in [0, 1] of the target (the SH DC colour)."""
-        return self._loaded.colors[self.split.target]
+        return self._loaded.scene.colors[self.split.target]
 
     @property
     def selected(self) -> np.ndarray:
@@ -199,27 +199,24 @@ class LoadedScene:
         return oriented_normals(self.scene.quats, self.scene.log_scales, self.scene.means, self.model.view_centres,
                                 self.model.gaussian_weight)
 
-    @cached_property
-    def colors(self) -> np.ndarray:
-        """(N, 3) float32 rgb in [0, 1] (the SH DC colour), computed when first asked for."""
-        return self.scene.colors
-
     def frame_normals(self, sim3: Sim3) -> np.ndarray:
         """(N, 3) float32 :attr:`normals` rotated into the frame of ``sim3``, computed once per
         sim(3): rotating a 240k-point target's normals per answer took 150 ms on a busy machine."""
-        cached_sim3, normals = self._frame_normals
-        if cached_sim3 != sim3:
-            normals = (self.normals @ (sim3.matrix / sim3.scale).T).astype(np.float32)
-            self._frame_normals = (sim3, normals)
-        return normals
+        return self._per_frame("_frame_normals", sim3,
+                               lambda: (self.normals @ (sim3.matrix / sim3.scale).T).astype(np.float32))
 
     def frame_points(self, sim3: Sim3) -> np.ndarray:
         """(N, 3) float32 centres in the frame of ``sim3``, computed once per sim(3)."""
-        cached_sim3, points = self._frame
+        return self._per_frame("_frame", sim3, lambda: sim3.apply(self.scene.means))
+
+    def _per_frame(self, slot: str, sim3: Sim3, make: Callable[[], np.ndarray]) -> np.ndarray:
+        """The array ``slot`` holds for ``sim3``, made by ``make`` for another sim(3) and held as
+        one (sim3, array) tuple, replaced whole (answers run in threads)."""
+        cached_sim3, array = getattr(self, slot)
         if cached_sim3 != sim3:
-            points = sim3.apply(self.scene.means)
-            self._frame = (sim3, points)
-        return points
+            array = make()
+            setattr(self, slot, (sim3, array))
+        return array
 
     def answer(self, request: Union[str, QueryRequest], settings: AnswerSettings = AnswerSettings()) -> Answer:
         """Answer ``request``: plain text or JSON ``{"text", "mode", "min_score"}`` (parsed with the

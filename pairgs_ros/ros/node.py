@@ -237,7 +237,7 @@ class PairGSNode(LifecycleNodeMixin, Node):
         settings = self.parameters.settings
         loaded.frame_points(settings.answer.sim3)
         loaded.frame_normals(settings.answer.sim3)
-        loaded.colors
+        loaded.scene.colors  # a cached property of the scene
         if not self._warmed_up:
             answer = loaded.answer("warm up", settings.answer)
             for output in OUTPUTS:
