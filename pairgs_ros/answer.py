@@ -267,7 +267,7 @@ class LoadedScene:
             nodes = [result.nodes[position] for position in keep]
             result = dataclasses.replace(result, nodes=nodes, levels=[result.levels[position] for position in keep],
                                          scores=[result.scores[position] for position in keep],
-                                         indices=np.sort(np.concatenate([tree.members(node) for node in nodes])))
+                                         indices=tree.union(nodes))
             if completion is not None:
                 renumbered = np.full(len(gone), -1, np.int32)
                 renumbered[keep] = np.arange(len(keep))

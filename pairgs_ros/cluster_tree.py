@@ -59,6 +59,14 @@ class ClusterTree:
     def members(self, node: int) -> np.ndarray:
         return self.member_index[self.member_start[node]:self.member_start[node + 1]]
 
+    def union(self, nodes: Sequence[int]) -> np.ndarray:
+        """(K,) int64 sorted: the points of any of ``nodes`` (a mask, not np.unique: O(N) instead
+        of sorting K)."""
+        mask = np.zeros(self.n_points, bool)
+        for node in nodes:
+            mask[self.members(node)] = True
+        return np.flatnonzero(mask)
+
     def size(self, node: Optional[int] = None):
         sizes = np.diff(self.member_start)
         return sizes if node is None else int(sizes[node])

@@ -120,12 +120,13 @@ def oversized(means: np.ndarray, log_scales: np.ndarray) -> np.ndarray:
     exceeds :data:`OVERSIZE` times that ratio's median over the scene. Scenes of no more than
     :data:`SIZE_NEIGHBOUR` Gaussians, and Gaussians with that many at their very centre, have
     no spacing to compare with: none of them is oversized."""
-    from scipy.spatial import cKDTree
+    from .io.shape import knn_distances
 
     means = np.asarray(means, np.float64)
     if len(means) <= SIZE_NEIGHBOUR:
         return np.zeros(len(means), bool)
-    spacing = cKDTree(means).query(means, k=[SIZE_NEIGHBOUR + 1])[0][:, 0]  # the first is the centre itself
+    # every centre queries; its own distance counts first, so the (SIZE_NEIGHBOUR + 1)-th is the one
+    _, spacing = knn_distances(means, k=SIZE_NEIGHBOUR + 1, queries=len(means))
     spaced = spacing > 0
     if not spaced.any():
         return np.zeros(len(means), bool)

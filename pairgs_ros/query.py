@@ -12,7 +12,8 @@ import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable, Dict, List, Optional, Tuple, Union
+from functools import lru_cache
+from typing import TYPE_CHECKING, Callable, List, Optional, Tuple, Union
 
 import numpy as np
 
@@ -330,12 +331,8 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
         keep = int(np.argmax(drops)) + 1 if len(drops) else 1
         keep = max(keep, int(np.sum(np.asarray(candidates[:max_plural]) >= candidates[0] - margin)))
         chosen = chosen[:1] + [node for node in chosen[1:keep] if accept is None or accept(node)]
-    selected = np.zeros(tree.n_points, bool)  # a mask, not np.unique: O(N) instead of sorting K
-    for node in chosen:
-        selected[tree.members(node)] = True
-    indices = np.flatnonzero(selected)
     return QueryResult(text, mode, chosen, [int(tree.level[n]) for n in chosen],
-                       [float(scores[n]) for n in chosen], indices, alternatives)
+                       [float(scores[n]) for n in chosen], tree.union(chosen), alternatives)
 
 
 def absent_check(feature: np.ndarray, text: np.ndarray, negatives: np.ndarray, rule) -> Tuple[float, Optional[str]]:
@@ -360,7 +357,7 @@ class QueryEngine:
         self.model = model
         self.encoder = encoder
         self._negatives = None
-        self._embeddings: Dict[str, np.ndarray] = {}
+        self._embedding = lru_cache(maxsize=EMBEDDING_CACHE)(self._encode)
 
     def query(self, request: Union[QueryRequest, str], mode: Optional[str] = None, min_score: Optional[float] = None,
               relevancy: bool = False, margin: float = 0.05, reject_absent: bool = True,
@@ -379,8 +376,9 @@ class QueryEngine:
         elif mode is not None or min_score is not None:
             raise PairGSError("mode and min_score belong in the QueryRequest when one is given")
         embedding = self._embedding(request.text)
-        scores = score_nodes(self.model.node_features, self.model.node_valid, embedding,
-                             self.negatives if relevancy else None)
+        features, valid = self.model.node_features, self.model.node_valid
+        cosines = score_nodes(features, valid, embedding)  # the part check compares cosines also under relevancy
+        scores = score_nodes(features, valid, embedding, self.negatives) if relevancy else cosines
 
         def check(node: int) -> Tuple[float, Optional[str]]:
             return absent_check(self.model.node_features[node], embedding, self.negatives, self.encoder.absent_rule)
@@ -397,18 +395,19 @@ class QueryEngine:
         result = selected(ancestor_tolerance)
         if not (check_parts and result.nodes):
             return result
-        checked = self._part_check(result, embedding)
+        phrase_contrast = contrast(cosines)
+        checked = self._part_check(result, embedding, phrase_contrast)
         if not checked.nodes and result.nodes[0] != result.alternatives[0].node:
             unpromoted = selected(0.0)  # promotion must not turn a part into its object (docs/method.md)
-            kept = self._part_check(unpromoted, embedding) if unpromoted.nodes else unpromoted
+            kept = self._part_check(unpromoted, embedding, phrase_contrast) if unpromoted.nodes else unpromoted
             checked = kept if kept.nodes else checked
         return checked
 
-    def _part_check(self, result: QueryResult, embedding: np.ndarray) -> QueryResult:
+    def _part_check(self, result: QueryResult, embedding: np.ndarray, phrase_contrast: float) -> QueryResult:
         """``result`` answered with nothing (``match`` False), saying why, when its node is what
         the phrase's modifier names rather than the phrase: "mug handle" selects the mug node,
         which the modifier "mug" alone selects too (or a node nested with it) and scores higher
-        than the phrase by more than PART_TIE × the phrase's cosine :func:`contrast` — the
+        than the phrase by more than PART_TIE × ``phrase_contrast`` (its cosines' :func:`contrast`) — the
         tree has no node for the handle, and the whole mug is not the answer. Closer cosines are
         a tie and go to the phrase: an object named by a compound ("lego brick") scores its
         modifier and itself alike on CLIP's scale, a few thousandths apart."""
@@ -419,9 +418,8 @@ class QueryEngine:
         features, valid = self.model.node_features, self.model.node_valid
         scores = score_nodes(features, valid, self._embedding(modifier))
         named = select(self.model.tree, scores, modifier).nodes
-        # Cosines on both sides (and the phrase's contrast in cosines), also when the query scored by relevancy.
-        phrase = float(features[node] @ embedding)
-        tolerance = PART_TIE * contrast(score_nodes(features, valid, embedding))
+        phrase = float(features[node] @ embedding)  # a cosine, as the modifier's, also under relevancy
+        tolerance = PART_TIE * phrase_contrast
         if not named or not self.model.tree.nested(node, named[0]) or scores[node] <= phrase + tolerance:
             return result
         # match False: nothing in the scene is what the phrase names, as for an absent object.
@@ -430,17 +428,12 @@ class QueryEngine:
                            f"{scores[node]:.3f} with {modifier!r}, {phrase:.3f} with the phrase", result.match_score,
                            part_missing=True)
 
-    def _embedding(self, text: str) -> np.ndarray:
-        """(D,) embedding of ``text``, the last EMBEDDING_CACHE texts kept: the part check encodes
-        the same few modifiers ("mug", "camera") for every compound query, a robot repeats its
-        queries, and one forward pass costs about 20 ms on a busy CPU (docs/ros.md, latency)."""
-        embedding = self._embeddings.pop(text, None)  # re-inserted last: the least recently asked goes first
-        if embedding is None:
-            if len(self._embeddings) >= EMBEDDING_CACHE:
-                self._embeddings.pop(next(iter(self._embeddings)))
-            embedding = self.encoder.encode([text])[0]
-        self._embeddings[text] = embedding
-        return embedding
+    def _encode(self, text: str) -> np.ndarray:
+        """(D,) embedding of ``text``; the engine keeps the last EMBEDDING_CACHE (``_embedding``):
+        the part check encodes the same few modifiers ("mug", "camera") for every compound query,
+        a robot repeats its queries, and one forward pass costs about 20 ms on a busy CPU
+        (docs/ros.md, latency)."""
+        return self.encoder.encode([text])[0]
 
     @property
     def negatives(self) -> np.ndarray:

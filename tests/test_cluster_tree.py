@@ -20,6 +20,8 @@ def test_navigation():
     assert tree.nested(0, 3) and tree.nested(2, 0) and not tree.nested(2, 3) and not tree.nested(1, 2)
     assert tree.labels().tolist() == [2, 2, 3, 0, 1, -1]
     assert tree.labels(level=1).tolist() == [0, 0, 0, 0, 1, -1]
+    assert tree.union([3, 1, 2]).tolist() == [0, 1, 2, 4] and tree.union([]).tolist() == []
+    assert tree.union([0, 2]).dtype == np.int64
 
 
 def test_save_load_round_trip(tmp_path):
