@@ -17,11 +17,15 @@ whatever its opacity: the planner receives it). Per present query:
 - ``coverage``: the share of the truth's Gaussians with a target point within
   :data:`COVERAGE_M`, over the whole truth and over its lowest :data:`BASE_SHARE` of height
   (``base_coverage``: where a grasp meets the table);
-- ``centroid_mm``: distance of the target's centroid from the truth's, in millimetres.
+- ``centroid_mm``: distance of the target's centroid from the truth's, in millimetres;
+- for a query naming several things (a plural), per instance (each of its targets) the coverage
+  alone: ``instance_coverage`` is the worst instance's, ``instances_found`` the share of instances
+  with at least :data:`INSTANCE_FOUND` covered (a plural answer that covers one of two stacked
+  blocks well covers the pair by half, and the mean coverage does not say which is missing).
 
 Scenes are z-up and in metres (:mod:`pairgs_ros.synthetic.layout`). An empty target has no
 precision and no centroid: those are averaged over answered queries and ``empty`` says how many
-were not.
+were not. The instance figures are averaged over the queries with several targets.
 """
 
 from __future__ import annotations
@@ -38,7 +42,10 @@ COVERAGE_M = 0.005
 BASE_SHARE = 0.2
 #: Gaussians less opaque than this are no surface (the near-transparent population of a capture).
 SURFACE_OPACITY = 0.1
-METRICS = ("precision", "target_iou3d", "coverage", "base_coverage", "centroid_mm")
+#: An instance of a plural is found when at least this share of its truth is covered.
+INSTANCE_FOUND = 0.5
+METRICS = ("precision", "target_iou3d", "coverage", "base_coverage", "centroid_mm", "instance_coverage",
+           "instances_found")
 
 
 def target_metrics(scene: BenchmarkScene, query: Dict, target: np.ndarray) -> Dict:
@@ -52,8 +59,10 @@ def target_metrics(scene: BenchmarkScene, query: Dict, target: np.ndarray) -> Di
     chosen = np.zeros(len(truth), bool)
     chosen[target] = True
     union = (truth | (chosen & surface & ~scene.noise)).sum()
+    several = len(query["targets"]) > 1
     out = {"target_points": int(chosen.sum()),
-           "target_iou3d": float((truth & chosen).sum() / union) if union else 0.0, "precision": None, "centroid_mm": None, "coverage": 0.0, "base_coverage": 0.0}
+           "target_iou3d": float((truth & chosen).sum() / union) if union else 0.0, "precision": None, "centroid_mm": None, "coverage": 0.0, "base_coverage": 0.0,
+           "instance_coverage": 0.0 if several else None, "instances_found": 0.0 if several else None}
     if not chosen.any() or not truth.any():
         return out
     truth_points = means[truth]
@@ -62,6 +71,12 @@ def target_metrics(scene: BenchmarkScene, query: Dict, target: np.ndarray) -> Di
     base = truth_points[:, 2] <= low + BASE_SHARE * (high - low)
     out.update(precision=float(named[chosen].mean()), coverage=float(near.mean()), base_coverage=float(near[base].mean()),
                centroid_mm=float(1000 * np.linalg.norm(means[chosen].mean(0) - truth_points.mean(0))))
+    if several:
+        # an instance without surface Gaussians has nothing to cover: it is left out
+        covered = [float(near[instance].mean()) for instance in
+                   (scene.truth({**query, "targets": [target]})[truth] for target in query["targets"]) if instance.any()]
+        out.update(instance_coverage=min(covered),
+                   instances_found=float(np.mean(np.asarray(covered) >= INSTANCE_FOUND)))
     return out
 
 

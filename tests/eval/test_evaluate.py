@@ -21,7 +21,8 @@ def test_ci_suite_end_to_end(ci_scene, tmp_path, minilm):
         targets = method["targets"]
         assert {"all", "object", "plural"} <= set(targets)
         assert set(targets["all"]) == {"precision", "target_iou3d", "coverage", "base_coverage", "centroid_mm",
-                                       "empty"}
+                                       "instance_coverage", "instances_found", "empty"}
+        assert 0 <= targets["plural"]["instances_found"] <= 1 and targets["object"]["instances_found"] is None
         present = [q for q in method["per_query"] if q["kind"] != "absent"]
         assert all("target_iou3d" in q and "base_coverage" in q for q in present)
     pairgs = written["methods"]["pairgs"]["targets"]["object"]

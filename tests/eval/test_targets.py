@@ -72,3 +72,40 @@ def test_an_empty_target_has_no_precision_and_is_counted_empty():
     assert set(summary) == {"all", "object", "plural"}
     assert summary["object"]["precision"] == 1.0 and summary["object"]["empty"] == 0.5
     assert summary["object"]["coverage"] == 0.5 and summary["all"]["empty"] == pytest.approx(1 / 3)
+
+
+def _two_columns():
+    """Two 1 cm columns of 101 opaque Gaussians each, 5 cm apart (objects 1 and 2), named by one
+    plural query."""
+    z = np.linspace(0, 0.1, 101)
+    means = np.vstack([np.stack([np.zeros(101), np.zeros(101), z], axis=1),
+                       np.stack([np.full(101, 0.05), np.zeros(101), z], axis=1)]).astype(np.float32)
+    obj = np.array([1] * 101 + [2] * 101)
+    scene = SimpleNamespace(inputs=SimpleNamespace(scene=SimpleNamespace(means=means, opacities=np.full(202, 0.9))),
+                            noise=np.zeros(202, bool), truth=lambda q: np.isin(obj, q["targets"]))
+    return scene, {"text": "columns", "kind": "plural", "targets": [1, 2]}
+
+
+def test_a_plural_answer_missing_one_instance_finds_half_of_them():
+    scene, query = _two_columns()
+    one = target_metrics(scene, query, np.arange(101))
+    assert one["coverage"] == pytest.approx(0.5)
+    assert one["instance_coverage"] == 0.0 and one["instances_found"] == 0.5
+    # the second column's lowest 30 Gaussians (z to 29 mm) cover it to 34 mm (that one at 5 mm
+    # exactly, either side in float32): about a third of it, under the floor
+    part = target_metrics(scene, query, np.concatenate([np.arange(101), np.arange(101, 131)]))
+    assert part["instance_coverage"] == pytest.approx(34.5 / 101, abs=0.6 / 101) and part["instances_found"] == 0.5
+    both = target_metrics(scene, query, np.arange(202))
+    assert both["instance_coverage"] == 1.0 and both["instances_found"] == 1.0
+    empty = target_metrics(scene, query, np.zeros(0, np.int64))
+    assert empty["instance_coverage"] == 0.0 and empty["instances_found"] == 0.0
+
+
+def test_a_single_target_has_no_instance_figures_and_the_summary_averages_plurals_only():
+    scene, query = _column_scene()
+    single = target_metrics(scene, query, np.arange(101))
+    assert single["instance_coverage"] is None and single["instances_found"] is None
+    plural_scene, plural = _two_columns()
+    half = target_metrics(plural_scene, plural, np.arange(101))
+    summary = summarize_targets([{"kind": "object", **single}, {"kind": "plural", **half}])
+    assert summary["all"]["instances_found"] == 0.5 and summary["object"]["instances_found"] is None
