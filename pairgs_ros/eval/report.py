@@ -14,7 +14,7 @@ from .ablations import ABLATIONS
 from .baselines import BASELINES
 from .benchmark import BenchmarkScene, Selections
 from .scoring import ALPHA_MASK
-from .targets import BASE_SHARE, COVERAGE_M, SURFACE_OPACITY
+from .targets import BASE_SHARE, COVERAGE_M, INSTANCE_FOUND, SURFACE_OPACITY
 
 MAIN_TABLE = ("pairgs", "pairgs-fast") + BASELINES
 
@@ -58,13 +58,16 @@ def _oracle_rows(method: Dict) -> List[str]:
 
 def _target_rows(methods: Dict) -> List[str]:
     """Per method and kind (and all kinds): the target metrics of :mod:`.targets`."""
-    rows = ["| method | kind | precision | 3D IoU | coverage | base coverage | centroid error (mm) | empty |",
-            "|---|---|---|---|---|---|---|---|"]
+    rows = ["| method | kind | precision | 3D IoU | coverage | base coverage | centroid error (mm) | worst instance "
+            "| instances found | empty |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for name, m in methods.items():
         for kind, t in m.get("targets", {}).items():
             cells = [_rate(t[k]) for k in ("precision", "target_iou3d", "coverage", "base_coverage")]
             centroid = "—" if t["centroid_mm"] is None else f"{t['centroid_mm']:.1f}"
-            rows.append(f"| {name} | {kind} | " + " | ".join(cells) + f" | {centroid} | {_rate(t['empty'])} |")
+            instances = [_rate(t.get(k)) for k in ("instance_coverage", "instances_found")]
+            rows.append(f"| {name} | {kind} | " + " | ".join(cells) + f" | {centroid} | " + " | ".join(instances)
+                        + f" | {_rate(t['empty'])} |")
     return rows
 
 
@@ -99,7 +102,9 @@ def write_report(report: Dict, out: str) -> None:
               "precision is the share of target points on the named object or part (boundary noise counts as "
               f"wrong), coverage the share of the truth within {1000 * COVERAGE_M:g} mm of a target point (base: "
               f"its lowest {100 * BASE_SHARE:g} % of height), the centroid error the distance between the two "
-              "centroids; precision and centroid over answered queries, empty the share answered with nothing.",
+              "centroids; precision and centroid over answered queries, empty the share answered with nothing. "
+              "For a query naming several things, the worst instance is the coverage of its least covered one, "
+              f"and an instance is found when at least {100 * INSTANCE_FOUND:g} % of it is covered.",
               ""] + _target_rows(methods) + ["", "![target clouds](targets.png)"]
     if "pairgs" in methods:
         lines += ["", "## Tree or selection (pairgs)", "",

@@ -28,3 +28,14 @@ def test_the_oracle_verdict_says_whether_the_tree_or_the_selection_missed(tmp_pa
     assert "cosine ≥ 0.46" in text and "thresholds chosen by the sweep per scene: 0.5" in text
     assert rows["pairgs"].startswith("| pairgs | 0.417") and "| 1.00 |" in rows["pairgs"]  # the spoon rejected
     assert (tmp_path / "miou.png").stat().st_size > 1000
+
+
+def test_the_target_table_shows_a_plural_worst_instance_and_blank_cells_where_a_kind_has_none(tmp_path):
+    summary = MethodResult([_query("mug", 0.8, 0.85)], seconds=[1.0], feature_dim=384).summary()
+    row = {"precision": 0.95, "target_iou3d": 0.9, "coverage": 0.9, "base_coverage": 0.95, "centroid_mm": 2.5,
+           "instance_coverage": None, "instances_found": None, "empty": 0.0}
+    summary["targets"] = {"object": row, "plural": {**row, "instance_coverage": 0.31, "instances_found": 0.5}}
+    write_report({"methods": {"pairgs": summary}, "scenes": ["/x/s"]}, str(tmp_path))
+    lines = (tmp_path / "report.md").read_text().splitlines()
+    assert "| pairgs | object | 0.95 | 0.90 | 0.90 | 0.95 | 2.5 | — | — | 0.00 |" in lines
+    assert "| pairgs | plural | 0.95 | 0.90 | 0.90 | 0.95 | 2.5 | 0.31 | 0.50 | 0.00 |" in lines
