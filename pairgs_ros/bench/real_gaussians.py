@@ -149,13 +149,29 @@ def write_timing_scene(folder: str, source: str, size: Optional[int], views: int
             "masks_per_view": float(np.mean(masks)), "prepare_s": time.perf_counter() - started}
 
 
+def step_ms(prepared, cameras) -> Dict[str, float]:
+    """Milliseconds per view of each step of the CPU rasterizer (projection, depth sort, gather and
+    binning, splatting, reduce), over ``cameras`` after the first as :func:`.cases.time_views`."""
+    from ..raster import numba_backend
+    from ..raster.conventions import project_cpu
+
+    timings: Dict[str, float] = {}
+    for camera in cameras[1:]:
+        started = time.perf_counter()
+        projected = project_cpu(prepared, camera)
+        timings["project"] = timings.get("project", 0.0) + time.perf_counter() - started
+        numba_backend.rasterize(projected, camera.width, camera.height, timings=timings)
+    return {step: 1e3 * seconds / (len(cameras) - 1) for step, seconds in timings.items()}
+
+
 def case_raster_gaussians(source: str, size: Optional[int], width: int, height: int, views: int = 12) -> Dict:
     """The rasterizer alone on ``source`` tiled to ``size``, over ``views`` cameras of the ring
-    (:func:`.cases.time_views`)."""
+    (:func:`.cases.time_views`), and where its time goes (:func:`step_ms`, a second pass)."""
     from ..io.gaussians import read_gaussians
     from ..raster import prepare
     from .cases import time_views
 
     scene, copies = tile(read_gaussians(source), size)
+    prepared, cameras = prepare(scene, "cpu"), ring_cameras(scene, views, width, height)
     return {"source": os.path.abspath(source), "gaussians": len(scene), "copies": copies,
-            **time_views(prepare(scene, "cpu"), ring_cameras(scene, views, width, height))}
+            **time_views(prepared, cameras), "step_ms_per_view": step_ms(prepared, cameras)}

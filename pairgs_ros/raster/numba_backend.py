@@ -16,6 +16,9 @@ first, each to the least loaded thread.
 
 from __future__ import annotations
 
+import time
+from typing import Dict, Optional
+
 import numba
 import numpy as np
 
@@ -224,7 +227,7 @@ def default_band_height(height: int) -> int:
 
 
 def rasterize(projected: ProjectedCPU, width: int, height: int, colors=None, mask_ids=None, mask_features=None,
-              band_height=None) -> CompositeResult:
+              band_height=None, timings: Optional[Dict[str, float]] = None) -> CompositeResult:
     """Composite one view (see :class:`~pairgs_ros.raster.conventions.CompositeResult`).
 
     Parameters
@@ -234,17 +237,30 @@ def rasterize(projected: ProjectedCPU, width: int, height: int, colors=None, mas
     mask_ids : (H, W) int, optional, with mask_features (M, D) float32
         Each pixel's mask (−1 none) and the masks' features; the weighted feature sums over the
         pixels that have a mask are returned.
+    timings : dict, optional
+        Seconds of each step added to it under ``sort``, ``gather`` (gather and binning),
+        ``splat`` and ``reduce`` (where a view's time goes, for the benchmarks).
     """
+    clock = [time.perf_counter()]
+
+    def lap(step):
+        if timings is not None:
+            now = time.perf_counter()
+            timings[step] = timings.get(step, 0.0) + now - clock[0]
+            clock[0] = now
+
     n = projected.splat.shape[0]
     band_height = band_height or default_band_height(height)
     n_bands = (height + band_height - 1) // band_height
     order = projected.order()
+    lap("sort")
     with_rgb = colors is not None
     colors = np.ascontiguousarray(colors, np.float32) if with_rgb else np.zeros((0, 3), np.float32)
     n_workers = numba.get_num_threads()
     splat, bounds, colors_k, entries, start, first, slot, band_cost = _gather_and_bin(
         order, projected.splat, projected.bounds, colors, n_bands, band_height, 8 * n_workers)
     band_of_worker, worker_start = deal(band_cost, n_workers)
+    lap("gather")
     n_entries = entries.shape[0]
     if mask_ids is None:
         mask_ids, mask_features = np.zeros((1, 1), np.int32), np.zeros((0, 0), np.float32)
@@ -265,6 +281,7 @@ def rasterize(projected: ProjectedCPU, width: int, height: int, colors=None, mas
                  np.ascontiguousarray(mask_ids), np.ascontiguousarray(mask_features, np.float32),
                  entry_weight, entry_max_w, entry_max_px, entry_feature, entry_feature_w,
                  transmittance, best_w, best_rank, rgb, evaluations, visits)
+    lap("splat")
 
     weight = np.zeros(n, np.float32)
     max_px = np.full(n, -1, np.int64)
@@ -273,6 +290,7 @@ def rasterize(projected: ProjectedCPU, width: int, height: int, colors=None, mas
     id_map = np.empty((height, width), np.int64)
     _reduce_entries(order, first, slot, entry_weight, entry_max_w, entry_max_px, entry_feature, entry_feature_w,
                     best_rank, weight, max_px, feature_sum, feature_w, id_map)
+    lap("reduce")
     return CompositeResult(weight=weight, center_px=projected.center_px, max_px=max_px, id_map=id_map,
                            alpha=np.float32(1.0) - np.abs(transmittance), rgb=rgb if with_rgb else None,
                            feature_sum=feature_sum if n_feat else None, feature_weight=feature_w if n_feat else None,

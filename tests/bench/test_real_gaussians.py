@@ -80,6 +80,8 @@ def test_raster_case_counts_evaluations_of_the_tiled_scene(tmp_path):
     result = case_raster_gaussians(str(source), 1200, 64, 48, views=3)
     assert result["gaussians"] == 1200 and result["views"] == 2 and result["resolution"] == "64x48"
     assert result["evaluations_per_view"] > 0 and result["evaluations_per_s"] > 0
+    steps = result["step_ms_per_view"]
+    assert set(steps) == {"project", "sort", "gather", "splat", "reduce"} and min(steps.values()) > 0
 
 
 def test_bench_refuses_a_missing_splat_file_in_one_line(tmp_path):

@@ -110,6 +110,20 @@ def test_backends_return_one_result():
     assert composite(prepared, toy.cameras[0]).feature_sum is None
 
 
+def test_step_timings_leave_the_result_unchanged():
+    toy = make_toy_scene(n_gaussians=2000, n_views=1, width=40, height=30, seed=4)
+    projected = project_cpu(prepare(toy.scene, "cpu"), toy.cameras[0])
+    timings = {"splat": 1.0}
+    timed = numba_backend.rasterize(projected, 40, 30, timings=timings)
+    plain = numba_backend.rasterize(projected, 40, 30)
+    for field in dataclasses.fields(CompositeResult):
+        x, y = getattr(timed, field.name), getattr(plain, field.name)
+        assert np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y, field.name
+    # each step's seconds are added to what the dict already holds
+    assert set(timings) == {"sort", "gather", "splat", "reduce"} and timings["splat"] > 1.0
+    assert min(timings.values()) > 0
+
+
 def test_projections_agree():
     scene, camera = cube_scene(500, seed=4), _camera(fx=35, fy=45)
     prepared = prepare(scene, "cpu")
