@@ -181,12 +181,13 @@ class LoadedScene:
 
     def __init__(self, scene: GaussianScene, model, engine: QueryEngine, cache_hit: bool = False,
                  seconds: float = 0.0, edits: Optional[EditLog] = None, edits_path: Optional[str] = None):
-        built = engine if engine.model is model else QueryEngine(model, engine.encoder)
+        # every engine of this scene shares one embedding cache: an edited scene asks what it was asked
+        built = engine if engine.model is model else QueryEngine(model, engine.encoder, shared=engine)
         self._built = (scene, model, built)
         self.edits, self.edits_path = edits or EditLog(len(scene)), edits_path
         scene, model, self.original = apply_edits(scene, model, self.edits)
         self.scene, self.model = scene, model
-        self.engine = built if model is built.model else QueryEngine(model, engine.encoder)
+        self.engine = built if model is built.model else QueryEngine(model, engine.encoder, shared=built)
         self.cache_hit, self.seconds = cache_hit, seconds
         # (sim3, points) and (sim3, normals): each one tuple, replaced whole (answers run in threads)
         self._frame: tuple = (None, None)
@@ -255,6 +256,9 @@ class LoadedScene:
         there), and the rest is renumbered."""
         tree = self._built[1].tree
         gone = [self.edits.removal(tree.members(node)) for node in result.nodes]
+        # the alternatives offered are the nodes still there
+        result = dataclasses.replace(result, alternatives=[c for c in result.alternatives
+                                                           if self.edits.removal(tree.members(c.node)) is None])
         if gone and all(gone):
             others = self.engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
                                        reject_absent=settings.reject_absent,
@@ -265,9 +269,11 @@ class LoadedScene:
         if any(gone):
             keep = [position for position, reason in enumerate(gone) if reason is None]
             nodes = [result.nodes[position] for position in keep]
+            # the first node kept is the answer's now: its value under the absent-object rule
             result = dataclasses.replace(result, nodes=nodes, levels=[result.levels[position] for position in keep],
                                          scores=[result.scores[position] for position in keep],
-                                         indices=tree.union(nodes))
+                                         indices=tree.union(nodes),
+                                         match_score=self._built[2].absent_check(request.text, nodes[0])[0])
             if completion is not None:
                 renumbered = np.full(len(gone), -1, np.int32)
                 renumbered[keep] = np.arange(len(keep))

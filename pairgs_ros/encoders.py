@@ -36,15 +36,16 @@ class TextEncoder(ABC):
     name: str
     dim: int
     max_tokens: int
-    #: How a query naming nothing in the scene is told apart (see ``query.QueryEngine``):
-    #: ("cosine", τ) rejects when the chosen node's cosine with the query is below τ;
-    #: ("relevancy", r) when its LangSplat relevancy against the canonical negatives is below r.
-    #: Relevancy compares the query with generic phrases on the node's own feature, so one floor
-    #: serves CLIP's cosine scale (0.2–0.35) and caption embeddings' (0.9) alike. 0.40: one step
-    #: below the largest floor that rejects at most 3 % of the present-object queries of the
-    #: development scenes with emulated CLIP features (docs/eval/emulation.md, "The absent-object
-    #: rule"); LangSplat's own boundary, 0.5, rejects 16 % there.
-    absent_rule: Tuple[str, float] = ("relevancy", 0.40)
+    #: How a query naming nothing in the scene is told apart (see ``query.QueryEngine``), on the
+    #: chosen node's feature less the scene's mean node feature (``query.centred_features``):
+    #: ("cosine", τ) rejects when its cosine with the query is below τ; ("relevancy", r) when its
+    #: LangSplat relevancy against the canonical negatives is below r. Centred, a node's cosine
+    #: says how far its feature leans towards the query beyond what every node of the scene
+    #: shares, so one floor reads CLIP's cosine scale (0.2–0.35) and caption embeddings' (0.9)
+    #: alike: 0.20 rejects none of the present-object queries of the development scenes of either
+    #: world (the lowest scores 0.23) and half of the absent ones (docs/eval/emulation.md, "The
+    #: absent-object rule").
+    absent_rule: Tuple[str, float] = ("cosine", 0.20)
 
     @abstractmethod
     def token_count(self, text: str) -> int:

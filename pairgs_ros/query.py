@@ -37,8 +37,11 @@ EMBEDDING_CACHE = 1024
 #: ancestor's score must be for the ancestor to be selected instead (docs/method.md, Q)
 ANCESTOR_TOLERANCE = 0.3
 #: cosines of a node with a phrase and with its modifier closer than this share of the phrase's
-#: contrast are a tie in the part check (QueryEngine._part_check)
-PART_TIE = 0.1
+#: contrast are a tie in the part check (QueryEngine._part_check). On the development scenes'
+#: centred features the modifier leads by at most +0.01 of it on an object named by a compound
+#: ("a rabbit figurine", "lego brick") and by +0.07 to +0.29 on the object of a part without
+#: its own node ("mug handle", "camera strap"); 0.05 lies between (docs/method.md, Q)
+PART_TIE = 0.05
 
 
 # --------------------------------------------------------------------------- requests
@@ -242,6 +245,28 @@ class QueryResult:
         return out
 
 
+def centred_features(features: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(M, D) float32 node ``features`` (M, D) less their mean over the ``valid`` (M,) nodes,
+    L2-normalised; zeros where invalid. Unchanged with fewer than two valid nodes (their mean is
+    no scene's common part).
+
+    CLIP's image embeddings share a large component (the modality gap's cone, and what every
+    image matches a little of every text through): a node's cosine with a text is mostly that
+    part, scaled by how much of its feature the part is, which differs from node to node (a
+    node averaged over fewer views keeps more noise, a salient neighbour's share tilts it), so
+    the right node may rank below another and the absent-object rule reads the part, not the
+    match. The scene's mean node feature is that common part as this scene holds it; what is
+    left is what sets one node apart from the others (docs/method.md, Q).
+    """
+    out = np.zeros(features.shape, np.float32)
+    if int(np.count_nonzero(valid)) < 2:
+        out[valid] = features[valid]
+        return out
+    rest = features[valid] - features[valid].mean(0)
+    out[valid] = rest / np.maximum(np.linalg.norm(rest, axis=1, keepdims=True), 1e-12)
+    return out
+
+
 def relevancy(features: np.ndarray, text: np.ndarray, negatives: np.ndarray) -> np.ndarray:
     """LangSplat relevancy of (M, D) features: min over the negatives (n, D) of
     softmax(10·[cos(f, text), cos(f, negative)])₀, (M,)."""
@@ -351,13 +376,20 @@ def absent_check(feature: np.ndarray, text: np.ndarray, negatives: np.ndarray, r
 class QueryEngine:
     """Answers text queries on a model with one encoder (the canonical negatives are encoded once)."""
 
-    def __init__(self, model: SegmentationModel, encoder: TextEncoder):
+    def __init__(self, model: SegmentationModel, encoder: TextEncoder, shared: Optional["QueryEngine"] = None):
+        """``shared``: an engine of the same encoder whose embeddings this one reuses (the engine of
+        a scene's edited model asks the texts the built model's engine has encoded)."""
         check_encoder(encoder, model.encoder, model.node_features.shape[1] if len(model.node_features)
                       else encoder.dim)
         self.model = model
         self.encoder = encoder
+        #: (M, D) the node features every score reads (:func:`centred_features`)
+        self.features = centred_features(model.node_features, model.node_valid)
+        if shared is not None and shared.encoder is not encoder:
+            raise PairGSError("an engine shares embeddings only with an engine of the same encoder")
+        self._shared = shared
         self._negatives = None
-        self._embedding = lru_cache(maxsize=EMBEDDING_CACHE)(self._encode)
+        self._embedding = lru_cache(maxsize=EMBEDDING_CACHE)(self._encode) if shared is None else shared._embedding
 
     def query(self, request: Union[QueryRequest, str], mode: Optional[str] = None, min_score: Optional[float] = None,
               relevancy: bool = False, margin: float = 0.05, reject_absent: bool = True,
@@ -376,12 +408,11 @@ class QueryEngine:
         elif mode is not None or min_score is not None:
             raise PairGSError("mode and min_score belong in the QueryRequest when one is given")
         embedding = self._embedding(request.text)
-        features, valid = self.model.node_features, self.model.node_valid
-        cosines = score_nodes(features, valid, embedding)  # the part check compares cosines also under relevancy
-        scores = score_nodes(features, valid, embedding, self.negatives) if relevancy else cosines
+        cosines = self.cosines(request.text)  # the part check compares cosines also under relevancy
+        scores = score_nodes(self.features, self.model.node_valid, embedding, self.negatives) if relevancy else cosines
 
         def check(node: int) -> Tuple[float, Optional[str]]:
-            return absent_check(self.model.node_features[node], embedding, self.negatives, self.encoder.absent_rule)
+            return self.absent_check(request.text, node)
 
         def selected(tolerance: float) -> QueryResult:
             result = select(self.model.tree, scores, request.text, mode=request.selection_mode, margin=margin,
@@ -415,10 +446,9 @@ class QueryEngine:
         if modifier is None:
             return result
         node = result.nodes[0]
-        features, valid = self.model.node_features, self.model.node_valid
-        scores = score_nodes(features, valid, self._embedding(modifier))
+        scores = self.cosines(modifier)
         named = select(self.model.tree, scores, modifier).nodes
-        phrase = float(features[node] @ embedding)  # a cosine, as the modifier's, also under relevancy
+        phrase = float(self.features[node] @ embedding)  # a cosine, as the modifier's, also under relevancy
         tolerance = PART_TIE * phrase_contrast
         if not named or not self.model.tree.nested(node, named[0]) or scores[node] <= phrase + tolerance:
             return result
@@ -427,6 +457,15 @@ class QueryEngine:
                            f"no tree node for {result.text!r} apart from {modifier!r}: its best node's cosine is "
                            f"{scores[node]:.3f} with {modifier!r}, {phrase:.3f} with the phrase", result.match_score,
                            part_missing=True)
+
+    def cosines(self, text: str) -> np.ndarray:
+        """(M,) cosine of every node's feature (:attr:`features`) with ``text``; −inf where the
+        node has none."""
+        return score_nodes(self.features, self.model.node_valid, self._embedding(text))
+
+    def absent_check(self, text: str, node: int) -> Tuple[float, Optional[str]]:
+        """:func:`absent_check` of ``node`` for ``text`` with the encoder's rule."""
+        return absent_check(self.features[node], self._embedding(text), self.negatives, self.encoder.absent_rule)
 
     def _encode(self, text: str) -> np.ndarray:
         """(D,) embedding of ``text``; the engine keeps the last EMBEDDING_CACHE (``_embedding``):
@@ -438,6 +477,8 @@ class QueryEngine:
     @property
     def negatives(self) -> np.ndarray:
         """(4, D) embeddings of the canonical negatives, encoded once."""
+        if self._shared is not None:
+            return self._shared.negatives
         if self._negatives is None:
             self._negatives = self.encoder.encode(list(CANONICAL_NEGATIVES))
         return self._negatives

@@ -62,6 +62,22 @@ def test_a_second_instance_answers_once_the_first_is_removed(loaded):
     left = edited.answer("red balls")  # the plural keeps the instance still there, labelled 0
     assert left.result.nodes == second.result.nodes and set(left.target_instances) == {0}
     np.testing.assert_array_equal(edited.original[left.split.target], edited.original[second.split.target])
+    # what the answer says of its node and of the others describes the scene as it is now
+    assert plural.result.nodes[0] == first.result.nodes[0]  # the removed instance led the plural
+    assert left.result.match_score == loaded.engine.absent_check("red balls", left.result.nodes[0])[0]
+    assert first.result.nodes[0] not in [c.node for c in left.result.alternatives]
+
+
+def test_an_edited_scene_encodes_nothing_its_scene_has_encoded(loaded, monkeypatch):
+    loaded, _ = loaded
+    mug = loaded.answer("mug")
+    edited = loaded.with_edits(loaded.edits.added(Edit("remove", mug.claimed, what="mug")))
+    encoder = loaded.engine.encoder
+    calls = []
+    encode = type(encoder).encode
+    monkeypatch.setattr(type(encoder), "encode", lambda self, texts: calls.extend(texts) or encode(self, texts))
+    assert not edited.answer("mug").result.match  # the edited model's engine is asked too
+    assert edited.engine is not loaded.engine and calls == []
 
 
 def test_a_query_the_edits_do_not_touch_is_selected_once(loaded, monkeypatch):

@@ -187,16 +187,37 @@ def test_compound_modifier_is_the_words_before_the_head_noun():
     assert compound_modifier("the handle of the mug") is None
 
 
-def test_a_part_the_tree_has_no_node_for_is_answered_with_nothing_and_why(minilm):
+#: what a scene holds besides the few nodes a test is about: the engine scores node features less
+#: the scene's mean node feature (query.centred_features), which a handful of nodes would not estimate
+BACKGROUND = ("a wooden table", "a white wall", "a grey floor", "a window", "a bookshelf", "a chair", "a lamp",
+              "a rug")
+
+
+def _scene_engine(minilm, parent, members, features):
+    """An engine on a tree whose nodes have ``parent`` (parents first), ``members`` (Gaussian
+    lists) and ``features`` (M, D), beside one root per BACKGROUND caption (two Gaussians each)."""
     from types import SimpleNamespace
 
+    n = max(max(m) for m in members) + 1
+    members = list(members) + [[n + 2 * k, n + 2 * k + 1] for k in range(len(BACKGROUND))]
+    parent = list(parent) + [-1] * len(BACKGROUND)
+    level = []
+    for p in parent:
+        level.append(1 if p < 0 else level[p] + 1)
+    tree = ClusterTree(n + 2 * len(BACKGROUND), parent=parent, level=level, threshold=[0.5 + 0.1 * x for x in level],
+                       member_start=np.cumsum([0] + [len(m) for m in members]),
+                       member_index=[i for m in members for i in m])
+    features = np.vstack([np.asarray(features, np.float32), minilm.encode(list(BACKGROUND))])
+    model = SimpleNamespace(tree=tree, node_features=features, node_valid=np.ones(len(parent), bool),
+                            encoder=minilm.name)
+    return QueryEngine(model, minilm)
+
+
+def test_a_part_the_tree_has_no_node_for_is_answered_with_nothing_and_why(minilm):
     # Roots "a mug" {0..3} and "a camera" {4..7}, under the camera "camera body" {4, 5}; one
     # more root "teddy bear" {8, 9}. Node features are the captions' embeddings.
-    tree = ClusterTree(10, parent=[-1, -1, 1, -1], level=[1, 1, 2, 1], threshold=[0.6, 0.6, 0.7, 0.6],
-                       member_start=[0, 4, 8, 10, 12], member_index=[0, 1, 2, 3, 4, 5, 6, 7, 4, 5, 8, 9])
-    model = SimpleNamespace(tree=tree, node_features=minilm.encode(["a mug", "a camera", "camera body", "teddy bear"]),
-                            node_valid=np.ones(4, bool), encoder=minilm.name)
-    engine = QueryEngine(model, minilm)
+    engine = _scene_engine(minilm, [-1, -1, 1, -1], [[0, 1, 2, 3], [4, 5, 6, 7], [4, 5], [8, 9]],
+                           minilm.encode(["a mug", "a camera", "camera body", "teddy bear"]))
     handle = engine.query("mug handle")
     # match False: the scene holds nothing the phrase names, and the evaluation counts it so.
     assert handle.nodes == [] and len(handle.indices) == 0 and not handle.match and handle.part_missing
@@ -207,14 +228,8 @@ def test_a_part_the_tree_has_no_node_for_is_answered_with_nothing_and_why(minilm
 
 
 def _engine(minilm, features):
-    from types import SimpleNamespace
-
-    n = len(features)
-    tree = ClusterTree(n, parent=[-1] * n, level=[1] * n, threshold=[0.6] * n,
-                       member_start=list(range(n + 1)), member_index=list(range(n)))
-    model = SimpleNamespace(tree=tree, node_features=np.asarray(features, np.float32), node_valid=np.ones(n, bool),
-                            encoder=minilm.name)
-    return QueryEngine(model, minilm)
+    """An engine on one flat node per feature (one Gaussian each), beside the BACKGROUND nodes."""
+    return _scene_engine(minilm, [-1] * len(features), [[i] for i in range(len(features))], features)
 
 
 def test_the_part_check_calls_a_tie_for_the_phrase(minilm):
@@ -225,7 +240,7 @@ def test_the_part_check_calls_a_tie_for_the_phrase(minilm):
     tied = 1.01 * lego + brick
     engine = _engine(minilm, [tied / np.linalg.norm(tied), tray, duck])
     assert engine.query("lego brick").nodes == [0]
-    features = engine.model.node_features
+    features = engine.features
     assert features[0] @ lego > features[0] @ brick  # the modifier does score higher: a tie, not a win
     # Scored by relevancy, the check still compares cosines with the phrase's cosine contrast.
     assert engine.query("lego brick", relevancy=True).nodes == [0]
@@ -237,16 +252,11 @@ def test_a_part_promoted_to_its_object_is_answered_by_its_own_node(minilm):
     """The handle's node (2) scores within the promotion's tolerance of the mug (0), but the mug
     node is what "mug" names: the part check would empty the promoted answer, so the handle's
     own node answers."""
-    from types import SimpleNamespace
-
     mug, handle, tray, duck, book = minilm.encode(["a mug", "mug handle", "a tray", "a duck", "a book"])
-    whole = mug + 0.3 * handle
-    tree = ClusterTree(12, parent=[-1, 0, 0, -1, -1, -1], level=[1, 2, 2, 1, 1, 1], threshold=[0.6] * 6,
-                       member_start=[0, 6, 10, 12, 14, 16, 18],
-                       member_index=[0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11])
+    whole = mug + 0.1 * handle
     features = np.stack([whole / np.linalg.norm(whole), mug, handle, tray, duck, book]).astype(np.float32)
-    model = SimpleNamespace(tree=tree, node_features=features, node_valid=np.ones(6, bool), encoder=minilm.name)
-    engine = QueryEngine(model, minilm)
+    engine = _scene_engine(minilm, [-1, 0, 0, -1, -1, -1],
+                           [[0, 1, 2, 3, 4, 5], [0, 1, 2, 3], [4, 5], [6, 7], [8, 9], [10, 11]], features)
     assert engine.query("mug handle", check_parts=False).nodes == [0]  # promoted to the mug
     answer = engine.query("mug handle")
     assert answer.nodes == [2] and answer.match and not answer.part_missing
@@ -290,10 +300,11 @@ def test_the_engine_forgets_the_least_recently_asked_text_first(minilm, monkeypa
 
 @pytest.mark.parametrize("preset", ["v1", "v2"])
 def test_the_absent_rule_holds_at_both_cosine_scales(minilm, preset):
-    """One relevancy floor for caption-embedding features (cosines near 0.9) and emulated CLIP
-    ones (near 0.3): every object's name passes on its features, far-off things do not."""
-    from pairgs_ros.encoders import TextEncoder
-    from pairgs_ros.query import absent_check
+    """One floor for caption-embedding features (cosines near 0.9) and emulated CLIP ones (near
+    0.3, most of each feature the part every image shares): the engine answers every object's
+    name with its own node, which passes, and rejects far-off things."""
+    from types import SimpleNamespace
+
     from pairgs_ros.synthetic.clip_like import caption_space, mask_feature
     from pairgs_ros.synthetic.layout import build_layout
     from pairgs_ros.synthetic.options import SynthOptions
@@ -301,15 +312,20 @@ def test_the_absent_rule_holds_at_both_cosine_scales(minilm, preset):
     layout = build_layout(np.random.default_rng(0))
     options = SynthOptions.from_json(preset)
     space, rng = caption_space(layout, minilm, options), np.random.default_rng(0)
-    negatives = minilm.encode(list(CANONICAL_NEGATIVES))
-    features = {}
+    names, means = [], []
     for e in layout.entities:
-        if e.parent < 0 and e.name != "table":  # an object's node feature: the mean of its masks'
+        if e.parent < 0:  # an object's node feature: the mean of its masks'
             mean = np.mean([mask_feature(np.array([e.id]), np.array([100]), space, options, rng) for _ in range(30)], 0)
-            features[e.name] = mean / np.linalg.norm(mean)
-    for name, feature in features.items():
-        assert absent_check(feature, minilm.encode([name])[0], negatives, TextEncoder.absent_rule)[1] is None, name
+            names.append(e.name)
+            means.append(mean / np.linalg.norm(mean))
+    n = len(names)
+    tree = ClusterTree(n, parent=[-1] * n, level=[1] * n, threshold=[0.6] * n, member_start=list(range(n + 1)),
+                       member_index=list(range(n)))
+    model = SimpleNamespace(tree=tree, node_features=np.array(means, np.float32), node_valid=np.ones(n, bool),
+                            encoder=minilm.name)
+    engine = QueryEngine(model, minilm)
+    for name in names:  # two jenga blocks: either answers
+        answer = engine.query(name, mode="best", check_parts=False)
+        assert [names[node] for node in answer.nodes] == [name] and answer.match, (name, answer.reason)
     for text in ("banana", "screwdriver", "a pair of scissors"):
-        query = minilm.encode([text])[0]
-        best = max(features.values(), key=lambda feature: feature @ query)
-        assert absent_check(best, query, negatives, TextEncoder.absent_rule)[1] is not None, text
+        assert not engine.query(text).match, text

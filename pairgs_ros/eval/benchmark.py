@@ -107,7 +107,6 @@ def answer_queries(scene, model, encoder, scores_for_oracle: bool, settings=None
     defaults when None): selections, published targets, and per query whether it was rejected
     and (for trees) the oracle node's 3D IoU and its rank in the score order."""
     from ..answer import AnswerSettings, LoadedScene
-    from ..query import score_nodes
 
     loaded = LoadedScene(scene.inputs.scene, model, QueryEngine(model, encoder))
     valid = ~scene.noise
@@ -120,7 +119,7 @@ def answer_queries(scene, model, encoder, scores_for_oracle: bool, settings=None
                   "nodes": result.nodes, "levels": result.levels}
         if scores_for_oracle and query["targets"]:
             ious = tree_oracle(model.tree, scene.truth(query), valid)
-            scores = score_nodes(model.node_features, model.node_valid, encoder.encode([query["text"]])[0])
+            scores = loaded.engine.cosines(query["text"])
             oracle = int(np.argmax(ious)) if len(ious) else -1
             record.update({"oracle_iou3d": float(ious[oracle]) if oracle >= 0 else 0.0,
                            "oracle_rank": int((scores > scores[oracle]).sum()) if oracle >= 0 else -1,
