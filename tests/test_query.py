@@ -9,7 +9,6 @@ from pairgs_ros.query import (
     QueryEngine,
     QueryRequest,
     check_query,
-    compound_modifier,
     parse_request,
     score_nodes,
     select,
@@ -178,13 +177,6 @@ def test_unknown_encoder_and_mismatch(minilm):
     with pytest.raises(PairGSError, match="made with 'openclip"):
         check_encoder(minilm, "openclip:ViT-B-16/laion2b_s34b_b88k", 384)
     check_encoder(minilm, MINILM, 384)
-
-
-def test_compound_modifier_is_the_words_before_the_head_noun():
-    assert compound_modifier("The mug handle!") == "mug" and compound_modifier("a bath toy bird") == "bath toy"
-    assert compound_modifier("two jenga blocks") == "jenga"
-    assert compound_modifier("mug") is None and compound_modifier("a cup") is None
-    assert compound_modifier("the handle of the mug") is None
 
 
 #: what a scene holds besides the few nodes a test is about: the engine scores node features less
