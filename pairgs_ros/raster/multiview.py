@@ -3,16 +3,15 @@
 Views are composited one at a time (a view's pixels are dropped once its per-Gaussian columns
 are filled), so peak memory is the (N, V) arrays plus one view's buffers.
 
-PairGS-Fast needs of each view only whether a Gaussian's centre is visible, its weight and its
-mask indices, not per-pixel feature sums, so it composites each view at a coarser resolution
-(:func:`fast_resolution`: the largest whole-number reduction that keeps at least
-:data:`FAST_MIN_SIZE`): 960 × 720 views are composited at 480 × 360, a quarter of the pixels.
-The masks are sampled at the coarse pixels' centres (:func:`sample_at`) and the weights
-rescaled to full-resolution pixels; the ID maps stay coarse, and stage SR compares them with
-the masks sampled the same way (ID maps enlarged to the masks, blocky at object edges, lost
-more). It costs quality, measured on two benchmark scenes rendered at three sizes: halving
-320 × 240 views lost 0.023 mIoU, halving 640 × 480 or 960 × 720 views 0.013; views under twice
-the minimum (the benchmark's 320 × 240 among them) are composited as they are.
+PairGS-Fast needs of each view only whether a Gaussian's centre is visible, its weight and the
+mask at its centre, not per-pixel feature sums, so it composites no pixel: it tests each centre
+against a depth buffer of the opaque cores (:func:`.visibility.centre_visibility`), at
+:func:`fast_resolution` (the largest whole-number reduction that keeps at least
+:data:`FAST_MIN_SIZE`: a 960 × 720 view's buffer has 480 × 360 cells). Centres and masks are at
+the camera's resolution; the max-weight pixel of a visible Gaussian is its centre (its α peaks
+there), so m_max = m_center and m_iv is the centre's mask (NOISE without one). The ID maps are
+the buffer's nearest cores, and stage SR compares them with the masks sampled at the buffer's
+cells (:func:`sample_at`).
 """
 
 from __future__ import annotations
@@ -30,12 +29,13 @@ from ..io.cameras.camera import Camera
 from ..io.scene import GaussianScene
 from .conventions import DEFAULT_NEAR, INVISIBLE, PreparedScene
 from .stats import check_mask_shape, composite, prepare, reconcile_masks
+from .visibility import centre_visibility
 
 LIFT_VARIANTS = ("full", "fast")
 _INT16_MAX = np.iinfo(np.int16).max
 #: views composited before their rows are transposed into the (N, V) arrays
 _BLOCK_VIEWS = 32
-#: PairGS-Fast composites a view at no less than this (width, height), see the module's docstring
+#: PairGS-Fast's depth buffer has no fewer cells than this (width, height), see the module's docstring
 FAST_MIN_SIZE = (480, 360)
 
 
@@ -76,15 +76,15 @@ class MultiViewStats:
     m_max : (N, V) int16
         Mask id at the max-weight pixel (−1 none), for the relation codes of stage PA.
     id_maps : list of (H, W) int32
-        Per view the Gaussian of largest weight per pixel (−1 none), at the resolution composited
-        (PairGS-Fast: :func:`fast_resolution`); empty unless kept.
+        Per view the Gaussian of largest weight per pixel (−1 none); PairGS-Fast: the nearest
+        opaque core per cell of its depth buffer, at :func:`fast_resolution`. Empty unless kept.
     names : list of str
     lifted : (N, D) float32 or None
         Lifted mask features (weighted mean; zeros where no view gave one).
     lifted_weight : (N,) float32 or None
         The total weight behind each lifted feature (0 = no feature).
     evaluations : int
-        Splat-pixel evaluations over all views.
+        Splat-pixel evaluations over all views (PairGS-Fast: core-cell tests of its depth buffers).
     m_iv_part : (N, V) int16 or None
         The reconciled index of the views' ``part_mask_ids`` (when every view has them).
     """
@@ -147,8 +147,8 @@ def _check_view(view: ViewInput, lift: Optional[str]) -> Optional[np.ndarray]:
 
 
 def fast_resolution(width: int, height: int):
-    """(width, height) PairGS-Fast composites a view of that size at: reduced by the largest
-    whole factor that keeps both sides at least :data:`FAST_MIN_SIZE`."""
+    """(width, height) of PairGS-Fast's depth buffer for a view of that size: reduced by the
+    largest whole factor that keeps both sides at least :data:`FAST_MIN_SIZE`."""
     factor = max(1, min(width // FAST_MIN_SIZE[0], height // FAST_MIN_SIZE[1]))
     return width // factor, height // factor
 
@@ -208,34 +208,41 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
     id_maps, names = [], []
     lifted = lifted_weight = None
     evaluations = 0
+    fast = lift == "fast"
+    # The depth test runs on the CPU (numba): a scene prepared on another device is copied once.
+    on_cpu = prepared if not fast or prepared.device.type == "cpu" else PreparedScene(
+        prepared.means.cpu(), prepared.cov3d.cpu(), prepared.opacities.cpu(), prepared.colors.cpu())
     for v, view in enumerate(tqdm(views, total=n_views, desc="IN: rasterize views", unit="view",
                                   disable=not progress, leave=False)):
         check_cancel(cancel)
         mask = _check_view(view, lift)
         full = lift == "full"
         camera = view.camera
-        if lift == "fast":
-            camera = camera.scaled(*fast_resolution(camera.width, camera.height))
-        sample = lambda ids: sample_at(ids, camera.height, camera.width)  # noqa: E731
-        out = composite(prepared, camera, backend=backend, near=near, mask_ids=mask if full else None,
-                        mask_features=view.features if full else None)
-        evaluations += out.evaluations
-        names.append(view.camera.name)
+        if fast:
+            seen = centre_visibility(on_cpu, camera, fast_resolution(camera.width, camera.height), near=near)
+            weight_v, center_px, id_map, evaluations = (seen.weight, seen.center_px, seen.id_map,
+                                                        evaluations + seen.core_cells)
+            # A visible centre is where its Gaussian's α peaks: the max-weight pixel.
+            max_px = np.where(weight_v > 0, center_px, -1)
+        else:
+            out = composite(prepared, camera, backend=backend, near=near, mask_ids=mask if full else None,
+                            mask_features=view.features if full else None)
+            weight_v, center_px, max_px, id_map = out.weight, out.center_px, out.max_px, out.id_map
+            evaluations += out.evaluations
+        names.append(camera.name)
         if keep_id_maps:
-            id_maps.append(out.id_map.astype(np.int32, copy=False))
+            id_maps.append(id_map.astype(np.int32, copy=False))
         r = v % block
-        # In full-resolution pixels: a weight sums over the pixels a Gaussian covers.
-        weight_v = out.weight * np.float32(view.camera.width * view.camera.height / (camera.width * camera.height))
         rows[0][r] = weight_v
         if m_iv_part is not None:
             if view.part_mask_ids is None:
-                raise PairGSError(f"view {view.camera.name!r}: no part-level mask map (every view needs one)")
-            part = sample(check_mask_shape(view.part_mask_ids, view.camera))
-            rows[4][r] = reconcile_masks(part, weight_v, out.center_px, out.max_px)[2]
+                raise PairGSError(f"view {camera.name!r}: no part-level mask map (every view needs one)")
+            rows[4][r] = reconcile_masks(check_mask_shape(view.part_mask_ids, camera), weight_v, center_px,
+                                         max_px)[2]
         if mask is None:
             rows[1][r], rows[2][r], rows[3][r] = INVISIBLE, -1, -1
         else:
-            centre, peak, reconciled = reconcile_masks(sample(mask), weight_v, out.center_px, out.max_px)
+            centre, peak, reconciled = reconcile_masks(mask, weight_v, center_px, max_px)
             rows[1][r], rows[2][r], rows[3][r] = reconciled, centre, peak
             if lift is not None and lifted is None:
                 lifted = np.zeros((n, np.shape(view.features)[1]), np.float32)
@@ -243,7 +250,7 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
             if full:
                 lifted += out.feature_sum
                 lifted_weight += out.feature_weight
-            elif lift == "fast":
+            elif fast:
                 _lift_centres(reconciled, centre, weight_v, np.asarray(view.features, np.float32),
                               lifted, lifted_weight)
         if r == block - 1 or v == n_views - 1:

@@ -23,7 +23,6 @@ from pairgs_ros.raster import (
 )
 from pairgs_ros.raster import numba_backend
 from pairgs_ros.raster.conventions import CompositeResult, _depth_keys, footprint_bounds, project, project_cpu
-from pairgs_ros.raster import multiview
 from pairgs_ros.raster.multiview import fast_resolution, sample_at
 from pairgs_ros.raster.stats import composite
 
@@ -256,12 +255,11 @@ def _toy_views(toy, prepared, merge_views=()):
     return views
 
 
-@pytest.mark.parametrize("lift", ["full", "fast"])
-def test_gather_views_lifts_known_labels(lift):
+def test_gather_views_lifts_known_labels():
     toy = make_toy_scene(n_gaussians=8000, n_views=6, width=80, height=60, seed=2)
     prepared = prepare(toy.scene, "cpu")
     views = _toy_views(toy, prepared)
-    stats = {b: gather_views(prepared, views, lift=lift, backend=b, progress=False) for b in BACKENDS}
+    stats = {b: gather_views(prepared, views, lift="full", backend=b, progress=False) for b in BACKENDS}
     a, b = stats["numba"], stats["torch"]
     assert a.weight.shape == (8000, 6) and a.m_iv.dtype == np.int16 and len(a.id_maps) == 6
     # The early stop is a threshold on T: float32 rounding of the two back ends flips it at a
@@ -280,26 +278,6 @@ def test_gather_views_lifts_known_labels(lift):
     visible = a.m_iv >= 0
     agree = a.m_iv == toy.labels[:, None]
     assert (a.weight * (visible & agree)).sum() / (a.weight * visible).sum() > 0.97
-
-
-def test_fast_lift_composites_coarser_views(monkeypatch):
-    # With a minimum of 320 × 240, 640 × 480 views are composited at 320 × 240: a fraction of
-    # the evaluations, and weights (in full-resolution pixels), mask indices and lifted labels
-    # close to the full compositing.
-    monkeypatch.setattr(multiview, "FAST_MIN_SIZE", (320, 240))
-    toy = make_toy_scene(n_gaussians=8000, n_views=3, width=640, height=480, seed=2)
-    prepared = prepare(toy.scene, "cpu")
-    views = _toy_views(toy, prepared)
-    fast = gather_views(prepared, views, lift="fast", progress=False)
-    full = gather_views(prepared, views, lift="full", progress=False)
-    assert all(ids.shape == (240, 320) for ids in fast.id_maps)
-    assert fast.evaluations < full.evaluations / 2
-    np.testing.assert_allclose(fast.weight.sum(axis=0), full.weight.sum(axis=0), rtol=0.1)
-    assert np.corrcoef(fast.weight.ravel(), full.weight.ravel())[0, 1] > 0.99
-    visible = full.m_iv >= 0
-    assert (fast.m_iv[visible] == full.m_iv[visible]).mean() > 0.95
-    seen = fast.lifted_weight > 0
-    assert seen.mean() > 0.99 and (fast.lifted[seen].argmax(axis=1) == toy.labels[seen]).mean() > 0.95
 
 
 def test_fast_resolution_and_sampling():
