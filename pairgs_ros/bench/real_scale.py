@@ -109,15 +109,30 @@ def real_scale(out: str, size, views: int, width: int, height: int, device: str 
     finally:
         if scene is None:
             shutil.rmtree(folder, ignore_errors=True)
-    data = {"machine": where, "scene": described, "results": rows}
+    data = {"machine": where, "scene": described, "results": rows, "fast_over_full": fast_over_full(rows)}
     atomic_write_text(os.path.join(out, "real_scale.json"), json.dumps(data, indent=1))
     _plot_stages(os.path.join(out, "real_scale.png"), f"real-scale builds\n{where}", rows)
     print(real_scale_table(data))
     return data
 
 
+def fast_over_full(rows: List[Dict]) -> Dict:
+    """PairGS-Fast's time over PairGS's, in total, stage IN and CPU time, from the first build
+    of each variant; empty without both."""
+    by_variant = {}
+    for r in rows:
+        by_variant.setdefault(r["variant"], r)
+    if not {"full", "fast"} <= set(by_variant):
+        return {}
+    fast, full = by_variant["fast"], by_variant["full"]
+    ratios = {"total": fast["total_s"] / full["total_s"], "IN": fast["seconds"]["IN"] / full["seconds"]["IN"]}
+    if "cpu_seconds" in fast and "cpu_seconds" in full:
+        ratios["cpu"] = sum(fast["cpu_seconds"].values()) / sum(full["cpu_seconds"].values())
+    return ratios
+
+
 def real_scale_table(data: Dict) -> str:
-    """The markdown table of a real_scale.json."""
+    """The markdown table of a real_scale.json, and Fast's time over full's when it has both."""
     from ..params import STAGES
 
     lines = ["| case | device | " + " | ".join(STAGES) + " | total | CPU time | M evaluations/view | nodes | peak RSS |",
@@ -127,6 +142,9 @@ def real_scale_table(data: Dict) -> str:
         per_view = f"{r['evaluations_per_view'] / 1e6:.0f}" if "evaluations_per_view" in r else "—"
         lines.append(f"| {r['case']} | {r['device']} | " + " | ".join(f"{r['seconds'][s]:.1f}" for s in STAGES)
                      + f" | {r['total_s']:.1f} s | {cpu} | {per_view} | {r['nodes']} | {r['peak_rss_gb']:.1f} GB |")
+    ratios = fast_over_full(data["results"])
+    if ratios:
+        lines += ["", "PairGS-Fast / PairGS: " + ", ".join(f"{name} {value:.2f}" for name, value in ratios.items())]
     return "\n".join(lines)
 
 
