@@ -74,31 +74,39 @@ def _core_buffer(splat, bounds, depth, cov3d, axis, width, height, grid_w, grid_
     (back depth, index), which no order of the chunks changes. Returns (back (H_g, W_g),
     index (H_g, W_g) int64, cells tested)."""
     n = splat.shape[0]
-    sx, sy = grid_w / width, grid_h / height
+    f32 = np.float32
+    # Cells per pixel and pixels per cell, in float32 like the projection.
+    sx, sy = f32(grid_w / width), f32(grid_h / height)
+    cw, ch = f32(width / grid_w), f32(height / grid_h)
     chunk = (n + n_chunks - 1) // n_chunks
     back = np.full((n_chunks, grid_h, grid_w), np.inf, np.float32)
     index = np.full((n_chunks, grid_h, grid_w), -1, np.int64)
     tested = np.zeros(n_chunks, np.int64)
     for c in numba.prange(n_chunks):
+        count = 0
         for j in range(c * chunk, min(n, (c + 1) * chunk)):
             o = splat[j, 5]
             if o < core_alpha or bounds[j, 0] > bounds[j, 1]:
                 continue
             u, v, ca, cb, cc = splat[j, 0], splat[j, 1], splat[j, 2], splat[j, 3], splat[j, 4]
-            reach = 2.0 * np.log(min(o, ALPHA_MAX) / core_alpha)
+            reach = f32(2.0) * np.log(min(o, f32(ALPHA_MAX)) / core_alpha)
             det = ca * cc - cb * cb
             hx, hy = np.sqrt(reach * cc / det), np.sqrt(reach * ca / det)
             z = depth[j] + slack * _sigma_z(cov3d, j, axis)
             own_x, own_y = int(np.floor(u * sx)), int(np.floor(v * sy))
-            for gy in range(max(0, int(np.floor((v - hy) * sy))), min(grid_h - 1, int(np.floor((v + hy) * sy))) + 1):
-                dy = (gy + 0.5) / sy - v
-                for gx in range(max(0, int(np.floor((u - hx) * sx))), min(grid_w - 1, int(np.floor((u + hx) * sx))) + 1):
-                    tested[c] += 1
-                    dx = (gx + 0.5) / sx - u
-                    inside = ca * dx * dx + cc * dy * dy + 2.0 * cb * dx * dy <= reach
-                    if (inside or (gx == own_x and gy == own_y)) and z < back[c, gy, gx]:
+            gx0, gx1 = max(0, int(np.floor((u - hx) * sx))), min(grid_w - 1, int(np.floor((u + hx) * sx)))
+            gy0, gy1 = max(0, int(np.floor((v - hy) * sy))), min(grid_h - 1, int(np.floor((v + hy) * sy)))
+            count += max(0, gx1 - gx0 + 1) * max(0, gy1 - gy0 + 1)
+            for gy in range(gy0, gy1 + 1):
+                dy = (f32(gy) + f32(0.5)) * ch - v
+                for gx in range(gx0, gx1 + 1):
+                    if z >= back[c, gy, gx]:
+                        continue
+                    dx = (f32(gx) + f32(0.5)) * cw - u
+                    if ca * dx * dx + cc * dy * dy + f32(2.0) * cb * dx * dy <= reach or (gx == own_x and gy == own_y):
                         back[c, gy, gx] = z
                         index[c, gy, gx] = j
+        tested[c] = count
     nearest = back[0].copy()
     owner = index[0].copy()
     for gy in numba.prange(grid_h):
