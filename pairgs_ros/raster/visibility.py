@@ -5,7 +5,8 @@ mask at the centre, so instead of blending every pixel it
 
 1. projects the Gaussians (the compositing contract's projection, :func:`.conventions.project_cpu`);
 2. draws the *opaque cores* (where α ≥ 1/2, i.e. ``q ≤ 2·ln(2·o)`` for a Gaussian of opacity
-   ``o ≥ 1/2``) into a coarse depth buffer: each cell of the grid keeps the nearest core
+   ``o ≥ 1/2``) into a depth buffer (at the camera's resolution unless asked for fewer cells,
+   which costs quality: 0.023 mIoU at half of 960 × 720): each cell keeps the nearest core
    covering the cell's centre (or holding the core's own centre), by the depth of the core's
    back, ``z + DEPTH_SLACK·σ_z`` (σ_z the Gaussian's standard deviation along the camera axis);
 3. calls a Gaussian visible when its centre is in the image and its front,
@@ -16,7 +17,7 @@ mask at the centre, so instead of blending every pixel it
    its α over the pixels, in full-resolution pixels), and an invisible one by 0.
 
 The ID map is the buffer's nearest core per cell (−1 where none). The test reads one cell per
-Gaussian and the cores write a few cells each, so a view costs about a projection; the
+Gaussian and the cores write a few cells each, so a view costs about two projections; the
 compositing's transmittance is not modelled (a visible Gaussian behind semi-transparent ones
 keeps its full weight, a surface of only faint Gaussians occludes nothing).
 """
@@ -35,6 +36,8 @@ from .conventions import ALPHA_MAX, ALPHA_MIN, DEFAULT_NEAR, PreparedScene, proj
 DEPTH_SLACK = 2.0
 #: α at and above which a Gaussian's footprint occludes (its core)
 CORE_ALPHA = 0.5
+#: Gaussians per block dealt to the threads in turn
+_BLOCK = 1024
 
 
 @dataclass(frozen=True)
@@ -48,7 +51,7 @@ class Visibility:
     center_px : (N,) int64
         Flat index y·W + x of the projected centre at the camera's resolution; −1 behind the
         near plane or outside.
-    id_map : (H_g, W_g) int64
+    id_map : (H_g, W_g) int32
         Per cell of the depth buffer the Gaussian of the nearest core (−1 none).
     core_cells : int
         Cells the cores were tested against (the work of the buffer).
@@ -70,42 +73,45 @@ def _sigma_z(cov3d, i, r):
 
 @numba.njit(parallel=True, cache=True)
 def _core_buffer(splat, bounds, depth, cov3d, axis, width, height, grid_w, grid_h, n_chunks, slack, core_alpha):
-    """Per chunk of Gaussians its own nearest-core buffer, then the minimum over chunks by
-    (back depth, index), which no order of the chunks changes. Returns (back (H_g, W_g),
-    index (H_g, W_g) int64, cells tested)."""
+    """Per chunk its own nearest-core buffer, then the minimum over chunks by (back depth,
+    index), which no order of the chunks changes. Chunk c takes the blocks of
+    :data:`_BLOCK` Gaussians c, c + n_chunks, ...: a scene's halves differ in work by
+    several times in a view, interleaved blocks hardly. Returns (back (H_g, W_g),
+    index (H_g, W_g) int32, cells tested)."""
     n = splat.shape[0]
     f32 = np.float32
     # Cells per pixel and pixels per cell, in float32 like the projection.
     sx, sy = f32(grid_w / width), f32(grid_h / height)
     cw, ch = f32(width / grid_w), f32(height / grid_h)
-    chunk = (n + n_chunks - 1) // n_chunks
     back = np.full((n_chunks, grid_h, grid_w), np.inf, np.float32)
-    index = np.full((n_chunks, grid_h, grid_w), -1, np.int64)
+    index = np.full((n_chunks, grid_h, grid_w), -1, np.int32)
     tested = np.zeros(n_chunks, np.int64)
     for c in numba.prange(n_chunks):
         count = 0
-        for j in range(c * chunk, min(n, (c + 1) * chunk)):
-            o = splat[j, 5]
-            if o < core_alpha or bounds[j, 0] > bounds[j, 1]:
-                continue
-            u, v, ca, cb, cc = splat[j, 0], splat[j, 1], splat[j, 2], splat[j, 3], splat[j, 4]
-            reach = f32(2.0) * np.log(min(o, f32(ALPHA_MAX)) / core_alpha)
-            det = ca * cc - cb * cb
-            hx, hy = np.sqrt(reach * cc / det), np.sqrt(reach * ca / det)
-            z = depth[j] + slack * _sigma_z(cov3d, j, axis)
-            own_x, own_y = int(np.floor(u * sx)), int(np.floor(v * sy))
-            gx0, gx1 = max(0, int(np.floor((u - hx) * sx))), min(grid_w - 1, int(np.floor((u + hx) * sx)))
-            gy0, gy1 = max(0, int(np.floor((v - hy) * sy))), min(grid_h - 1, int(np.floor((v + hy) * sy)))
-            count += max(0, gx1 - gx0 + 1) * max(0, gy1 - gy0 + 1)
-            for gy in range(gy0, gy1 + 1):
-                dy = (f32(gy) + f32(0.5)) * ch - v
-                for gx in range(gx0, gx1 + 1):
-                    if z >= back[c, gy, gx]:
-                        continue
-                    dx = (f32(gx) + f32(0.5)) * cw - u
-                    if ca * dx * dx + cc * dy * dy + f32(2.0) * cb * dx * dy <= reach or (gx == own_x and gy == own_y):
-                        back[c, gy, gx] = z
-                        index[c, gy, gx] = j
+        for block in range(c, (n + _BLOCK - 1) // _BLOCK, n_chunks):
+            for j in range(block * _BLOCK, min(n, (block + 1) * _BLOCK)):
+                o = splat[j, 5]
+                if o < core_alpha or bounds[j, 0] > bounds[j, 1]:
+                    continue
+                u, v, ca, cb, cc = splat[j, 0], splat[j, 1], splat[j, 2], splat[j, 3], splat[j, 4]
+                reach = f32(2.0) * np.log(min(o, f32(ALPHA_MAX)) / core_alpha)
+                det = ca * cc - cb * cb
+                hx, hy = np.sqrt(reach * cc / det), np.sqrt(reach * ca / det)
+                z = depth[j] + slack * _sigma_z(cov3d, j, axis)
+                own_x, own_y = int(np.floor(u * sx)), int(np.floor(v * sy))
+                gx0, gx1 = max(0, int(np.floor((u - hx) * sx))), min(grid_w - 1, int(np.floor((u + hx) * sx)))
+                gy0, gy1 = max(0, int(np.floor((v - hy) * sy))), min(grid_h - 1, int(np.floor((v + hy) * sy)))
+                count += max(0, gx1 - gx0 + 1) * max(0, gy1 - gy0 + 1)
+                for gy in range(gy0, gy1 + 1):
+                    dy = (f32(gy) + f32(0.5)) * ch - v
+                    for gx in range(gx0, gx1 + 1):
+                        if z >= back[c, gy, gx]:
+                            continue
+                        dx = (f32(gx) + f32(0.5)) * cw - u
+                        inside = ca * dx * dx + cc * dy * dy + f32(2.0) * cb * dx * dy <= reach
+                        if inside or (gx == own_x and gy == own_y):
+                            back[c, gy, gx] = z
+                            index[c, gy, gx] = j
         tested[c] = count
     nearest = back[0].copy()
     owner = index[0].copy()
@@ -135,7 +141,7 @@ def _centre_test(splat, bounds, depth, cov3d, axis, center_px, width, height, ne
             weight[i] = min(o, ALPHA_MAX) * 2.0 * np.pi / np.sqrt(det)
 
 
-def centre_visibility(prepared: PreparedScene, camera: Camera, grid, near: float = DEFAULT_NEAR,
+def centre_visibility(prepared: PreparedScene, camera: Camera, grid=None, near: float = DEFAULT_NEAR,
                       slack: float = DEPTH_SLACK) -> Visibility:
     """The visibility of every Gaussian's centre in ``camera`` against a depth buffer of its
     opaque cores at ``grid`` = (width, height) cells (see the module's docstring).
@@ -145,12 +151,13 @@ def centre_visibility(prepared: PreparedScene, camera: Camera, grid, near: float
     prepared : PreparedScene on the CPU
     camera : Camera
         Projected at its own resolution: ``center_px`` and the weights are in its pixels.
-    grid : (int, int)
-        The depth buffer's width and height; the ID map has this shape.
+    grid : (int, int), optional
+        The depth buffer's width and height (default the camera's); the ID map has this shape.
     slack : float
         A Gaussian's depth extent in standard deviations along the camera axis.
     """
     projected = project_cpu(prepared, camera, near)
+    grid = grid or (camera.width, camera.height)
     cov3d = prepared.cov3d.numpy()
     axis = np.ascontiguousarray(camera.rotation[2], np.float32)
     f32 = np.float32
