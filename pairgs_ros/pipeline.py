@@ -227,6 +227,7 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     with BuildCancelled at the next view, level or stage."""
     from .completion import completion_graph
     from .device import resolve_device
+    from .raster.multiview import sample_at
     from .refine import refine
 
     device = resolve_device(device)
@@ -239,7 +240,8 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     descriptors, edges, codes = timer.run("SP", _stage_sp, inputs, stats, params, device)
     weights, part_weights = timer.run("PA", _stage_pa, stats, edges, codes, params, device)
     tree = timer.run("HC", _stage_hc, edges, weights, part_weights, len(inputs.scene), params)
-    masks = [lv.mask_ids for lv in inputs.levels[:len(stats.id_maps)]]
+    # PairGS-Fast's ID maps are coarser than the masks: SR compares the masks sampled at them.
+    masks = [sample_at(lv.mask_ids, *ids.shape) for lv, ids in zip(inputs.levels, stats.id_maps)]
     refined = timer.run("SR", refine, tree, stats.m_iv, stats.weight, stats.id_maps,
                         masks, lambda v: inputs.levels[v].features,
                         inputs.scene.opacities, tau=params.tau_iou,

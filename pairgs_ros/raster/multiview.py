@@ -5,11 +5,15 @@ are filled), so peak memory is the (N, V) arrays plus one view's buffers.
 
 PairGS-Fast needs of each view only whether a Gaussian's centre is visible, its weight and the
 mask at its centre, not per-pixel feature sums, so it composites no pixel: it tests each centre
-against a depth buffer of the opaque cores at the view's resolution
-(:func:`.visibility.centre_visibility`; a buffer of half the resolution lost 0.023 mIoU more at
-960 × 720). The max-weight pixel of a visible Gaussian is its centre (its α peaks there), so
-m_max = m_center and m_iv is the centre's mask (NOISE without one). The ID maps are the
-buffer's nearest cores.
+against a depth buffer of the opaque cores (:func:`.visibility.centre_visibility`), at
+:func:`fast_resolution` (the largest whole-number reduction that keeps at least
+:data:`FAST_MIN_SIZE`: a 960 × 720 view's buffer has 480 × 360 cells; one at the view's own
+resolution scored 0.023 mIoU higher at 960 × 720 on one scene and made the 1 M benchmark's
+Fast build a fifth slower). Centres and masks are at
+the camera's resolution; the max-weight pixel of a visible Gaussian is its centre (its α peaks
+there), so m_max = m_center and m_iv is the centre's mask (NOISE without one). The ID maps are
+the buffer's nearest cores, and stage SR compares them with the masks sampled at the buffer's
+cells (:func:`sample_at`).
 """
 
 from __future__ import annotations
@@ -33,6 +37,8 @@ LIFT_VARIANTS = ("full", "fast")
 _INT16_MAX = np.iinfo(np.int16).max
 #: views composited before their rows are transposed into the (N, V) arrays
 _BLOCK_VIEWS = 32
+#: PairGS-Fast's depth buffer has no fewer cells than this (width, height), see the module's docstring
+FAST_MIN_SIZE = (480, 360)
 
 
 @dataclass(frozen=True)
@@ -73,7 +79,7 @@ class MultiViewStats:
         Mask id at the max-weight pixel (−1 none), for the relation codes of stage PA.
     id_maps : list of (H, W) int32
         Per view the Gaussian of largest weight per pixel (−1 none); PairGS-Fast: the nearest
-        opaque core per pixel. Empty unless kept.
+        opaque core per cell of its depth buffer, at :func:`fast_resolution`. Empty unless kept.
     names : list of str
     lifted : (N, D) float32 or None
         Lifted mask features (weighted mean; zeros where no view gave one).
@@ -142,6 +148,23 @@ def _check_view(view: ViewInput, lift: Optional[str]) -> Optional[np.ndarray]:
     return mask
 
 
+def fast_resolution(width: int, height: int):
+    """(width, height) of PairGS-Fast's depth buffer for a view of that size: reduced by the
+    largest whole factor that keeps both sides at least :data:`FAST_MIN_SIZE`."""
+    factor = max(1, min(width // FAST_MIN_SIZE[0], height // FAST_MIN_SIZE[1]))
+    return width // factor, height // factor
+
+
+def sample_at(ids: np.ndarray, height: int, width: int) -> np.ndarray:
+    """An (H, W) map at (height, width): each pixel takes the pixel of ``ids`` under its centre
+    (``ids`` itself when it has that shape)."""
+    if ids.shape == (height, width):
+        return ids
+    rows = np.minimum(((np.arange(height) + 0.5) * ids.shape[0] / height).astype(np.int64), ids.shape[0] - 1)
+    cols = np.minimum(((np.arange(width) + 0.5) * ids.shape[1] / width).astype(np.int64), ids.shape[1] - 1)
+    return ids[rows[:, None], cols[None, :]]
+
+
 def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[ViewInput],
                  lift: Optional[str] = None, backend: str = "auto", device="auto",
                  near: float = DEFAULT_NEAR, keep_id_maps: bool = True, progress: bool = True,
@@ -199,7 +222,7 @@ def gather_views(scene: Union[GaussianScene, PreparedScene], views: Sequence[Vie
         full = lift == "full"
         camera = view.camera
         if fast:
-            seen = centre_visibility(on_cpu, camera, near=near)
+            seen = centre_visibility(on_cpu, camera, fast_resolution(camera.width, camera.height), near=near)
             weight_v, center_px, id_map, evaluations = (seen.weight, seen.center_px, seen.id_map,
                                                         evaluations + seen.core_cells)
             # A visible centre is where its Gaussian's α peaks: the max-weight pixel.

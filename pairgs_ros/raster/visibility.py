@@ -5,8 +5,8 @@ mask at the centre, so instead of blending every pixel it
 
 1. projects the Gaussians (the compositing contract's projection, :func:`.conventions.project_cpu`);
 2. draws the *opaque cores* (where α ≥ 1/2, i.e. ``q ≤ 2·ln(2·o)`` for a Gaussian of opacity
-   ``o ≥ 1/2``) into a depth buffer (at the camera's resolution unless asked for fewer cells,
-   which costs quality: 0.023 mIoU at half of 960 × 720): each cell keeps the nearest core
+   ``o ≥ 1/2``) into a depth buffer of a grid of cells (the camera's pixels or fewer): each
+   cell keeps the nearest core
    covering the cell's centre (or holding the core's own centre), by the depth of the core's
    back, ``z + DEPTH_SLACK·σ_z`` (σ_z the Gaussian's standard deviation along the camera axis);
 3. calls a Gaussian visible when its centre is in the image and its front,

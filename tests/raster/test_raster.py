@@ -23,6 +23,7 @@ from pairgs_ros.raster import (
 )
 from pairgs_ros.raster import numba_backend
 from pairgs_ros.raster.conventions import CompositeResult, _depth_keys, footprint_bounds, project, project_cpu
+from pairgs_ros.raster.multiview import fast_resolution, sample_at
 from pairgs_ros.raster.stats import composite
 
 BACKENDS = ["numba", "torch"]
@@ -277,6 +278,15 @@ def test_gather_views_lifts_known_labels():
     visible = a.m_iv >= 0
     agree = a.m_iv == toy.labels[:, None]
     assert (a.weight * (visible & agree)).sum() / (a.weight * visible).sum() > 0.97
+
+
+def test_fast_resolution_and_sampling():
+    assert fast_resolution(960, 720) == (480, 360) and fast_resolution(1920, 1080) == (640, 360)
+    assert fast_resolution(1500, 1000) == (750, 500)  # the factor that keeps both sides >= 480 x 360
+    assert fast_resolution(640, 480) == (640, 480) and fast_resolution(100, 900) == (100, 900)
+    ids = np.arange(24).reshape(4, 6)
+    assert sample_at(ids, 4, 6) is ids
+    np.testing.assert_array_equal(sample_at(ids, 2, 3), [[7, 9, 11], [19, 21, 23]])
 
 
 def test_gather_views_bad_input():

@@ -61,15 +61,16 @@ def _toy_views(toy, prepared):
     return views
 
 
-def test_fast_lift_tests_centres_without_compositing():
-    # PairGS-Fast's statistics from the depth test: ID maps at the views' size, a fraction of
+def test_fast_lift_tests_centres_without_compositing(monkeypatch):
+    # PairGS-Fast's statistics from the depth test: ID maps at the buffer's size, a fraction of
     # the full compositing's work, the centre's mask as its index and lifted labels as good.
+    monkeypatch.setattr(multiview, "FAST_MIN_SIZE", (160, 120))
     toy = make_toy_scene(n_gaussians=8000, n_views=3, width=320, height=240, seed=2)
     prepared = prepare(toy.scene, "cpu")
     views = _toy_views(toy, prepared)
     fast = gather_views(prepared, views, lift="fast", progress=False)
     full = gather_views(prepared, views, lift="full", progress=False)
-    assert all(ids.shape == (240, 320) for ids in fast.id_maps)
+    assert all(ids.shape == (120, 160) for ids in fast.id_maps)
     assert fast.evaluations < full.evaluations / 2
     visible = fast.m_iv != multiview.INVISIBLE
     np.testing.assert_array_equal(fast.m_max[visible], fast.m_center[visible])
