@@ -6,8 +6,7 @@ mask at the centre, so instead of blending every pixel it
 1. projects the Gaussians (the compositing contract's projection, :func:`.conventions.project_cpu`);
 2. draws the *opaque cores* (where α ≥ 1/2, i.e. ``q ≤ 2·ln(2·o)`` for a Gaussian of opacity
    ``o ≥ 1/2``) into a depth buffer of a grid of cells (the camera's pixels or fewer): each
-   cell keeps the nearest core
-   covering the cell's centre (or holding the core's own centre), by the depth of the core's
+   cell keeps the nearest core covering the cell's centre (or holding the core's own centre), by the depth of the core's
    back, ``z + DEPTH_SLACK·σ_z`` (σ_z the Gaussian's standard deviation along the camera axis);
 3. calls a Gaussian visible when its centre is in the image and its front,
    ``z − DEPTH_SLACK·σ_z``, lies before the back of the nearest core over its centre's cell:
@@ -75,8 +74,8 @@ def _sigma_z(cov3d, i, r):
 def _core_buffer(splat, bounds, depth, cov3d, axis, width, height, grid_w, grid_h, n_chunks, slack, core_alpha):
     """Per chunk its own nearest-core buffer, then the minimum over chunks by (back depth,
     index), which no order of the chunks changes. Chunk c takes the blocks of
-    :data:`_BLOCK` Gaussians c, c + n_chunks, ...: a scene's halves differ in work by
-    several times in a view, interleaved blocks hardly. Returns (back (H_g, W_g),
+    :data:`_BLOCK` Gaussians c, c + n_chunks, ...: the Gaussians one view sees crowd into
+    parts of a scene's order, which one contiguous share would hand to one thread. Returns (back (H_g, W_g),
     index (H_g, W_g) int32, cells tested)."""
     n = splat.shape[0]
     f32 = np.float32
