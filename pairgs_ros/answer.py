@@ -55,6 +55,9 @@ class AnswerSettings:
     reject_absent : answer nothing when the best node fails the encoder's absent-object rule
     ancestor_tolerance : promote the best node to an ancestor this close (a share of the query's
         contrast, ``query.select``); 0 is the paper's rule
+    centred : score the node features less the scene's mean node feature, with the encoder's
+        ``absent_rule`` (``query.centred_features``); False: the features as built, the paper's
+        scoring, with its ``raw_absent_rule``
     target : how the selection becomes the published target
     """
 
@@ -65,6 +68,7 @@ class AnswerSettings:
     relevancy: bool = False
     reject_absent: bool = True
     ancestor_tolerance: float = ANCESTOR_TOLERANCE
+    centred: bool = True
     target: TargetOptions = field(default_factory=TargetOptions)
 
 
@@ -233,7 +237,8 @@ class LoadedScene:
             request = parse_request(request, mode=settings.query_mode, min_score=settings.min_score)
         scene, model, engine = self._built
         result = engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
-                              reject_absent=settings.reject_absent, ancestor_tolerance=settings.ancestor_tolerance)
+                              reject_absent=settings.reject_absent, ancestor_tolerance=settings.ancestor_tolerance,
+                              centred=settings.centred)
         completion = self._completion(scene, model, result, settings)
         if self.edits.edits:
             result, completion = self._after_edits(request, result, completion, settings)
@@ -262,7 +267,7 @@ class LoadedScene:
         if gone and all(gone):
             others = self.engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
                                        reject_absent=settings.reject_absent,
-                                       ancestor_tolerance=settings.ancestor_tolerance)
+                                       ancestor_tolerance=settings.ancestor_tolerance, centred=settings.centred)
             if others.nodes and others.score >= result.score - settings.margin:
                 return others, self._completion(self.scene, self.model, others, settings)
             return result.checked(result.match_score, gone[0]), None
@@ -273,7 +278,8 @@ class LoadedScene:
             result = dataclasses.replace(result, nodes=nodes, levels=[result.levels[position] for position in keep],
                                          scores=[result.scores[position] for position in keep],
                                          indices=tree.union(nodes),
-                                         match_score=self._built[2].absent_check(request.text, nodes[0])[0])
+                                         match_score=self._built[2].absent_check(request.text, nodes[0],
+                                                                                        settings.centred)[0])
             if completion is not None:
                 renumbered = np.full(len(gone), -1, np.int32)
                 renumbered[keep] = np.arange(len(keep))

@@ -76,7 +76,8 @@ def _answer_settings(args: argparse.Namespace):
                            target_outlier_k=args.outlier_k, target_outlier_std=args.outlier_std,
                            target_voxel=args.voxel, target_max_points=args.max_points)
     return AnswerSettings(query_mode=args.mode, margin=args.margin, min_score=args.min_score,
-                          relevancy=args.relevancy, reject_absent=not args.keep_absent, target=target)
+                          relevancy=args.relevancy, reject_absent=not args.keep_absent,
+                          centred=not args.no_centring, target=target)
 
 
 def _cmd_query(args: argparse.Namespace) -> int:
@@ -266,6 +267,9 @@ def add_commands(sub) -> None:
     query.add_argument("--margin", type=number(Interval("float", 0, 2)), default=0.05,
                        help="plural mode: score margin below the best (0..2)")
     query.add_argument("--relevancy", action="store_true", help="score by LangSplat relevancy, not cosine")
+    query.add_argument("--no-centring", action="store_true",
+                       help="score the node features as built, not less the scene's mean node feature (the "
+                            "paper's scoring; the absent-object rule is then relevancy >= 0.40)")
     query.add_argument("--keep-absent", action="store_true",
                        help="select the best node even when the absent-object rule says nothing in the scene matches")
     query.add_argument("--encoder", help="text encoder (default: the one the scene's meta.json names)")

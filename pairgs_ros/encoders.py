@@ -46,6 +46,11 @@ class TextEncoder(ABC):
     #: world (the lowest scores 0.23) and half of the absent ones (docs/eval/emulation.md, "The
     #: absent-object rule").
     absent_rule: Tuple[str, float] = ("cosine", 0.20)
+    #: The rule on the node features as built (``AnswerSettings.centred`` False, the paper's
+    #: scoring): their cosines carry the share of the feature every node holds, which differs
+    #: from node to node, so a floor on them would not read alike across nodes; LangSplat's
+    #: relevancy against the canonical negatives cancels much of that share.
+    raw_absent_rule: Tuple[str, float] = ("relevancy", 0.40)
 
     @abstractmethod
     def token_count(self, text: str) -> int:

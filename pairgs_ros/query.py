@@ -335,8 +335,9 @@ class QueryEngine:
                       else encoder.dim)
         self.model = model
         self.encoder = encoder
-        #: (M, D) the node features every score reads (:func:`centred_features`)
+        #: (M, D) the node features scores read by default (:func:`centred_features`), and as built
         self.features = centred_features(model.node_features, model.node_valid)
+        self.raw_features = np.asarray(model.node_features, np.float32)
         if shared is not None and shared.encoder is not encoder:
             raise PairGSError("an engine shares embeddings only with an engine of the same encoder")
         self._shared = shared
@@ -345,12 +346,14 @@ class QueryEngine:
 
     def query(self, request: Union[QueryRequest, str], mode: Optional[str] = None, min_score: Optional[float] = None,
               relevancy: bool = False, margin: float = 0.05, reject_absent: bool = True,
-              check_parts: bool = True, ancestor_tolerance: float = ANCESTOR_TOLERANCE) -> QueryResult:
+              check_parts: bool = True, ancestor_tolerance: float = ANCESTOR_TOLERANCE,
+              centred: bool = True) -> QueryResult:
         """Select the node(s) a request names; ``reject_absent`` answers nothing when the best of
         them fails the encoder's ``absent_rule`` (the object is not in the scene);
         ``check_parts`` answers nothing, with a ``reason``, when a compound phrase ("mug handle")
         selects what its modifier names (the tree has no node for the part);
-        ``ancestor_tolerance`` is :func:`select`'s (0: the paper's rule, no promotion).
+        ``ancestor_tolerance`` is :func:`select`'s (0: the paper's rule, no promotion); ``centred``
+        False scores the node features as built, with the encoder's ``raw_absent_rule``.
 
         ``request`` is a :class:`QueryRequest`, or its text with ``mode`` (default ``auto``) and
         ``min_score`` beside it (made into a request, which checks them).
@@ -360,11 +363,12 @@ class QueryEngine:
         elif mode is not None or min_score is not None:
             raise PairGSError("mode and min_score belong in the QueryRequest when one is given")
         embedding = self._embedding(request.text)
-        cosines = self.cosines(request.text)  # the part check compares cosines also under relevancy
-        scores = score_nodes(self.features, self.model.node_valid, embedding, self.negatives) if relevancy else cosines
+        cosines = self.cosines(request.text, centred)  # the part check compares cosines also under relevancy
+        scores = (score_nodes(self._scored(centred), self.model.node_valid, embedding, self.negatives) if relevancy
+                  else cosines)
 
         def check(node: int) -> Tuple[float, Optional[str]]:
-            return self.absent_check(request.text, node)
+            return self.absent_check(request.text, node, centred)
 
         def selected(tolerance: float) -> QueryResult:
             result = select(self.model.tree, scores, request.text, mode=request.selection_mode, margin=margin,
@@ -379,14 +383,15 @@ class QueryEngine:
         if not (check_parts and result.nodes):
             return result
         phrase_contrast = contrast(cosines)
-        checked = self._part_check(result, embedding, phrase_contrast)
+        checked = self._part_check(result, embedding, phrase_contrast, centred)
         if not checked.nodes and result.nodes[0] != result.alternatives[0].node:
             unpromoted = selected(0.0)  # promotion must not turn a part into its object (docs/method.md)
-            kept = self._part_check(unpromoted, embedding, phrase_contrast) if unpromoted.nodes else unpromoted
+            kept = self._part_check(unpromoted, embedding, phrase_contrast, centred) if unpromoted.nodes else unpromoted
             checked = kept if kept.nodes else checked
         return checked
 
-    def _part_check(self, result: QueryResult, embedding: np.ndarray, phrase_contrast: float) -> QueryResult:
+    def _part_check(self, result: QueryResult, embedding: np.ndarray, phrase_contrast: float,
+                    centred: bool) -> QueryResult:
         """``result`` answered with nothing (``match`` False), saying why, when its node is what
         the phrase's modifier names rather than the phrase: "mug handle" selects the mug node,
         which the modifier "mug" alone selects too (or a node nested with it) and scores higher
@@ -398,9 +403,9 @@ class QueryEngine:
         if modifier is None:
             return result
         node = result.nodes[0]
-        scores = self.cosines(modifier)
+        scores = self.cosines(modifier, centred)
         named = select(self.model.tree, scores, modifier).nodes
-        phrase = float(self.features[node] @ embedding)  # a cosine, as the modifier's, also under relevancy
+        phrase = float(self._scored(centred)[node] @ embedding)  # a cosine, as the modifier's, also under relevancy
         tolerance = PART_TIE * phrase_contrast
         if not named or not self.model.tree.nested(node, named[0]) or scores[node] <= phrase + tolerance:
             return result
@@ -410,14 +415,19 @@ class QueryEngine:
                            f"{scores[node]:.3f} with {modifier!r}, {phrase:.3f} with the phrase", result.match_score,
                            part_missing=True)
 
-    def cosines(self, text: str) -> np.ndarray:
-        """(M,) cosine of every node's feature (:attr:`features`) with ``text``; −inf where the
-        node has none."""
-        return score_nodes(self.features, self.model.node_valid, self._embedding(text))
+    def cosines(self, text: str, centred: bool = True) -> np.ndarray:
+        """(M,) cosine of every node's feature (:attr:`features`, or :attr:`raw_features` when not
+        ``centred``) with ``text``; −inf where the node has none."""
+        return score_nodes(self._scored(centred), self.model.node_valid, self._embedding(text))
 
-    def absent_check(self, text: str, node: int) -> Tuple[float, Optional[str]]:
-        """:func:`absent_check` of ``node`` for ``text`` with the encoder's rule."""
-        return absent_check(self.features[node], self._embedding(text), self.negatives, self.encoder.absent_rule)
+    def absent_check(self, text: str, node: int, centred: bool = True) -> Tuple[float, Optional[str]]:
+        """:func:`absent_check` of ``node`` for ``text`` with the encoder's rule for the features
+        scored (``absent_rule`` centred, ``raw_absent_rule`` as built)."""
+        rule = self.encoder.absent_rule if centred else self.encoder.raw_absent_rule
+        return absent_check(self._scored(centred)[node], self._embedding(text), self.negatives, rule)
+
+    def _scored(self, centred: bool) -> np.ndarray:
+        return self.features if centred else self.raw_features
 
     def _encode(self, text: str) -> np.ndarray:
         """(D,) embedding of ``text``; the engine keeps the last EMBEDDING_CACHE (``_embedding``):

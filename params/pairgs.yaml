@@ -34,6 +34,7 @@
     plural_margin: 0.05           # plural: nodes within this of the best are always selected
     min_score: -1.0               # below this best score nothing is selected; -1: always select
     relevancy: false              # LangSplat relevancy (canonical negatives) instead of cosine
+    centred: true                 # score node features less the scene's mean node feature (false: as built)
     reject_absent: true           # answer nothing (match: false) when the encoder's absent-object rule says so
     # --- PairGS hyper-parameters (the paper's defaults; read-only)
     feature_level: 0              # SAM level: 0..3 = default / s / m / l

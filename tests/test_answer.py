@@ -97,6 +97,20 @@ def test_ancestor_promotion_is_an_answer_setting(loaded, monkeypatch):
     assert seen == [0.0, AnswerSettings().ancestor_tolerance] and seen[1] > 0
 
 
+def test_centring_is_an_answer_setting_and_its_ablation(loaded, monkeypatch):
+    """The setting reaches the selection; eval's no-centring runs it off (the paper's scoring)."""
+    from pairgs_ros.eval.ablations import ABLATIONS, ANSWER_ABLATIONS
+
+    scene, _ = loaded
+    seen = []
+    query = scene.engine.query
+    monkeypatch.setattr(scene.engine, "query", lambda *a, **k: seen.append(k["centred"]) or query(*a, **k))
+    raw = scene.answer("red ball", AnswerSettings(centred=False))
+    assert seen == [False] and scene.answer("red ball").result.match_score != raw.result.match_score
+    assert seen == [False, True] and AnswerSettings().centred
+    assert "no-centring" in ABLATIONS and ANSWER_ABLATIONS["no-centring"] == AnswerSettings(centred=False)
+
+
 def test_completion_is_on_by_default_and_switched_off_by_the_target_options(loaded):
     scene, toy = loaded
     completed = scene.answer("red ball")

@@ -93,6 +93,10 @@ def test_build_query_tree_commands(toy_scene_dir, tmp_path, capsys):
     assert picture[120:].max() > 150 and picture[120:, -3:].max() < 100  # text, within the width
     assert main(args + ["--no-complete"]) == 0
     plain = json.loads(capsys.readouterr().out)
+    assert main(args + ["--no-complete", "--no-centring"]) == 0  # scored on the features as built
+    assert json.loads(capsys.readouterr().out)["match_score"] != plain["match_score"]
+    assert main(args + ["--no-complete"]) == 0
+    plain = json.loads(capsys.readouterr().out)
     assert plain["completed"] is None and plain["selected"] == plain["points"] + plain["dropped"]["unseen"]
     assert main(args[:2] + ["a purple elephant"] + args[3:]) == 0
     capsys.readouterr()

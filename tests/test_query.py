@@ -10,6 +10,7 @@ from pairgs_ros.query import (
     QueryRequest,
     check_query,
     parse_request,
+    relevancy,
     score_nodes,
     select,
 )
@@ -321,3 +322,21 @@ def test_the_absent_rule_holds_at_both_cosine_scales(minilm, preset):
         assert [names[node] for node in answer.nodes] == [name] and answer.match, (name, answer.reason)
     for text in ("banana", "screwdriver", "a pair of scissors"):
         assert not engine.query(text).match, text
+
+
+def test_raw_scoring_reads_the_features_as_built_with_their_own_absent_rule(minilm):
+    """``centred`` False (the no-centring ablation) scores f_C itself and rejects by the raw
+    features' rule, LangSplat relevancy >= 0.40; the default scores the centred features with
+    the centred cosine floor."""
+    assert minilm.absent_rule == ("cosine", 0.20) and minilm.raw_absent_rule == ("relevancy", 0.40)
+    engine = _engine(minilm, minilm.encode(["a mug", "a tray", "a duck"]))
+    laptop = minilm.encode(["a laptop"])[0]
+    np.testing.assert_allclose(engine.cosines("a laptop", centred=False), engine.raw_features @ laptop, atol=1e-6)
+    raw = engine.query("a laptop", centred=False, reject_absent=False)
+    assert raw.match_score == pytest.approx(relevancy(engine.raw_features[raw.nodes[0]][None], laptop,
+                                                      engine.negatives)[0])
+    centred = engine.query("a laptop", reject_absent=False)
+    assert centred.match_score == pytest.approx(engine.features[centred.nodes[0]] @ laptop)
+    assert engine.query("a laptop", centred=False).match is (raw.match_score >= 0.40)
+    assert engine.query("a laptop").match is False and "cosine" in engine.query("a laptop").reason
+    assert engine.query("a mug", centred=False).nodes == engine.query("a mug").nodes == [0]

@@ -1,5 +1,5 @@
 """PairGS and its ablations in ``pairgs eval``: the paper's pipeline with one setting changed each,
-and the answer path with target completion or ancestor promotion switched off."""
+and the answer path with target completion, ancestor promotion or feature centring switched off."""
 
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ ABLATIONS = {
     "pairgs-parts": {"part_levels": 3},
     "no-completion": {},
     "no-promotion": {},
+    "no-centring": {},
     "centre-index-only": {"index_mode": "center"},
     "no-contribution": {"use_contribution": False},
     "undirected-knn": {"edge_mode": "undirected"},
@@ -28,7 +29,8 @@ ABLATIONS = {
 }
 #: Ablations of the answer path rather than of the build: their answer settings.
 ANSWER_ABLATIONS = {"no-completion": AnswerSettings(target=TargetOptions(target_complete=False)),
-                    "no-promotion": AnswerSettings(ancestor_tolerance=0.0)}
+                    "no-promotion": AnswerSettings(ancestor_tolerance=0.0),
+                    "no-centring": AnswerSettings(centred=False)}
 
 
 def run_pairgs(scene: BenchmarkScene, encoder, name: str, shared: Dict) -> Selections:

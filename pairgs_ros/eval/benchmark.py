@@ -111,15 +111,16 @@ def answer_queries(scene, model, encoder, scores_for_oracle: bool, settings=None
     loaded = LoadedScene(scene.inputs.scene, model, QueryEngine(model, encoder))
     valid = ~scene.noise
     selections, targets, records = [], [], []
+    settings = settings or AnswerSettings()
     for query in scene.queries:
-        answer = loaded.answer(query["text"], settings or AnswerSettings())
+        answer = loaded.answer(query["text"], settings)
         result = answer.result
         record = {"rejected": not result.match, "reason": result.reason, "match_score": result.match_score,
                   "no_part_node": result.part_missing,
                   "nodes": result.nodes, "levels": result.levels}
         if scores_for_oracle and query["targets"]:
             ious = tree_oracle(model.tree, scene.truth(query), valid)
-            scores = loaded.engine.cosines(query["text"])
+            scores = loaded.engine.cosines(query["text"], settings.centred)
             oracle = int(np.argmax(ious)) if len(ious) else -1
             record.update({"oracle_iou3d": float(ious[oracle]) if oracle >= 0 else 0.0,
                            "oracle_rank": int((scores > scores[oracle]).sum()) if oracle >= 0 else -1,

@@ -6,8 +6,9 @@ scored by :mod:`.scoring` (OpenGaussian's LERF-OVS 3D protocol), their published
 kind: the selection mode comes from the query text (a plural noun phrase selects several nodes)
 and absent objects are rejected by the method's own rule.
 
-Methods: ``pairgs`` (full), ``pairgs-fast``, the paper's ablations, ``no-completion`` and ``no-promotion`` (the
-answer path without target completion, or without ancestor promotion: the paper's rule) (:mod:`.ablations`), and
+Methods: ``pairgs`` (full), ``pairgs-fast``, the paper's ablations, ``no-completion``, ``no-promotion`` and
+``no-centring`` (the answer path without target completion, without ancestor promotion, or scoring the node
+features as built: the paper's rules) (:mod:`.ablations`), and
 the baselines ``lang-per-gaussian`` and ``point-cluster`` (:mod:`.baselines`).
 """
 

@@ -69,6 +69,9 @@ NODE_PARAMETERS: Dict[str, ParameterSpec] = {
                                "select nothing when the best score is below this (-1: always select)", True),
     "relevancy": ParameterSpec(False, BOOLEAN,
                                "score by LangSplat relevancy against canonical negatives instead of cosine", True),
+    "centred": ParameterSpec(True, BOOLEAN,
+                             "score node features less the scene's mean node feature (false: as built, the "
+                             "paper's scoring, with the absent-object rule relevancy >= 0.40)", True),
     "reject_absent": ParameterSpec(True, BOOLEAN,
                                    "answer nothing (match false) when the best node fails the text encoder's "
                                    "absent-object rule", True),
@@ -177,6 +180,7 @@ class QuerySettings:
                        query_mode=values["query_mode"], margin=values["plural_margin"],
                        min_score=None if values["min_score"] <= -1.0 else values["min_score"],
                        relevancy=values["relevancy"], reject_absent=values["reject_absent"],
+                       centred=values["centred"],
                        target=TargetOptions(**{name: values[name] for name in TARGET_CONSTRAINTS})))
 
 

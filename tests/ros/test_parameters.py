@@ -49,6 +49,7 @@ def test_settings_from_the_defaults_and_a_bad_combination():
     values = {name: spec.default for name, spec in SPECS.items()}
     settings = QuerySettings.from_values(values)
     assert settings.frame_id == "pairgs_scene" and settings.answer.min_score is None and settings.answer.margin == 0.05
+    assert settings.answer.centred and not QuerySettings.from_values({**values, "centred": False}).answer.centred
     assert settings.publish == {"publish_normals": False, "publish_colored": False, "publish_labeled": False,
                                 "publish_background": True}
     with pytest.raises(PairGSError, match="non-zero quaternion"):
