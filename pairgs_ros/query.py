@@ -197,10 +197,10 @@ class QueryResult:
         return out
 
 
-def centred_features(features: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """(M, D) float32 node ``features`` (M, D) less their mean over the ``valid`` (M,) nodes,
-    L2-normalised; zeros where invalid. Unchanged with fewer than two valid nodes (their mean is
-    no scene's common part).
+def centred_features(features: np.ndarray, valid: np.ndarray, tree: ClusterTree) -> np.ndarray:
+    """(M, D) float32 node ``features`` (M, D) less their mean over the ``valid`` (M,) nodes of
+    ``tree``, L2-normalised; zeros where invalid (unchanged with fewer than two). A node weighs its
+    members' mean share of the valid nodes holding them: an object copied down the levels counts once.
 
     CLIP's image embeddings share a large component (the modality gap's cone, and what every
     image matches a little of every text through): a node's cosine with a text is mostly that
@@ -214,7 +214,11 @@ def centred_features(features: np.ndarray, valid: np.ndarray) -> np.ndarray:
     if int(np.count_nonzero(valid)) < 2:
         out[valid] = features[valid]
         return out
-    rest = features[valid] - features[valid].mean(0)
+    node = np.repeat(np.arange(len(tree)), np.diff(tree.member_start))
+    members, node = tree.member_index[valid[node]], node[valid[node]]
+    share = np.bincount(node, 1.0 / np.bincount(members, minlength=tree.n_points)[members], minlength=len(tree))
+    weight = (share / np.maximum(np.diff(tree.member_start), 1))[valid]
+    rest = features[valid] - (weight @ features[valid]) / max(weight.sum(), 1e-12)
     out[valid] = rest / np.maximum(np.linalg.norm(rest, axis=1, keepdims=True), 1e-12)
     return out
 
@@ -336,7 +340,7 @@ class QueryEngine:
         self.model = model
         self.encoder = encoder
         #: (M, D) the node features scores read by default (:func:`centred_features`), and as built
-        self.features = centred_features(model.node_features, model.node_valid)
+        self.features = centred_features(model.node_features, model.node_valid, model.tree)
         self.raw_features = np.asarray(model.node_features, np.float32)
         if shared is not None and shared.encoder is not encoder:
             raise PairGSError("an engine shares embeddings only with an engine of the same encoder")

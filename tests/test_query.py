@@ -186,21 +186,21 @@ BACKGROUND = ("a wooden table", "a white wall", "a grey floor", "a window", "a b
               "a rug")
 
 
-def _scene_engine(minilm, parent, members, features):
+def _scene_engine(minilm, parent, members, features, background=BACKGROUND):
     """An engine on a tree whose nodes have ``parent`` (parents first), ``members`` (Gaussian
-    lists) and ``features`` (M, D), beside one root per BACKGROUND caption (two Gaussians each)."""
+    lists) and ``features`` (M, D), beside one root per ``background`` caption (two Gaussians each)."""
     from types import SimpleNamespace
 
     n = max(max(m) for m in members) + 1
-    members = list(members) + [[n + 2 * k, n + 2 * k + 1] for k in range(len(BACKGROUND))]
-    parent = list(parent) + [-1] * len(BACKGROUND)
+    members = list(members) + [[n + 2 * k, n + 2 * k + 1] for k in range(len(background))]
+    parent = list(parent) + [-1] * len(background)
     level = []
     for p in parent:
         level.append(1 if p < 0 else level[p] + 1)
-    tree = ClusterTree(n + 2 * len(BACKGROUND), parent=parent, level=level, threshold=[0.5 + 0.1 * x for x in level],
+    tree = ClusterTree(n + 2 * len(background), parent=parent, level=level, threshold=[0.5 + 0.1 * x for x in level],
                        member_start=np.cumsum([0] + [len(m) for m in members]),
                        member_index=[i for m in members for i in m])
-    features = np.vstack([np.asarray(features, np.float32), minilm.encode(list(BACKGROUND))])
+    features = np.vstack([np.asarray(features, np.float32)] + ([minilm.encode(list(background))] if background else []))
     model = SimpleNamespace(tree=tree, node_features=features, node_valid=np.ones(len(parent), bool),
                             encoder=minilm.name)
     return QueryEngine(model, minilm)
@@ -340,3 +340,23 @@ def test_raw_scoring_reads_the_features_as_built_with_their_own_absent_rule(mini
     assert engine.query("a laptop", centred=False).match is (raw.match_score >= 0.40)
     assert engine.query("a laptop").match is False and "cosine" in engine.query("a laptop").reason
     assert engine.query("a mug", centred=False).nodes == engine.query("a mug").nodes == [0]
+
+
+def test_centring_holds_where_one_object_makes_most_of_the_nodes(minilm):
+    """A table and one mug the tree carries down its 10 levels as near-copies (a boundary
+    Gaussian shed per level, each copy's feature a little noisy): 11 nodes, 10 of them the mug.
+    Counted per node the scene's mean is nearly the mug's own feature and its nodes lead it
+    mostly by noise ("a coffee cup" 0.19 < 0.20: rejected); the mug weighed as about one node,
+    the mug is found by its name and a paraphrase, and an absent laptop still rejected."""
+    rng = np.random.default_rng(0)
+    table, mug = minilm.encode(["a wooden table", "a red mug"])
+    features = np.vstack([table] + [mug] * 10) + 0.3 * rng.standard_normal((11, len(mug))) / np.sqrt(len(mug))
+    features /= np.linalg.norm(features, axis=1, keepdims=True)
+    members = [list(range(100)), list(range(100, 200))] + [list(range(100, 199 - k)) for k in range(9)]
+    engine = _scene_engine(minilm, [-1, -1] + list(range(1, 10)), members, features, background=())
+    for text in ("a red mug", "a coffee cup"):
+        found = engine.query(text)
+        assert found.match and found.nodes[0] >= 1 and found.match_score > 0.25, text
+    assert not engine.query("a laptop").match
+    # Scored as built, the laptop passes LangSplat's relevancy floor on the mug (0.52 >= 0.40).
+    assert engine.query("a laptop", centred=False).nodes == [1]
