@@ -56,7 +56,7 @@ class AnswerSettings:
     ancestor_tolerance : promote the best node to an ancestor this close (a share of the query's
         contrast, ``query.select``); 0 is the paper's rule
     centred : score the node features less the scene's mean node feature, with the encoder's
-        ``absent_rule`` (``query.centred_features``); False: the features as built, the paper's
+        ``absent_rule`` (``node_scores.centred_features``); False: the features as built, the paper's
         scoring, with its ``raw_absent_rule``
     target : how the selection becomes the published target
     """
@@ -191,7 +191,7 @@ class LoadedScene:
         self.edits, self.edits_path = edits or EditLog(len(scene)), edits_path
         scene, model, self.original = apply_edits(scene, model, self.edits)
         self.scene, self.model = scene, model
-        self.engine = built if model is built.model else QueryEngine(model, engine.encoder, shared=built)
+        self.engine = built if model is built.model else QueryEngine(model, engine.encoder, shared=built, edited=True)
         self.cache_hit, self.seconds = cache_hit, seconds
         # (sim3, points) and (sim3, normals): each one tuple, replaced whole (answers run in threads)
         self._frame: tuple = (None, None)

@@ -37,14 +37,14 @@ class TextEncoder(ABC):
     dim: int
     max_tokens: int
     #: How a query naming nothing in the scene is told apart (see ``query.QueryEngine``), on the
-    #: chosen node's feature less the scene's mean node feature (``query.centred_features``):
+    #: chosen node's feature less the scene's mean node feature (``node_scores.centred_features``):
     #: ("cosine", τ) rejects when its cosine with the query is below τ; ("relevancy", r) when its
     #: LangSplat relevancy against the canonical negatives is below r. Centred, a node's cosine
     #: says how far its feature leans towards the query beyond what every node of the scene
     #: shares, so one floor reads CLIP's cosine scale (0.2–0.35) and caption embeddings' (0.9)
     #: alike: 0.20 rejects none of the present-object queries of the development scenes of either
-    #: world (the lowest scores 0.23) and half of the absent ones (docs/eval/emulation.md, "The
-    #: absent-object rule").
+    #: world (the lowest scores 0.23) and 0.35 (``v1``) to 0.60 (``v2``) of the absent ones
+    #: (docs/eval/emulation.md, "The absent-object rule").
     absent_rule: Tuple[str, float] = ("cosine", 0.20)
     #: The rule on the node features as built (``AnswerSettings.centred`` False, the paper's
     #: scoring): their cosines carry the share of the feature every node holds, which differs

@@ -1,4 +1,4 @@
-"""Text queries (PairGS stage Q): requests, node scores and the selection of tree nodes.
+"""Text queries (PairGS stage Q): requests and the selection of tree nodes by their scores.
 
 A request is plain text or JSON ``{"text", "mode", "min_score"}`` (:func:`parse_request`, shared
 by the node and the CLI). Every node of the tree, at any level, is scored against the query;
@@ -20,6 +20,7 @@ import numpy as np
 from .cluster_tree import ClusterTree
 from .encoders import TextEncoder, check_encoder
 from .errors import PairGSError
+from .node_scores import absent_check, centred_features, score_nodes
 from .phrases import compound_modifier, is_plural_phrase
 
 if TYPE_CHECKING:
@@ -197,47 +198,6 @@ class QueryResult:
         return out
 
 
-def centred_features(features: np.ndarray, valid: np.ndarray, tree: ClusterTree) -> np.ndarray:
-    """(M, D) float32 node ``features`` (M, D) less their mean over the ``valid`` (M,) nodes of
-    ``tree``, L2-normalised; zeros where invalid (unchanged with fewer than two). A node weighs its
-    members' mean share of the valid nodes holding them: an object copied down the levels counts once.
-
-    CLIP's image embeddings share a large component (the modality gap's cone, and what every
-    image matches a little of every text through): a node's cosine with a text is mostly that
-    part, scaled by how much of its feature the part is, which differs from node to node (a
-    node averaged over fewer views keeps more noise, a salient neighbour's share tilts it), so
-    the right node may rank below another and the absent-object rule reads the part, not the
-    match. The scene's mean node feature is that common part as this scene holds it; what is
-    left is what sets one node apart from the others (docs/method.md, Q).
-    """
-    out = np.zeros(features.shape, np.float32)
-    if int(np.count_nonzero(valid)) < 2:
-        out[valid] = features[valid]
-        return out
-    node = np.repeat(np.arange(len(tree)), np.diff(tree.member_start))
-    members, node = tree.member_index[valid[node]], node[valid[node]]
-    share = np.bincount(node, 1.0 / np.bincount(members, minlength=tree.n_points)[members], minlength=len(tree))
-    weight = (share / np.maximum(np.diff(tree.member_start), 1))[valid]
-    rest = features[valid] - (weight @ features[valid]) / max(weight.sum(), 1e-12)
-    out[valid] = rest / np.maximum(np.linalg.norm(rest, axis=1, keepdims=True), 1e-12)
-    return out
-
-
-def relevancy(features: np.ndarray, text: np.ndarray, negatives: np.ndarray) -> np.ndarray:
-    """LangSplat relevancy of (M, D) features: min over the negatives (n, D) of
-    softmax(10·[cos(f, text), cos(f, negative)])₀, (M,)."""
-    cos = features @ text
-    return np.min(1.0 / (1.0 + np.exp(10.0 * (features @ negatives.T - cos[:, None]))), axis=1)
-
-
-def score_nodes(features: np.ndarray, valid: np.ndarray, text: np.ndarray,
-                negatives: Optional[np.ndarray] = None) -> np.ndarray:
-    """(M,) scores: cosine with the text, or :func:`relevancy` against ``negatives`` (n, D) when
-    given. Invalid nodes score −inf."""
-    scores = features @ text if negatives is None else relevancy(features, text, negatives)
-    return np.where(valid, scores, -np.inf).astype(np.float64)
-
-
 def _promote(tree: ClusterTree, scores: np.ndarray, node: int, tolerance: float, floor: float) -> int:
     """The highest ancestor of ``node`` scoring within ``tolerance`` of it (``node`` itself if none)
     that holds no child scoring below ``floor``.
@@ -316,34 +276,24 @@ def select(tree: ClusterTree, scores: np.ndarray, text: str, mode: str = "best",
                        [float(scores[n]) for n in chosen], tree.union(chosen), alternatives)
 
 
-def absent_check(feature: np.ndarray, text: np.ndarray, negatives: np.ndarray, rule) -> Tuple[float, Optional[str]]:
-    """(the value ``rule`` tests, why the node ``feature`` (D,) does not match ``text`` or None when
-    it does); ``rule`` is a TextEncoder's ``absent_rule``."""
-    kind, threshold = rule
-    if kind == "cosine":
-        value = float(feature @ text)
-    elif kind == "relevancy":
-        value = float(relevancy(feature[None], text, negatives)[0])
-    else:
-        raise PairGSError(f"unknown absent rule {kind!r}; use cosine or relevancy")
-    return value, None if value >= threshold else f"no match: {kind} {value:.3f} of the best node < {threshold:g}"
-
-
 class QueryEngine:
     """Answers text queries on a model with one encoder (the canonical negatives are encoded once)."""
 
-    def __init__(self, model: SegmentationModel, encoder: TextEncoder, shared: Optional["QueryEngine"] = None):
+    def __init__(self, model: SegmentationModel, encoder: TextEncoder, shared: Optional["QueryEngine"] = None,
+                 edited: bool = False):
         """``shared``: an engine of the same encoder whose embeddings this one reuses (the engine of
-        a scene's edited model asks the texts the built model's engine has encoded)."""
+        a scene's edited model asks the texts the built model's engine has encoded); ``edited``:
+        ``model`` is ``shared``'s edited, whose scene mean it keeps (:func:`centred_features`)."""
         check_encoder(encoder, model.encoder, model.node_features.shape[1] if len(model.node_features)
                       else encoder.dim)
         self.model = model
         self.encoder = encoder
         #: (M, D) the node features scores read by default (:func:`centred_features`), and as built
-        self.features = centred_features(model.node_features, model.node_valid, model.tree)
-        self.raw_features = np.asarray(model.node_features, np.float32)
         if shared is not None and shared.encoder is not encoder:
             raise PairGSError("an engine shares embeddings only with an engine of the same encoder")
+        self.features, self.mean = centred_features(model.node_features, model.node_valid, model.tree,
+                                                    shared.mean if edited else None)
+        self.raw_features = np.asarray(model.node_features, np.float32)
         self._shared = shared
         self._negatives = None
         self._embedding = lru_cache(maxsize=EMBEDDING_CACHE)(self._encode) if shared is None else shared._embedding
@@ -402,7 +352,7 @@ class QueryEngine:
         than the phrase by more than PART_TIE × ``phrase_contrast`` (its cosines' :func:`contrast`) — the
         tree has no node for the handle, and the whole mug is not the answer. Closer cosines are
         a tie and go to the phrase: an object named by a compound ("lego brick") scores its
-        modifier and itself alike on CLIP's scale, a few thousandths apart."""
+        modifier and itself alike (on the centred features within 0.01 of the contrast)."""
         modifier = compound_modifier(result.text)
         if modifier is None:
             return result

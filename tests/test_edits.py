@@ -80,6 +80,28 @@ def test_an_edited_scene_encodes_nothing_its_scene_has_encoded(loaded, monkeypat
     assert edited.engine is not loaded.engine and calls == []
 
 
+def test_an_edited_scene_scores_its_remaining_nodes_as_the_scene_built(loaded):
+    """The answer path compares the edited engine's scores with the built one's (a second
+    instance within the margin): both centre on the built scene's mean."""
+    loaded, _ = loaded
+    edited = loaded.with_edits(loaded.edits.added(Edit("remove", loaded.answer("mug").claimed, what="mug")))
+    built, after = loaded.engine, edited.engine
+    still = after.model.node_valid
+    assert still.sum() < built.model.node_valid.sum()
+    np.testing.assert_array_equal(after.mean, built.mean)
+    np.testing.assert_allclose(after.cosines("blue box")[still], built.cosines("blue box")[still], atol=1e-6)
+
+
+def test_an_engine_shares_embeddings_only_with_an_engine_of_its_encoder(loaded):
+    from pairgs_ros.encoders import make_encoder
+    from pairgs_ros.query import QueryEngine
+
+    loaded, _ = loaded
+    other = make_encoder(loaded.engine.encoder.name)
+    with pytest.raises(PairGSError, match="only with an engine of the same encoder"):
+        QueryEngine(loaded.model, other, shared=loaded.engine)
+
+
 def test_a_query_the_edits_do_not_touch_is_selected_once(loaded, monkeypatch):
     from pairgs_ros.query import QueryEngine
 

@@ -10,10 +10,9 @@ from pairgs_ros.query import (
     QueryRequest,
     check_query,
     parse_request,
-    relevancy,
-    score_nodes,
     select,
 )
+from pairgs_ros.node_scores import relevancy
 
 
 def _tree():
@@ -107,16 +106,6 @@ def test_query_request_checks_its_fields(fields, message):
         QueryRequest(**fields)
 
 
-def test_scores_and_relevancy():
-    features = np.eye(3, dtype=np.float32)
-    valid = np.array([True, True, False])
-    text = np.array([1.0, 0.0, 0.0])
-    assert score_nodes(features, valid, text).tolist() == [1.0, 0.0, -np.inf]
-    negatives = np.array([[0.0, 1.0, 0.0]])
-    rel = score_nodes(features, valid, text, negatives)
-    assert rel[0] == pytest.approx(1 / (1 + np.exp(-10))) and rel[1] == pytest.approx(1 / (1 + np.exp(10)))
-
-
 @pytest.mark.parametrize("text, message", [("", "empty"), ("   \n\t", "empty"), ("x" * 5000, "4096 bytes"),
                                            (3, "string")])
 def test_bad_queries(text, message):
@@ -181,7 +170,7 @@ def test_unknown_encoder_and_mismatch(minilm):
 
 
 #: what a scene holds besides the few nodes a test is about: the engine scores node features less
-#: the scene's mean node feature (query.centred_features), which a handful of nodes would not estimate
+#: the scene's mean node feature (node_scores.centred_features), which a handful of nodes would not estimate
 BACKGROUND = ("a wooden table", "a white wall", "a grey floor", "a window", "a bookshelf", "a chair", "a lamp",
               "a rug")
 

@@ -74,7 +74,7 @@ def target_metrics(scene: BenchmarkScene, query: Dict, target: np.ndarray) -> Di
     if several:
         # an instance without surface Gaussians has nothing to cover: it is left out
         covered = [float(near[instance].mean()) for instance in
-                   (scene.truth({**query, "targets": [target]})[truth] for target in query["targets"]) if instance.any()]
+                   (scene.truth({**query, "targets": [one]})[truth] for one in query["targets"]) if instance.any()]
         out.update(instance_coverage=min(covered),
                    instances_found=float(np.mean(np.asarray(covered) >= INSTANCE_FOUND)))
     return out
