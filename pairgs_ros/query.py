@@ -288,9 +288,12 @@ class QueryEngine:
                       else encoder.dim)
         self.model = model
         self.encoder = encoder
-        #: (M, D) the node features scores read by default (:func:`centred_features`), and as built
         if shared is not None and shared.encoder is not encoder:
             raise PairGSError("an engine shares embeddings only with an engine of the same encoder")
+        if edited and shared is None:
+            raise PairGSError("an edited model's engine needs the built model's engine (shared)")
+        #: (M, D) the node features scores read by default (:func:`centred_features`), the (D,)
+        #: scene mean taken from them (None: too few nodes), and the features as built
         self.features, self.mean = centred_features(model.node_features, model.node_valid, model.tree,
                                                     shared.mean if edited else None)
         self.raw_features = np.asarray(model.node_features, np.float32)

@@ -81,7 +81,7 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
             gallery_data = (scene, prepared, selections_by_method)
     report = {"methods": {name: result.summary() for name, result in results.items()},
               "scenes": [os.fspath(p) for p in scene_paths], "protocol": {"alpha_mask": ALPHA_MASK},
-              "absent_rule": list(encoder.absent_rule)}
+              "absent_rule": list(encoder.absent_rule), "raw_absent_rule": list(encoder.raw_absent_rule)}
     if "pairgs" in results:
         reference = results["pairgs"].per_query
         for name, result in results.items():

@@ -9,7 +9,7 @@ against a depth buffer of the opaque cores (:func:`.visibility.centre_visibility
 :func:`fast_resolution` (the largest whole-number reduction that keeps at least
 :data:`FAST_MIN_SIZE`: a 960 × 720 view's buffer has 480 × 360 cells; one at the view's own
 resolution scored 0.023 mIoU higher at 960 × 720 on one scene and made the 1 M benchmark's
-Fast build a fifth slower). Centres and masks are at
+Fast build take 0.63 of the full build's time instead of 0.40). Centres and masks are at
 the camera's resolution; the max-weight pixel of a visible Gaussian is its centre (its α peaks
 there), so m_max = m_center and m_iv is the centre's mask (NOISE without one). The ID maps are
 the buffer's nearest cores, and stage SR compares them with the masks sampled at the buffer's

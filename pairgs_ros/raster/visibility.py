@@ -13,12 +13,17 @@ mask at the centre, so instead of blending every pixel it
    Gaussians of one surface overlap in depth by about their thickness and all pass, those
    behind an opaque surface fail;
 4. weighs a visible Gaussian by its footprint mass, ω_iv = min(o, 0.99)·2π·√det Σ' (the sum of
-   its α over the pixels, in full-resolution pixels), and an invisible one by 0.
+   its α over the pixels with transmittance 1, in full-resolution pixels), and an invisible one
+   by 0; the weights are thus larger than the compositing's (about 2.4 times per Gaussian on the
+   toy scene), which the later stages only compare with each other.
 
-The ID map is the buffer's nearest core per cell (−1 where none). The test reads one cell per
-Gaussian and the cores write a few cells each, so a view costs about two projections; the
-compositing's transmittance is not modelled (a visible Gaussian behind semi-transparent ones
-keeps its full weight, a surface of only faint Gaussians occludes nothing).
+The ID map is the buffer's nearest core per cell (−1 where none). The visible centre is taken
+for the max-weight pixel, so the mask indices are the centre's (PA's relation codes are those of
+the centre-index-only ablation, and no Gaussian straddling two masks is NOISE). The test reads
+one cell per Gaussian and the cores write a few cells each: a view costs about four projections
+(the buffer about two and a half, docs/performance.md). The compositing's transmittance is not
+modelled: a visible Gaussian behind semi-transparent ones keeps its full weight, and a surface
+of only faint Gaussians (opacity < 1/2; 38 % of one real capture's Gaussians) occludes nothing.
 """
 
 from __future__ import annotations
@@ -126,8 +131,11 @@ def _core_buffer(splat, bounds, depth, cov3d, axis, width, height, grid_w, grid_
 
 @numba.njit(parallel=True, cache=True)
 def _centre_test(splat, bounds, depth, cov3d, axis, center_px, width, height, nearest, slack, weight):
+    """weight (N,) float32 ← the footprint mass of each Gaussian whose front is before the
+    nearest core's back in its centre's cell of ``nearest`` (H_g, W_g), else 0."""
     grid_h, grid_w = nearest.shape
-    sx, sy = grid_w / width, grid_h / height
+    # cells per pixel in float32, as _core_buffer computes them: a centre reads its own core's cell
+    sx, sy = np.float32(grid_w / width), np.float32(grid_h / height)
     for i in numba.prange(splat.shape[0]):
         weight[i] = 0.0
         o = splat[i, 5]

@@ -15,7 +15,7 @@ def test_the_oracle_verdict_says_whether_the_tree_or_the_selection_missed(tmp_pa
     baseline = MethodResult([dict(_query("mug", 0.6, 0.0)), dict(_query("strap", 0.1, 0.0))], seconds=[1.0],
                             feature_dim=384, extra={"scenes": [{"scene": "s", "threshold": 0.5}]})
     report = {"methods": {"pairgs": pairgs.summary(), "lang-per-gaussian": baseline.summary()}, "scenes": ["/x/s"],
-              "absent_rule": ["cosine", 0.46]}
+              "absent_rule": ["cosine", 0.46], "raw_absent_rule": ["relevancy", 0.4]}
     write_report(report, str(tmp_path))
     text = (tmp_path / "report.md").read_text()
     rows = {}  # the first row naming each method or query
@@ -25,7 +25,7 @@ def test_the_oracle_verdict_says_whether_the_tree_or_the_selection_missed(tmp_pa
     assert rows["mug"].endswith("| found |")
     assert rows["strap"].endswith("| tree lacks the node |") and "| 40 |" in rows["strap"]
     assert rows["duck head"].endswith("| selection misses it |")
-    assert "cosine ≥ 0.46" in text and "thresholds chosen by the sweep per scene: 0.5" in text
+    assert "cosine ≥ 0.46 (no-centring: relevancy ≥ 0.4 on the features as built;" in text and "thresholds chosen by the sweep per scene: 0.5" in text
     assert rows["pairgs"].startswith("| pairgs | 0.417") and "| 1.00 |" in rows["pairgs"]  # the spoon rejected
     assert (tmp_path / "miou.png").stat().st_size > 1000
 
