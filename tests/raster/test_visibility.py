@@ -98,3 +98,32 @@ def test_composited_statistics_are_the_compositing(lift):
         np.testing.assert_array_equal(stats.m_iv[:, v], expected.m_iv)
         np.testing.assert_array_equal(stats.m_max[:, v], expected.m_max)
 
+
+
+def test_a_faint_wall_hides_nothing_and_centres_off_the_view_weigh_nothing():
+    scene, k = _layers()
+    faint = GaussianScene.from_arrays(scene.means, scene.quats, np.exp(scene.log_scales),
+                                      np.r_[np.full(k, 0.3), np.full(len(scene) - k, 0.9)],
+                                      np.full((len(scene), 3), 0.5))
+    seen = centre_visibility(prepare(faint, "cpu"), _camera(), (40, 30))
+    assert (seen.weight > 0).all()  # the front wall (opacity 0.3 < 1/2) has no core
+    behind = GaussianScene.from_arrays([[0.0, -4.0, 0.0], [3.0, 0.0, 0.0]], [[1.0, 0, 0, 0]] * 2, [[0.05] * 3] * 2,
+                                       [0.9, 0.9], [[0.5] * 3] * 2)
+    off = centre_visibility(prepare(behind, "cpu"), _camera(), (40, 30))
+    assert (off.weight == 0).all() and (off.center_px == -1).all()
+
+
+def test_the_depth_test_does_not_depend_on_the_thread_count():
+    import numba
+
+    toy = make_toy_scene(n_gaussians=6000, n_views=1, width=96, height=72, seed=3)
+    prepared = prepare(toy.scene, "cpu")
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = centre_visibility(prepared, toy.cameras[0], (48, 36))
+    finally:
+        numba.set_num_threads(before)
+    many = centre_visibility(prepared, toy.cameras[0], (48, 36))
+    np.testing.assert_array_equal(one.weight, many.weight)
+    np.testing.assert_array_equal(one.id_map, many.id_map)
