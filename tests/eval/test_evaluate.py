@@ -52,5 +52,5 @@ def test_quality_regression_on_a_mid_size_scene(tmp_path_factory, minilm):
     assert pairgs["miou"] - baseline["miou"] >= 0.05, (pairgs["miou"], baseline["miou"])
     assert pairgs["by_kind"]["object"] >= 0.78
     # the centred cosine floor serves CLIP's cosine scale too; on these caption-embedding features it
-    # rejects 0.60 of the absent objects, the near ones pass (docs/eval/suites.md, "The regression check")
+    # rejects 0.40 of the absent objects, the near ones pass (docs/eval/suites.md, "The regression check")
     assert pairgs["absent_rejection"] >= 0.25 and pairgs["present_false_rejection"] <= 0.03
