@@ -236,9 +236,7 @@ class LoadedScene:
         if not isinstance(request, QueryRequest):
             request = parse_request(request, mode=settings.query_mode, min_score=settings.min_score)
         scene, model, engine = self._built
-        result = engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
-                              reject_absent=settings.reject_absent, ancestor_tolerance=settings.ancestor_tolerance,
-                              centred=settings.centred)
+        result = self._select(engine, request, settings)
         completion = self._completion(scene, model, result, settings)
         if self.edits.edits:
             result, completion = self._after_edits(request, result, completion, settings)
@@ -246,6 +244,13 @@ class LoadedScene:
         selected = result.indices if completion is None else completion.indices
         split = make_target(selected, points, self.scene.opacities, settings.target, self.model.gaussian_weight)
         return Answer(self, request, result, completion, split, points, settings.sim3)
+
+    @staticmethod
+    def _select(engine: QueryEngine, request: QueryRequest, settings: AnswerSettings) -> QueryResult:
+        """``engine``'s selection for ``request`` under the settings' scoring options."""
+        return engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
+                            reject_absent=settings.reject_absent, ancestor_tolerance=settings.ancestor_tolerance,
+                            centred=settings.centred)
 
     @staticmethod
     def _completion(scene: GaussianScene, model, result: QueryResult,
@@ -265,9 +270,7 @@ class LoadedScene:
         result = dataclasses.replace(result, alternatives=[c for c in result.alternatives
                                                            if self.edits.removal(tree.members(c.node)) is None])
         if gone and all(gone):
-            others = self.engine.query(request, relevancy=settings.relevancy, margin=settings.margin,
-                                       reject_absent=settings.reject_absent,
-                                       ancestor_tolerance=settings.ancestor_tolerance, centred=settings.centred)
+            others = self._select(self.engine, request, settings)
             if others.nodes and others.score >= result.score - settings.margin:
                 return others, self._completion(self.scene, self.model, others, settings)
             return result.checked(result.match_score, gone[0]), None
