@@ -99,7 +99,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
              "width": args.width, "height": args.height,
              "objects": tuple(name.strip() for name in args.objects.split(",")) if args.objects else None}
     overrides = {name: value for name, value in given.items() if value is not None}
-    options = SynthOptions.from_json(args.options, **overrides) if args.options else SynthOptions(**overrides)
+    options = SynthOptions.from_json(args.options, **overrides)
     summary = generate(args.out, seed=args.seed, options=options, force=args.force)
     print(json.dumps(summary))
     return 0
@@ -315,10 +315,11 @@ def build_parser() -> argparse.ArgumentParser:
     synth = sub.add_parser("synth", help="generate a tabletop benchmark scene with ground truth (SAM/CLIP emulated)")
     synth.add_argument("out", help="output folder (must not exist unless --force)")
     synth.add_argument("--seed", type=int, default=0)
-    synth.add_argument("--options", metavar="FILE|NAME",
+    synth.add_argument("--options", metavar="FILE|NAME", default="v2",
                        help="JSON object of SynthOptions fields (the emulation's rates), or the name of one shipped "
-                            "with the package: v1 (the first emulation, its scenes bit for bit), v2 (Gaussians as a "
-                            "trained 3DGS leaves them, a room, floaters); the flags below win over it")
+                            "with the package: v2 (default: Gaussians as a trained 3DGS leaves them, a room, "
+                            "floaters, SAM's and CLIP's traits), v1 (the first emulation, its scenes bit for bit); "
+                            "the flags below win over it")
     synth.add_argument("--size", type=int, help="Gaussians (10000..5000000; default 200000)")
     synth.add_argument("--views", type=int, help="training views (default 100)")
     synth.add_argument("--eval-views", type=int, help="held-out evaluation views (default 8)")

@@ -64,12 +64,13 @@ def _array_hashes(folder):
     return hashes
 
 
-def test_shipped_v1_gives_todays_scene_bit_for_bit(tmp_path, minilm, capsys):
+def test_synth_makes_v2_scenes_and_v1_stays_reachable(tmp_path, minilm, capsys):
     assert main(["synth", str(tmp_path / "default"), *SMALL]) == 0
+    assert main(["synth", str(tmp_path / "v2"), "--options", "v2", *SMALL]) == 0
     assert main(["synth", str(tmp_path / "v1"), "--options", "v1", *SMALL]) == 0
-    default, v1 = _array_hashes(tmp_path / "default"), _array_hashes(tmp_path / "v1")
+    default, v2, v1 = (_array_hashes(tmp_path / name) for name in ("default", "v2", "v1"))
     assert len(default) > 10 and any(key.endswith(".ply:x") for key in default)
-    assert default == v1
+    assert default == v2 and default != v1
     assert "v1" in shipped_options()
     assert main(["synth", str(tmp_path / "t"), "--options", "v0"]) == 2
     assert "error: v0: no such file (shipped options: v1, v2)" in capsys.readouterr().err
