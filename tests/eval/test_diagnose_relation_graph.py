@@ -53,6 +53,36 @@ def test_noise_causes_split_the_papers_noise_views(script):
     assert script.noise_causes(codes, m_center, m_max, np.array([0]))[0] == 0.5
 
 
+def test_mask_owners_name_the_object_holding_most_of_each_mask(script):
+    # view 0: mask 0 holds Gaussians 0, 1 (object 0, ω 1 + 1) and 2 (object 1, ω 3); mask 1 only
+    # background (label −1). View 1: mask 0 holds Gaussian 2 alone; Gaussian 0 has no mask there.
+    m_center = np.array([[0, -1], [0, 1], [0, 0], [1, 1]], np.int16)
+    weight = np.array([[1.0, 2.0], [1.0, 1.0], [3.0, 1.0], [1.0, 0.0]], np.float32)
+    labels = np.array([0, 0, 1, -1])
+    owners = script.mask_owners(m_center, weight, labels)
+    assert owners[0].tolist() == [1, -1]
+    # mask 1 of view 1: Gaussian 1 (object 0) counts, Gaussian 3 does not (ω 0)
+    assert owners[1].tolist() == [1, 0]
+
+
+def test_view_cases_split_two_mask_views_by_the_peaks_owner(script):
+    # one Gaussian of object 0 in four views (ω 4, 2, 1, 1): one mask at centre and peak; two masks
+    # with the peak in another of object 0's masks; two masks with the peak in object 1's mask;
+    # invisible (not counted)
+    stats = type("Stats", (), {})()
+    stats.m_center = np.array([[0, 0, 0, 0]], np.int16)
+    stats.m_max = np.array([[0, 1, 2, 0]], np.int16)
+    stats.m_iv = np.array([[0, NOISE, NOISE, INVISIBLE]], np.int16)
+    stats.weight = np.array([[4.0, 2.0, 1.0, 1.0]], np.float32)
+    owners = np.array([[0, 0, 1]] * 4)
+    cases, relative = script.view_cases(stats, np.array([0]), owners, np.array([0]))
+    assert cases["one mask at centre and peak"] == pytest.approx(4 / 7)
+    assert cases["two masks, the peak's of its own object"] == pytest.approx(2 / 7)
+    assert cases["two masks, the peak's of another or the background"] == pytest.approx(1 / 7)
+    assert cases["none"] == 0
+    assert relative == pytest.approx(np.median([2 / 4, 1 / 4]))
+
+
 def test_runs_on_a_generated_scene_and_reports_each_method(script, ci_scene, capsys):
     assert script.main([ci_scene, "--methods", "pairgs,centre-index-only"]) == 0
     out = capsys.readouterr().out
@@ -60,6 +90,9 @@ def test_runs_on_a_generated_scene_and_reports_each_method(script, ci_scene, cap
         assert re.search(rf"^{method}\n  NOISE share of visible views: object ", out, re.M)
     assert len(re.findall(r"best node's IoU per entity: mean 0\.\d{3}", out)) == 2
     assert len(re.findall(r"object Gaussians in no root: (none|0\.\d{3}, rendering)", out)) == 2
+    # PairGS's lost Gaussians against the centre's codes, once
+    assert re.search(r"^pairgs against centre-index-only\n  object Gaussians in no root here but in one with "
+                     r"centre-index-only: (none|0\.\d{3}, rendering)", out, re.M)
 
 
 def test_an_unknown_method_exits_2(script, capsys):
