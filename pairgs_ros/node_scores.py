@@ -1,5 +1,6 @@
 """How a tree node scores against a text (PairGS stage Q): its feature centred on the scene's
-mean, cosines, LangSplat's relevancy, and the absent-object rule on the best node.
+mean, cosines, LangSplat's relevancy, the absent-object rule on the best node, and how a node
+below an object scores as the part a compound phrase names.
 
 Split from :mod:`.query` (requests and selection), which reads these scores.
 """
@@ -58,6 +59,34 @@ def score_nodes(features: np.ndarray, valid: np.ndarray, text: np.ndarray,
     given. Invalid nodes score −inf."""
     scores = features @ text if negatives is None else relevancy(features, text, negatives)
     return np.where(valid, scores, -np.inf).astype(np.float64)
+
+
+def part_scores(features: np.ndarray, valid: np.ndarray, tree: ClusterTree, whole: int, phrase: np.ndarray,
+                modifier: np.ndarray) -> np.ndarray:
+    """(M,) for each node nested below ``whole`` with a feature, the cosine of its feature less
+    ``whole``'s with the ``phrase`` embedding less the ``modifier``'s (each L2-normalised); −inf
+    for every other node. ``features`` (M, D), ``valid`` (M,), ``phrase`` and ``modifier`` (D,).
+
+    A part is what sets a child apart from its object ("head" of "duck head" is what the duck's
+    head node holds beside the duck), so its reference is the object's own feature, not the
+    scene's mean: centred on the scene, a small part's node keeps more of its few views' noise
+    than its object's and scores below it for the phrase itself (docs/method.md, Q).
+    """
+    below = np.zeros(len(tree), bool)
+    below[whole] = True
+    parent = np.maximum(tree.parent, 0)
+    for _ in range(int(tree.level.max(initial=0) - tree.level[whole])):  # parents precede children: one level a pass
+        below |= below[parent] & (tree.parent >= 0)
+    below[whole] = False
+    below &= valid
+    scores = np.full(len(tree), -np.inf)
+    if not below.any():
+        return scores
+    rest = features[below] - features[whole]
+    direction = phrase - modifier
+    rest /= np.maximum(np.linalg.norm(rest, axis=1, keepdims=True), 1e-12)
+    scores[below] = rest @ (direction / max(float(np.linalg.norm(direction)), 1e-12))
+    return scores
 
 
 def absent_check(feature: np.ndarray, text: np.ndarray, negatives: np.ndarray, rule) -> Tuple[float, Optional[str]]:

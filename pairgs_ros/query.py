@@ -20,7 +20,7 @@ import numpy as np
 from .cluster_tree import ClusterTree
 from .encoders import TextEncoder, check_encoder
 from .errors import PairGSError
-from .node_scores import absent_check, centred_features, score_nodes
+from .node_scores import absent_check, centred_features, part_scores, score_nodes
 from .phrases import compound_modifier, is_plural_phrase
 
 if TYPE_CHECKING:
@@ -44,6 +44,16 @@ ANCESTOR_TOLERANCE = 0.3
 #: ("a rabbit figurine", "lego brick") and by +0.07 to +0.29 on the object of a part without
 #: its own node ("mug handle", "camera strap"); 0.05 lies between (docs/method.md, Q)
 PART_TIE = 0.05
+#: the least :func:`~.node_scores.part_scores` of a node below the object for it to answer a part
+#: query the object's own node does not: the absent-object rule's floor, read the same way (how
+#: far a feature leans towards a text beyond its reference). On the development scenes' centred
+#: features the duck's head nodes score 0.22–0.29, the other nodes below the objects of parts
+#: without a node at most 0.14, fragments apart (docs/method.md, Q)
+PART_FLOOR = 0.20
+#: the least share of its object's Gaussians a part node holds: nodes of a few dozen Gaussians
+#: below an object are fragments seen in few views, whose features lean anywhere (on the
+#: development scenes 0.4–3 % of the object, up to 0.37 of part score; parts 20–50 %)
+PART_SHARE = 0.1
 
 
 # --------------------------------------------------------------------------- requests
@@ -307,8 +317,9 @@ class QueryEngine:
               centred: bool = True) -> QueryResult:
         """Select the node(s) a request names; ``reject_absent`` answers nothing when the best of
         them fails the encoder's ``absent_rule`` (the object is not in the scene);
-        ``check_parts`` answers nothing, with a ``reason``, when a compound phrase ("mug handle")
-        selects what its modifier names (the tree has no node for the part);
+        ``check_parts``: when a compound phrase ("mug handle") selects what its modifier names,
+        the part's node below that object answers, or nothing with a ``reason`` when the tree has
+        no node for the part (:meth:`_part_check`);
         ``ancestor_tolerance`` is :func:`select`'s (0: the paper's rule, no promotion); ``centred``
         False scores the node features as built, with the encoder's ``raw_absent_rule``.
 
@@ -353,7 +364,9 @@ class QueryEngine:
         the phrase's modifier names rather than the phrase: "mug handle" selects the mug node,
         which the modifier "mug" alone selects too (or a node nested with it) and scores higher
         than the phrase by more than PART_TIE × ``phrase_contrast`` (its cosines' :func:`contrast`) — the
-        tree has no node for the handle, and the whole mug is not the answer. Closer cosines are
+        tree has no node for the handle as such, and the whole mug is not the answer; a node
+        below the mug that is the handle by what sets it apart from the mug (:meth:`_part_below`)
+        answers instead, when there is one. Closer cosines are
         a tie and go to the phrase: an object named by a compound ("lego brick") scores its
         modifier and itself alike (on the centred features within 0.01 of the contrast)."""
         modifier = compound_modifier(result.text)
@@ -366,11 +379,28 @@ class QueryEngine:
         tolerance = PART_TIE * phrase_contrast
         if not named or not self.model.tree.nested(node, named[0]) or scores[node] <= phrase + tolerance:
             return result
+        part = self._part_below(named[0], embedding, modifier, centred)
+        if part is not None:
+            tree = self.model.tree
+            return dataclasses.replace(result, nodes=[part], levels=[int(tree.level[part])],
+                                       scores=[float(self._scored(centred)[part] @ embedding)],
+                                       indices=tree.union([part]))
         # match False: nothing in the scene is what the phrase names, as for an absent object.
         return QueryResult(result.text, result.mode, [], [], [], np.zeros(0, np.int64), result.alternatives, False,
                            f"no tree node for {result.text!r} apart from {modifier!r}: its best node's cosine is "
                            f"{scores[node]:.3f} with {modifier!r}, {phrase:.3f} with the phrase", result.match_score,
                            part_missing=True)
+
+    def _part_below(self, whole: int, embedding: np.ndarray, modifier: str, centred: bool) -> Optional[int]:
+        """The node below ``whole`` (the object the modifier names) that is the part the phrase
+        (``embedding``) names: the best :func:`~.node_scores.part_scores` of the nodes holding at
+        least PART_SHARE of the object, when it reaches PART_FLOOR; None otherwise."""
+        tree = self.model.tree
+        scores = part_scores(self._scored(centred), self.model.node_valid, tree, whole, embedding,
+                             self._embedding(modifier))
+        scores[tree.size() < PART_SHARE * tree.size(whole)] = -np.inf
+        part = int(np.argmax(scores))
+        return part if scores[part] >= PART_FLOOR else None
 
     def cosines(self, text: str, centred: bool = True) -> np.ndarray:
         """(M,) cosine of every node's feature (:attr:`features`, or :attr:`raw_features` when not

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from pairgs_ros.cluster_tree import ClusterTree
-from pairgs_ros.node_scores import absent_check, centred_features, score_nodes
+from pairgs_ros.node_scores import absent_check, centred_features, part_scores, score_nodes
 
 
 def test_scores_and_relevancy():
@@ -52,3 +52,17 @@ def test_absent_check_names_the_rule_and_its_value():
     assert absent_check(feature, text, np.zeros((1, 2)), ("cosine", 0.05))[1] is None
     with pytest.raises(Exception, match="unknown absent rule 'dot'"):
         absent_check(feature, text, np.zeros((1, 2)), ("dot", 0.2))
+
+
+def test_part_scores_read_the_nodes_below_the_object_against_its_own_feature():
+    # 0 {0..3} with 1 {0, 1} and its child 2 {0}, and 3 {2, 3} without a feature; 4 another root
+    tree = ClusterTree(6, parent=[-1, 0, 1, 0, -1], level=[1, 2, 3, 2, 1], threshold=[0.5, 0.6, 0.7, 0.6, 0.5],
+                       member_start=[0, 4, 6, 7, 9, 11], member_index=[0, 1, 2, 3, 0, 1, 0, 2, 3, 4, 5])
+    whole = np.array([1.0, 0.0, 0.0], np.float32)
+    features = np.stack([whole, whole + [0, 1, 0], whole + [0, 0, 2], whole + [0, 1, 0], [0, 1, 0]]).astype(np.float32)
+    valid = np.array([True, True, True, False, True])
+    scores = part_scores(features, valid, tree, 0, np.array([1.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]))
+    # the child leans the phrase's way beyond the object, the grandchild across it; the object
+    # itself, the node without a feature and the other root score -inf
+    assert scores[1] == pytest.approx(1.0) and scores[2] == pytest.approx(0.0)
+    assert np.isneginf(scores[[0, 3, 4]]).all()

@@ -244,6 +244,33 @@ def test_a_part_promoted_to_its_object_is_answered_by_its_own_node(minilm):
     assert answer.nodes == [2] and answer.match and not answer.part_missing
 
 
+def test_a_part_below_its_object_is_found_by_what_sets_it_apart_from_the_object(minilm):
+    """The head's node (1, a third of the duck) holds the duck's feature, the head's direction and
+    much noise of its few views: the phrase scores it below the duck (0), which "duck" names, so
+    the check alone would answer nothing. Less the duck's feature it leans towards "duck head"
+    less "duck", and it answers; a one-Gaussian fragment (2) leaning as much holds too little of
+    the duck to be its part."""
+    duck, modifier, phrase, book, lamp, tray, mug = minilm.encode(
+        ["a duck", "duck", "duck head", "a book", "a green lamp", "a tray", "a mug"])
+    direction = (phrase - modifier) / np.linalg.norm(phrase - modifier)
+
+    def unit(x):
+        return x / np.linalg.norm(x)
+
+    def noise(x):
+        return unit(x - (x @ direction) * direction)
+
+    features = np.stack([duck, unit(duck + 0.3 * direction + 1.5 * noise(book)),
+                         unit(duck + 0.6 * direction + 2.0 * noise(lamp)), tray, mug])
+    engine = _scene_engine(minilm, [-1, 0, 0, -1, -1],
+                           [list(range(20)), list(range(14, 20)), [0], [20, 21, 22, 23], [24, 25, 26, 27]], features)
+    cosines = engine.cosines("duck head")
+    assert cosines[1] < cosines[0] and engine.query("duck head", check_parts=False).nodes == [0]
+    head = engine.query("duck head")
+    assert head.nodes == [1] and head.match and not head.part_missing and head.indices.tolist() == list(range(14, 20))
+    assert engine.query("mug handle").part_missing  # the mug has no node below it
+
+
 def _counting_engine(minilm):
     """An engine on three flat nodes, and the list of every text its encoder encodes."""
     calls = []
