@@ -318,8 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--options", metavar="FILE|NAME", default="v2",
                        help="JSON object of SynthOptions fields (the emulation's rates), or the name of one shipped "
                             "with the package: v2 (default: Gaussians as a trained 3DGS leaves them, a room, "
-                            "floaters, SAM's and CLIP's traits), v1 (the first emulation, its scenes bit for bit); "
-                            "the flags below win over it")
+                            "floaters, SAM's and CLIP's traits), v1 (the first emulation, its scenes bit for bit); a "
+                            "file's missing fields take v1's values; the flags below win over it")
     synth.add_argument("--size", type=int, help="Gaussians (10000..5000000; default 200000)")
     synth.add_argument("--views", type=int, help="training views (default 100)")
     synth.add_argument("--eval-views", type=int, help="held-out evaluation views (default 8)")
