@@ -9,13 +9,21 @@ missing, one of two stacked blocks is absent). After the selection (stage Q):
 1. **grow** into *loose* Gaussians — those in no node with a feature — over the relation graph's
    edges (stage SP's kNN edges with stage PA's affinity e_ij ≥ ``min_affinity``): a loose
    Gaussian joins when it is connected to the selection through loose Gaussians that each pass
-   both tests below;
-2. a loose Gaussian must be **surface** — at least ``min_opacity`` opaque and not *oversized* —
+   the tests below;
+2. a loose Gaussian must be **surface** — at least ``min_opacity`` opaque and not *oversized*;
    its **lifted feature** (stage IN's, PCA-reduced, L2-normalised) must agree with the
-   selection's mean lifted feature (cosine ≥ ``min_cosine``), and its **anchor** — the node
-   member it is most strongly tied to — must be selected, or its tie weaker than
-   ``min_affinity``: a loose Gaussian goes with the cluster its masks bind it to most, so growth
-   stops at the table's and a sibling part's edge;
+   selection's mean lifted feature: a cosine of at least ``min_cosine``, or one above both 0
+   and its cosine with the mean lifted feature of the other nodes' members among its
+   :data:`NEIGHBOURS` nearest node members (it resembles the selection more than what
+   surrounds it: in a noisier capture an object's own loose Gaussians fall below any fixed
+   cosine, well above their surroundings'); its **anchor** — the node member it is most
+   strongly tied to — must be selected, or its tie weaker than ``min_affinity``; and it must
+   not lie **on another node's surface**: most of its nearest node members another node's,
+   its centre within their tangent planes (the sine of the angle between its offset from the
+   member and the member's tangent plane, the plane normal to the member's shortest axis,
+   below ``max_tangent_sine``). A loose Gaussian goes with the cluster its masks bind it to
+   most, and the table's fringe, whose masks bled into the object standing on it, continues the
+   table's plane: growth stops at the table's and a sibling part's edge;
 3. **drop** selected Gaussians that are no surface: a planner would take them as surface.
 
 A Gaussian is no surface when it is nearly transparent (below ``min_opacity``: the fuzz just
@@ -31,8 +39,9 @@ the neighbour.
 Growth never enters another node with a feature, so a part query stays on its part. Each added
 Gaussian is attributed to the selected node (instance) its connected component reached first,
 so that plural answers stay separable. Everything is reused from the build (no new feature
-pass): the model keeps the edges with a loose end, their affinities, the reduced lifted features
-and the oversized flags (:class:`CompletionGraph`); a query costs one pass over those edges.
+pass): the model keeps the edges with a loose end, their affinities, the reduced lifted features,
+the oversized flags and each loose Gaussian's nearest node members with its tangent sines
+(:class:`CompletionGraph`); a query costs one pass over those edges.
 """
 
 from __future__ import annotations
@@ -48,6 +57,8 @@ from .cluster_tree import ClusterTree
 OVERSIZE = 3.0
 #: Relative size: largest axis over the distance to this nearest centre.
 SIZE_NEIGHBOUR = 8
+#: How many nearest node members each loose Gaussian is compared with (feature and surface).
+NEIGHBOURS = 8
 
 
 @dataclass(frozen=True)
@@ -69,6 +80,12 @@ class CompletionGraph:
         (−1 and 0 when it has none), and that edge's affinity.
     oversized : (N,) bool
         Gaussians too large for their spacing to be surface (:func:`oversized`).
+    neighbours : (U, NEIGHBOURS) int32
+        Per loose Gaussian its nearest members of nodes with a feature by centre, nearest first
+        (−1 where fewer exist).
+    tangent_sine : (U, NEIGHBOURS) float16
+        The sine of the angle between the loose Gaussian's offset from each of those members and
+        the member's tangent plane (normal to its shortest axis): 0 in the plane.
     """
 
     loose: np.ndarray
@@ -79,8 +96,11 @@ class CompletionGraph:
     anchor: np.ndarray
     anchor_affinity: np.ndarray
     oversized: np.ndarray
+    neighbours: np.ndarray
+    tangent_sine: np.ndarray
 
-    FIELDS = ("loose", "features", "edge_a", "edge_b", "affinity", "anchor", "anchor_affinity", "oversized")
+    FIELDS = ("loose", "features", "edge_a", "edge_b", "affinity", "anchor", "anchor_affinity", "oversized",
+              "neighbours", "tangent_sine")
 
     def to_arrays(self, prefix: str = "") -> dict:
         return {prefix + name: getattr(self, name) for name in self.FIELDS}
@@ -92,18 +112,20 @@ class CompletionGraph:
     def subset(self, present: np.ndarray) -> "CompletionGraph":
         """The graph over the Gaussians where ``present`` (N,) bool is set, renumbered as
         ``np.flatnonzero(present)`` (a scene edit removed the others): their edges go, and an
-        anchor that went leaves its loose Gaussian without one."""
+        anchor or a nearest member that went leaves its loose Gaussian without it."""
         renumber = np.full(len(present), -1, np.int64)
         renumber[present] = np.arange(int(present.sum()))
         edge_a, edge_b = renumber[self.edge_a], renumber[self.edge_b]
         edges = (edge_a >= 0) & (edge_b >= 0)
         kept = present[self.loose]
         anchor = np.where(self.anchor >= 0, renumber[np.maximum(self.anchor, 0)], -1)[kept]
+        neighbours = np.where(self.neighbours >= 0, renumber[np.maximum(self.neighbours, 0)], -1)[kept]
         return CompletionGraph(loose=renumber[self.loose[kept]], features=self.features[present],
                                edge_a=edge_a[edges].astype(np.int32), edge_b=edge_b[edges].astype(np.int32),
                                affinity=self.affinity[edges], anchor=anchor.astype(np.int32),
                                anchor_affinity=np.where(anchor >= 0, self.anchor_affinity[kept], 0).astype(np.float16),
-                               oversized=self.oversized[present])
+                               oversized=self.oversized[present], neighbours=neighbours.astype(np.int32),
+                               tangent_sine=self.tangent_sine[kept])
 
 
 def in_valid_node(tree: ClusterTree, node_valid: np.ndarray) -> np.ndarray:
@@ -136,12 +158,39 @@ def oversized(means: np.ndarray, log_scales: np.ndarray) -> np.ndarray:
     return out
 
 
+def nearest_members(means: np.ndarray, quats: np.ndarray, log_scales: np.ndarray, loose: np.ndarray,
+                    members: np.ndarray) -> tuple:
+    """Per ``loose`` Gaussian (U,) its :data:`NEIGHBOURS` nearest ``members`` (V,) by centre
+    (``means`` (N, 3)), (U, NEIGHBOURS) int32 with −1 past V, and the tangent sines of
+    :class:`CompletionGraph` (float16, 1 past V); ``quats`` (N, 4) and ``log_scales`` (N, 3)
+    give each member's shortest axis."""
+    from scipy.spatial import cKDTree
+
+    from .target import shortest_axes
+
+    neighbours = np.full((len(loose), NEIGHBOURS), -1, np.int32)
+    sine = np.ones((len(loose), NEIGHBOURS), np.float16)
+    if not len(loose) or not len(members):
+        return neighbours, sine
+    means = np.asarray(means, np.float64)
+    k = min(NEIGHBOURS, len(members))
+    _, nearest = cKDTree(means[members], balanced_tree=False, compact_nodes=False).query(means[loose], k=k)
+    nearest = np.asarray(nearest).reshape(len(loose), k)  # positions in ``members``
+    normals = shortest_axes(np.asarray(quats)[members], np.asarray(log_scales)[members])[nearest]
+    offset = means[loose][:, None, :] - means[members[nearest]]
+    length = np.linalg.norm(offset, axis=2)
+    # a loose Gaussian at a member's very centre lies in its plane (0 / 1e-12)
+    sine[:, :k] = np.abs(np.einsum("ukd,ukd->uk", normals, offset)) / np.maximum(length, 1e-12)
+    neighbours[:, :k] = members[nearest]
+    return neighbours, sine
+
+
 def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray, dst: np.ndarray,
-                     affinity: np.ndarray, lifted: np.ndarray, means: np.ndarray,
+                     affinity: np.ndarray, lifted: np.ndarray, means: np.ndarray, quats: np.ndarray,
                      log_scales: np.ndarray) -> CompletionGraph:
     """The :class:`CompletionGraph` of a build: its tree and node validity, the relation graph's
     edges ``src`` → ``dst`` (E,) with their ``affinity`` (E,), the (N, d) lifted features, and
-    the Gaussians' centres and log scales (N, 3) each."""
+    the Gaussians' centres (N, 3), rotations (N, 4, w x y z) and log scales (N, 3)."""
     loose = ~in_valid_node(tree, node_valid)
     src, dst, affinity = np.asarray(src), np.asarray(dst), np.asarray(affinity, np.float32)
     keep = loose[src] | loose[dst]
@@ -161,10 +210,12 @@ def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray,
     anchor_affinity = np.zeros(len(loose_index), np.float16)
     anchor[slot] = other[order[first]]
     anchor_affinity[slot] = affinity[ties][order[first]]
+    neighbours, tangent_sine = nearest_members(means, quats, log_scales, loose_index, np.flatnonzero(~loose))
     return CompletionGraph(loose=loose_index, features=features.astype(np.float16),
                            edge_a=src[keep].astype(np.int32), edge_b=dst[keep].astype(np.int32),
                            affinity=affinity[keep].astype(np.float16), anchor=anchor,
-                           anchor_affinity=anchor_affinity, oversized=oversized(means, log_scales))
+                           anchor_affinity=anchor_affinity, oversized=oversized(means, log_scales),
+                           neighbours=neighbours, tangent_sine=tangent_sine)
 
 
 @dataclass(frozen=True)
@@ -174,6 +225,7 @@ class CompletionSettings:
     min_affinity: float = 0.3
     min_cosine: float = 0.8
     min_opacity: float = 0.1
+    max_tangent_sine: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -225,7 +277,15 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
         loose = graph.loose
         anchored = np.where(graph.anchor >= 0, selected[np.maximum(graph.anchor, 0)], False)
         free = anchored | (graph.anchor_affinity < settings.min_affinity)
-        agrees = (features[loose].astype(np.float32) @ centre >= settings.min_cosine) & surface[loose] & free
+        members = graph.neighbours
+        other = (members >= 0) & ~selected[np.maximum(members, 0)]
+        on_other = 2 * (other & (graph.tangent_sine < settings.max_tangent_sine)).sum(axis=1) >= members.shape[1]
+        lifted = features[loose].astype(np.float32)
+        own = lifted @ centre
+        around = np.einsum("ukd,uk->ud", features[np.maximum(members, 0)].astype(np.float32), other)
+        around /= np.maximum(np.linalg.norm(around, axis=1, keepdims=True), 1e-12)
+        rival = np.maximum(np.einsum("ud,ud->u", lifted, around), 0.0)  # 0 where no other node is near
+        agrees = ((own >= settings.min_cosine) | (own > rival)) & surface[loose] & free & ~on_other
         active = selected.copy()
         active[loose[agrees]] = True
         keep = (graph.affinity >= settings.min_affinity) & active[graph.edge_a] & active[graph.edge_b]

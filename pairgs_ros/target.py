@@ -195,14 +195,19 @@ def quat_matrices(quats: np.ndarray) -> np.ndarray:
     return Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix().reshape(-1, 3, 3)
 
 
+def shortest_axes(quats: np.ndarray, log_scales: np.ndarray) -> np.ndarray:
+    """(N, 3) float64 unit vectors: each Gaussian's shortest axis (``quats`` (N, 4) in (w, x, y,
+    z) order, ``log_scales`` (N, 3)), the normal of the surface a flat Gaussian lies on."""
+    shortest = np.argmin(np.asarray(log_scales), axis=1)
+    return np.take_along_axis(quat_matrices(quats), shortest[:, None, None], axis=2)[:, :, 0]
+
+
 def oriented_normals(quats: np.ndarray, log_scales: np.ndarray, means: np.ndarray,
                      view_centres: np.ndarray, seen_weight: np.ndarray) -> np.ndarray:
     """(N, 3) float32 unit normals: each Gaussian's shortest axis, flipped to face the side its
     views saw it from (``view_centres`` (N, 3), the weighted mean of their camera centres).
     Gaussians no view saw (``seen_weight`` 0) keep the axis's sign as stored."""
-    rotations = quat_matrices(quats)
-    shortest = np.argmin(np.asarray(log_scales), axis=1)
-    normals = np.take_along_axis(rotations, shortest[:, None, None], axis=2)[:, :, 0]
+    normals = shortest_axes(quats, log_scales)
     towards = np.einsum("ij,ij->i", normals, np.asarray(view_centres, np.float64) - means)
     flip = (towards < 0) & (np.asarray(seen_weight) > 0)
     normals[flip] *= -1

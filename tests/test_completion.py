@@ -29,7 +29,8 @@ def _scene(table_tie: float = 0.2, log_scales=None):
     affinity = np.array([0.9, 0.8, table_tie, 0.9, 0.1, 0.9, 0.9])
     means = np.stack([np.arange(12) * 1e-3, np.zeros(12), np.zeros(12)], axis=1)  # 1 mm apart on a line
     log_scales = np.full((12, 3), np.log(1e-3)) if log_scales is None else log_scales
-    graph = completion_graph(tree, np.ones(3, bool), src, dst, affinity, features, means, log_scales)
+    quats = np.tile([1.0, 0.0, 0.0, 0.0], (12, 1))
+    graph = completion_graph(tree, np.ones(3, bool), src, dst, affinity, features, means, quats, log_scales)
     opacities = np.full(12, 0.9)
     opacities[1] = 0.05  # a near-transparent member of the object
     return tree, graph, opacities
@@ -67,7 +68,9 @@ def test_each_threshold_stops_growth():
     assert complete(graph, tree, [0], faint).added.tolist() == [4, 5]
     faint[4] = 0.05  # the first loose Gaussian is too faint: nothing behind it is reached either
     assert complete(graph, tree, [0], faint).added.tolist() == []
-    assert complete(graph, tree, [0], opacities, CompletionSettings(min_cosine=1.01)).added.tolist() == []
+    # Beyond min_cosine 4 and 5 still join: they resemble the object more than the members around
+    # them (half the table's); test_a_loose_gaussian_joins_what_… tests min_cosine alone.
+    assert complete(graph, tree, [0], opacities, CompletionSettings(min_cosine=1.01)).added.tolist() == [4, 5]
 
 
 def test_a_loose_gaussian_tied_more_strongly_to_another_node_is_left_to_it():
@@ -117,3 +120,53 @@ def test_oversized_gaussians_are_no_surface_neither_kept_nor_grown_through():
     done = complete(graph, tree, [0], opacities)
     assert done.removed.tolist() == [1, 2] and done.added.tolist() == [] and done.indices.tolist() == [0, 3]
     assert graph.subset(np.arange(12) != 0).oversized.nonzero()[0].tolist() == [1, 3]
+
+
+def _table_and_object():
+    """A table node (0-24: a 5 × 5 grid 2 mm apart in the plane z = 0, flat along z) and an object
+    node standing on it (25-29: a column at x = y = 4 mm, z = 3 … 11 mm, flat along x). Loose
+    Gaussians tied strongly to the object: 30 on its side just above the table (its base), 31
+    beyond it in the table's plane (the table's fringe, whose masks bled into the object's: its
+    feature is the object's), and on the column's side 32, whose feature leans to the table's,
+    and 33, whose feature is below ``min_cosine`` with the object's but unlike the table's."""
+    e1, e2, e3 = np.eye(3)
+    grid = np.stack(np.meshgrid(np.arange(5), np.arange(5), indexing="ij"), -1).reshape(-1, 2) * 2e-3
+    means = np.concatenate([np.c_[grid, np.zeros(25)], [[4e-3, 4e-3, z * 1e-3] for z in (3, 5, 7, 9, 11)],
+                            [[5e-3, 4e-3, 1.5e-3], [10e-3, 4e-3, 0], [5e-3, 4e-3, 6e-3], [3e-3, 4e-3, 6e-3]]])
+    log_scales = np.log(np.concatenate([np.tile([1e-3, 1e-3, 1e-4], (25, 1)), np.tile([1e-4, 1e-3, 1e-3], (5, 1)),
+                                        np.full((4, 3), 1e-3)]))
+    features = np.array([e2] * 25 + [e1] * 5 + [e1, e1, 0.6 * e1 + 0.8 * e2, 0.6 * e1 + 0.8 * e3], np.float32)
+    tree = ClusterTree(34, parent=[-1, -1], level=[1, 1], threshold=[0.6] * 2, member_start=[0, 25, 30],
+                       member_index=list(range(30)), thresholds=[0.6])
+    src, dst = np.array([25, 30, 26, 26]), np.array([30, 31, 32, 33])
+    graph = completion_graph(tree, np.ones(2, bool), src, dst, np.full(4, 0.9), features, means,
+                             np.tile([1.0, 0, 0, 0], (34, 1)), log_scales)
+    return tree, graph, np.full(34, 0.9)
+
+
+def test_growth_stops_where_the_loose_gaussians_continue_another_nodes_surface():
+    tree, graph, opacities = _table_and_object()
+    # 31's eight nearest node members are all the table's and it lies in their plane
+    np.testing.assert_allclose(graph.tangent_sine[1].astype(np.float32), 0, atol=1e-3)
+    assert graph.neighbours[1, 0] == 22  # (8, 4, 0) mm, 2 mm away
+    assert complete(graph, tree, [1], opacities).added.tolist() == [30, 33]
+    unchecked = complete(graph, tree, [1], opacities, CompletionSettings(max_tangent_sine=0.0))
+    assert unchecked.added.tolist() == [30, 31, 33]
+
+
+def test_a_loose_gaussian_joins_what_its_feature_resembles_more_than_its_surroundings():
+    tree, graph, opacities = _table_and_object()
+    # 32 and 33 both have cosine 0.6 with the object; the other nodes' members around them are the
+    # table's, whose feature 32 resembles more (0.8) and 33 not at all.
+    done = complete(graph, tree, [1], opacities, CompletionSettings(min_cosine=0.9))
+    assert 33 in done.added and 32 not in done.added
+    assert 32 in complete(graph, tree, [1], opacities, CompletionSettings(min_cosine=0.5)).added
+
+
+def test_a_subset_renumbers_the_nearest_members_and_forgets_those_removed():
+    _, graph, _ = _table_and_object()
+    present = np.arange(34) != 22
+    part = graph.subset(present)
+    assert part.neighbours.shape == (4, 8) and -1 in part.neighbours[1]
+    kept = graph.neighbours[1][graph.neighbours[1] != 22]
+    assert sorted(part.neighbours[1][part.neighbours[1] >= 0].tolist()) == sorted((kept - (kept > 22)).tolist())
