@@ -21,7 +21,7 @@ missing, one of two stacked blocks is absent). After the selection (stage Q):
    not lie **on another node's surface**: most of its nearest node members another node's,
    its centre within their tangent planes (the sine of the angle between its offset from the
    member and the member's tangent plane, the plane normal to the member's shortest axis,
-   below ``max_tangent_sine``). A loose Gaussian goes with the cluster its masks bind it to
+   below :data:`TANGENT_SINE`). A loose Gaussian goes with the cluster its masks bind it to
    most, and the table's fringe, whose masks bled into the object standing on it, continues the
    table's plane: growth stops at the table's and a sibling part's edge;
 3. **drop** selected Gaussians that are no surface: a planner would take them as surface.
@@ -40,13 +40,14 @@ Growth never enters another node with a feature, so a part query stays on its pa
 Gaussian is attributed to the selected node (instance) its connected component reached first,
 so that plural answers stay separable. Everything is reused from the build (no new feature
 pass): the model keeps the edges with a loose end, their affinities, the reduced lifted features,
-the oversized flags and each loose Gaussian's nearest node members with its tangent sines
-(:class:`CompletionGraph`); a query costs one pass over those edges.
+the oversized flags and each loose Gaussian's nearest node members, which of them it lies in
+the tangent plane of (:class:`CompletionGraph`); a query costs one pass over those edges.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
@@ -59,6 +60,8 @@ OVERSIZE = 3.0
 SIZE_NEIGHBOUR = 8
 #: How many nearest node members each loose Gaussian is compared with (feature and surface).
 NEIGHBOURS = 8
+#: A loose Gaussian lies in a member's tangent plane below this sine of the angle between them.
+TANGENT_SINE = 0.1
 
 
 @dataclass(frozen=True)
@@ -83,9 +86,10 @@ class CompletionGraph:
     neighbours : (U, NEIGHBOURS) int32
         Per loose Gaussian its nearest members of nodes with a feature by centre, nearest first
         (−1 where fewer exist).
-    tangent_sine : (U, NEIGHBOURS) float16
-        The sine of the angle between the loose Gaussian's offset from each of those members and
-        the member's tangent plane (normal to its shortest axis): 0 in the plane.
+    in_plane : (U, NEIGHBOURS) bool
+        The loose Gaussian lies in each of those members' tangent plane (normal to its shortest
+        axis): the sine of the angle between its offset from the member and the plane is below
+        :data:`TANGENT_SINE`.
     """
 
     loose: np.ndarray
@@ -97,10 +101,10 @@ class CompletionGraph:
     anchor_affinity: np.ndarray
     oversized: np.ndarray
     neighbours: np.ndarray
-    tangent_sine: np.ndarray
+    in_plane: np.ndarray
 
     FIELDS = ("loose", "features", "edge_a", "edge_b", "affinity", "anchor", "anchor_affinity", "oversized",
-              "neighbours", "tangent_sine")
+              "neighbours", "in_plane")
 
     def to_arrays(self, prefix: str = "") -> dict:
         return {prefix + name: getattr(self, name) for name in self.FIELDS}
@@ -125,8 +129,20 @@ class CompletionGraph:
                                affinity=self.affinity[edges], anchor=anchor.astype(np.int32),
                                anchor_affinity=np.where(anchor >= 0, self.anchor_affinity[kept], 0).astype(np.float16),
                                oversized=self.oversized[present], neighbours=neighbours.astype(np.int32),
-                               tangent_sine=self.tangent_sine[kept])
+                               in_plane=self.in_plane[kept] & (neighbours >= 0))
 
+    @cached_property
+    def around(self) -> tuple:
+        """What each query reads of the nearest members, computed once: the loose Gaussians'
+        (U, d) float32 lifted features, and per loose Gaussian the (U, d) sum of its nearest
+        members' lifted features, its dot product with its own and its norm (U,) and how many
+        of those members it lies in the plane of (U,); a query corrects the few rows beside its
+        selection rather than gathering all members anew."""
+        lifted = self.features[self.loose].astype(np.float32)
+        present = self.neighbours >= 0
+        total = np.einsum("ukd,uk->ud", self.features[np.maximum(self.neighbours, 0)].astype(np.float32), present)
+        return (lifted, total, np.einsum("ud,ud->u", lifted, total), np.linalg.norm(total, axis=1),
+                self.in_plane.sum(axis=1))
 
 def in_valid_node(tree: ClusterTree, node_valid: np.ndarray) -> np.ndarray:
     """(N,) bool: the Gaussian is a member of at least one node with a feature."""
@@ -161,17 +177,17 @@ def oversized(means: np.ndarray, log_scales: np.ndarray) -> np.ndarray:
 def nearest_members(means: np.ndarray, quats: np.ndarray, log_scales: np.ndarray, loose: np.ndarray,
                     members: np.ndarray) -> tuple:
     """Per ``loose`` Gaussian (U,) its :data:`NEIGHBOURS` nearest ``members`` (V,) by centre
-    (``means`` (N, 3)), (U, NEIGHBOURS) int32 with −1 past V, and the tangent sines of
-    :class:`CompletionGraph` (float16, 1 past V); ``quats`` (N, 4) and ``log_scales`` (N, 3)
-    give each member's shortest axis."""
+    (``means`` (N, 3)), (U, NEIGHBOURS) int32 with −1 past V, and whether it lies in their
+    tangent planes (:class:`CompletionGraph`'s ``in_plane``, (U, NEIGHBOURS) bool); ``quats``
+    (N, 4) and ``log_scales`` (N, 3) give each member's shortest axis."""
     from scipy.spatial import cKDTree
 
     from .target import shortest_axes
 
     neighbours = np.full((len(loose), NEIGHBOURS), -1, np.int32)
-    sine = np.ones((len(loose), NEIGHBOURS), np.float16)
+    in_plane = np.zeros((len(loose), NEIGHBOURS), bool)
     if not len(loose) or not len(members):
-        return neighbours, sine
+        return neighbours, in_plane
     means = np.asarray(means, np.float64)
     k = min(NEIGHBOURS, len(members))
     _, nearest = cKDTree(means[members], balanced_tree=False, compact_nodes=False).query(means[loose], k=k)
@@ -180,9 +196,9 @@ def nearest_members(means: np.ndarray, quats: np.ndarray, log_scales: np.ndarray
     offset = means[loose][:, None, :] - means[members[nearest]]
     length = np.linalg.norm(offset, axis=2)
     # a loose Gaussian at a member's very centre lies in its plane (0 / 1e-12)
-    sine[:, :k] = np.abs(np.einsum("ukd,ukd->uk", normals, offset)) / np.maximum(length, 1e-12)
+    in_plane[:, :k] = np.abs(np.einsum("ukd,ukd->uk", normals, offset)) < TANGENT_SINE * np.maximum(length, 1e-12)
     neighbours[:, :k] = members[nearest]
-    return neighbours, sine
+    return neighbours, in_plane
 
 
 def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray, dst: np.ndarray,
@@ -210,12 +226,12 @@ def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray,
     anchor_affinity = np.zeros(len(loose_index), np.float16)
     anchor[slot] = other[order[first]]
     anchor_affinity[slot] = affinity[ties][order[first]]
-    neighbours, tangent_sine = nearest_members(means, quats, log_scales, loose_index, np.flatnonzero(~loose))
+    neighbours, in_plane = nearest_members(means, quats, log_scales, loose_index, np.flatnonzero(~loose))
     return CompletionGraph(loose=loose_index, features=features.astype(np.float16),
                            edge_a=src[keep].astype(np.int32), edge_b=dst[keep].astype(np.int32),
                            affinity=affinity[keep].astype(np.float16), anchor=anchor,
                            anchor_affinity=anchor_affinity, oversized=oversized(means, log_scales),
-                           neighbours=neighbours, tangent_sine=tangent_sine)
+                           neighbours=neighbours, in_plane=in_plane)
 
 
 @dataclass(frozen=True)
@@ -225,7 +241,6 @@ class CompletionSettings:
     min_affinity: float = 0.3
     min_cosine: float = 0.8
     min_opacity: float = 0.1
-    max_tangent_sine: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -278,13 +293,19 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
         anchored = np.where(graph.anchor >= 0, selected[np.maximum(graph.anchor, 0)], False)
         free = anchored | (graph.anchor_affinity < settings.min_affinity)
         members = graph.neighbours
-        other = (members >= 0) & ~selected[np.maximum(members, 0)]
-        on_other = 2 * (other & (graph.tangent_sine < settings.max_tangent_sine)).sum(axis=1) >= members.shape[1]
-        lifted = features[loose].astype(np.float32)
+        lifted, total, dot, norm, planes = graph.around
+        # The other nodes' members among the nearest are all of them but the selected ones,
+        # which only the loose Gaussians beside the selection have: those rows alone are corrected.
+        beside = np.append(selected, False)[members]  # −1 (no member) reads the False appended
+        rows = np.flatnonzero(beside.any(axis=1))
+        others = total[rows] - np.einsum("ukd,uk->ud", features[members[rows]].astype(np.float32), beside[rows])
+        dot, norm, planes = dot.copy(), norm.copy(), planes.copy()
+        dot[rows] = np.einsum("ud,ud->u", lifted[rows], others)
+        norm[rows] = np.linalg.norm(others, axis=1)
+        planes[rows] -= (graph.in_plane[rows] & beside[rows]).sum(axis=1)
+        on_other = 2 * planes >= members.shape[1]
         own = lifted @ centre
-        around = np.einsum("ukd,uk->ud", features[np.maximum(members, 0)].astype(np.float32), other)
-        around /= np.maximum(np.linalg.norm(around, axis=1, keepdims=True), 1e-12)
-        rival = np.maximum(np.einsum("ud,ud->u", lifted, around), 0.0)  # 0 where no other node is near
+        rival = np.maximum(dot, 0.0) / np.maximum(norm, 1e-12)  # 0 where no other node's member is near
         agrees = ((own >= settings.min_cosine) | (own > rival)) & surface[loose] & free & ~on_other
         active = selected.copy()
         active[loose[agrees]] = True

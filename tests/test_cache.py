@@ -27,7 +27,7 @@ def _model():
                                                         anchor_affinity=np.array([0.5], np.float16),
                                                         oversized=np.array([False, False, True, False]),
                                                         neighbours=np.array([[0, 1]], np.int32),
-                                                        tangent_sine=np.array([[0.5, 1.0]], np.float16)),
+                                                        in_plane=np.array([[True, False]])),
                              input_hashes={"/scene/a.ply": {"stat": [1, 2, 3, 4, 5], "hashed_ns": 6, "sha256": "f"}})
 
 

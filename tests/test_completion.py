@@ -147,11 +147,11 @@ def _table_and_object():
 def test_growth_stops_where_the_loose_gaussians_continue_another_nodes_surface():
     tree, graph, opacities = _table_and_object()
     # 31's eight nearest node members are all the table's and it lies in their plane
-    np.testing.assert_allclose(graph.tangent_sine[1].astype(np.float32), 0, atol=1e-3)
-    assert graph.neighbours[1, 0] == 22  # (8, 4, 0) mm, 2 mm away
+    assert graph.in_plane[1].all() and graph.neighbours[1, 0] == 22  # (8, 4, 0) mm, 2 mm away
+    assert not graph.in_plane[0].any()  # 30, 1.5 mm above the table: 0.56-0.83 off its plane
     assert complete(graph, tree, [1], opacities).added.tolist() == [30, 33]
-    unchecked = complete(graph, tree, [1], opacities, CompletionSettings(max_tangent_sine=0.0))
-    assert unchecked.added.tolist() == [30, 31, 33]
+    unchecked = dataclasses.replace(graph, in_plane=np.zeros_like(graph.in_plane))
+    assert complete(unchecked, tree, [1], opacities).added.tolist() == [30, 31, 33]
 
 
 def test_a_loose_gaussian_joins_what_its_feature_resembles_more_than_its_surroundings():
