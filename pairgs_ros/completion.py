@@ -131,6 +131,9 @@ class CompletionGraph:
                                oversized=self.oversized[present], neighbours=neighbours.astype(np.int32),
                                in_plane=self.in_plane[kept] & (neighbours >= 0))
 
+    def __post_init__(self):
+        self.around  # computed when the model is loaded, not by its first query (node latency)
+
     @cached_property
     def around(self) -> tuple:
         """What each query reads of the nearest members, computed once: the loose Gaussians'
@@ -294,19 +297,21 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
         free = anchored | (graph.anchor_affinity < settings.min_affinity)
         members = graph.neighbours
         lifted, total, dot, norm, planes = graph.around
+        own = lifted @ centre
+        agrees = surface[loose] & free & ((own > 0) | (own >= settings.min_cosine))  # the cheap tests first
         # The other nodes' members among the nearest are all of them but the selected ones,
         # which only the loose Gaussians beside the selection have: those rows alone are corrected.
-        beside = np.append(selected, False)[members]  # −1 (no member) reads the False appended
-        rows = np.flatnonzero(beside.any(axis=1))
-        others = total[rows] - np.einsum("ukd,uk->ud", features[members[rows]].astype(np.float32), beside[rows])
-        dot, norm, planes = dot.copy(), norm.copy(), planes.copy()
-        dot[rows] = np.einsum("ud,ud->u", lifted[rows], others)
+        candidate = np.flatnonzero(agrees)
+        beside = np.append(selected, False)[members[candidate]]  # −1 (no member) reads the False appended
+        on_other = 2 * (planes[candidate] - (graph.in_plane[candidate] & beside).sum(axis=1)) >= members.shape[1]
+        dot, norm = dot[candidate], norm[candidate]
+        rows = np.flatnonzero(beside.any(axis=1) & (own[candidate] < settings.min_cosine))
+        others = total[candidate[rows]] - np.einsum("ukd,uk->ud", features[members[candidate[rows]]].astype(np.float32),
+                                                    beside[rows])
+        dot[rows] = np.einsum("ud,ud->u", lifted[candidate[rows]], others)
         norm[rows] = np.linalg.norm(others, axis=1)
-        planes[rows] -= (graph.in_plane[rows] & beside[rows]).sum(axis=1)
-        on_other = 2 * planes >= members.shape[1]
-        own = lifted @ centre
         rival = np.maximum(dot, 0.0) / np.maximum(norm, 1e-12)  # 0 where no other node's member is near
-        agrees = ((own >= settings.min_cosine) | (own > rival)) & surface[loose] & free & ~on_other
+        agrees[candidate] = ((own[candidate] >= settings.min_cosine) | (own[candidate] > rival)) & ~on_other
         active = selected.copy()
         active[loose[agrees]] = True
         keep = (graph.affinity >= settings.min_affinity) & active[graph.edge_a] & active[graph.edge_b]
