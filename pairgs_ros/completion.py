@@ -9,13 +9,21 @@ missing, one of two stacked blocks is absent). After the selection (stage Q):
 1. **grow** into *loose* Gaussians — those in no node with a feature — over the relation graph's
    edges (stage SP's kNN edges with stage PA's affinity e_ij ≥ ``min_affinity``): a loose
    Gaussian joins when it is connected to the selection through loose Gaussians that each pass
-   both tests below;
-2. a loose Gaussian must be **surface** — at least ``min_opacity`` opaque and not *oversized* —
+   the tests below;
+2. a loose Gaussian must be **surface** — at least ``min_opacity`` opaque and not *oversized*;
    its **lifted feature** (stage IN's, PCA-reduced, L2-normalised) must agree with the
-   selection's mean lifted feature (cosine ≥ ``min_cosine``), and its **anchor** — the node
-   member it is most strongly tied to — must be selected, or its tie weaker than
-   ``min_affinity``: a loose Gaussian goes with the cluster its masks bind it to most, so growth
-   stops at the table's and a sibling part's edge;
+   selection's mean lifted feature: a cosine of at least ``min_cosine``, or one above both 0
+   and its cosine with the mean lifted feature of the other nodes' members among its
+   :data:`NEIGHBOURS` nearest node members (it resembles the selection more than what
+   surrounds it: in a noisier capture an object's own loose Gaussians fall below any fixed
+   cosine, well above their surroundings'); its **anchor** — the node member it is most
+   strongly tied to — must be selected, or its tie weaker than ``min_affinity``; and it must
+   not lie **on another node's surface**: most of its nearest node members another node's,
+   its centre within their tangent planes (the sine of the angle between its offset from the
+   member and the member's tangent plane, the plane normal to the member's shortest axis,
+   below :data:`TANGENT_SINE`). A loose Gaussian goes with the cluster its masks bind it to
+   most, and the table's fringe, whose masks bled into the object standing on it, continues the
+   table's plane: growth stops at the table's and a sibling part's edge;
 3. **drop** selected Gaussians that are no surface: a planner would take them as surface.
 
 A Gaussian is no surface when it is nearly transparent (below ``min_opacity``: the fuzz just
@@ -31,13 +39,15 @@ the neighbour.
 Growth never enters another node with a feature, so a part query stays on its part. Each added
 Gaussian is attributed to the selected node (instance) its connected component reached first,
 so that plural answers stay separable. Everything is reused from the build (no new feature
-pass): the model keeps the edges with a loose end, their affinities, the reduced lifted features
-and the oversized flags (:class:`CompletionGraph`); a query costs one pass over those edges.
+pass): the model keeps the edges with a loose end, their affinities, the reduced lifted features,
+the oversized flags and each loose Gaussian's nearest node members, which of them it lies in
+the tangent plane of (:class:`CompletionGraph`); a query costs one pass over those edges.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
@@ -48,6 +58,10 @@ from .cluster_tree import ClusterTree
 OVERSIZE = 3.0
 #: Relative size: largest axis over the distance to this nearest centre.
 SIZE_NEIGHBOUR = 8
+#: How many nearest node members each loose Gaussian is compared with (feature and surface).
+NEIGHBOURS = 8
+#: A loose Gaussian lies in a member's tangent plane below this sine of the angle between them.
+TANGENT_SINE = 0.1
 
 
 @dataclass(frozen=True)
@@ -69,6 +83,13 @@ class CompletionGraph:
         (−1 and 0 when it has none), and that edge's affinity.
     oversized : (N,) bool
         Gaussians too large for their spacing to be surface (:func:`oversized`).
+    neighbours : (U, NEIGHBOURS) int32
+        Per loose Gaussian its nearest members of nodes with a feature by centre, nearest first
+        (−1 where fewer exist).
+    in_plane : (U, NEIGHBOURS) bool
+        The loose Gaussian lies in each of those members' tangent plane (normal to its shortest
+        axis): the sine of the angle between its offset from the member and the plane is below
+        :data:`TANGENT_SINE`.
     """
 
     loose: np.ndarray
@@ -79,8 +100,11 @@ class CompletionGraph:
     anchor: np.ndarray
     anchor_affinity: np.ndarray
     oversized: np.ndarray
+    neighbours: np.ndarray
+    in_plane: np.ndarray
 
-    FIELDS = ("loose", "features", "edge_a", "edge_b", "affinity", "anchor", "anchor_affinity", "oversized")
+    FIELDS = ("loose", "features", "edge_a", "edge_b", "affinity", "anchor", "anchor_affinity", "oversized",
+              "neighbours", "in_plane")
 
     def to_arrays(self, prefix: str = "") -> dict:
         return {prefix + name: getattr(self, name) for name in self.FIELDS}
@@ -92,19 +116,36 @@ class CompletionGraph:
     def subset(self, present: np.ndarray) -> "CompletionGraph":
         """The graph over the Gaussians where ``present`` (N,) bool is set, renumbered as
         ``np.flatnonzero(present)`` (a scene edit removed the others): their edges go, and an
-        anchor that went leaves its loose Gaussian without one."""
+        anchor or a nearest member that went leaves its loose Gaussian without it."""
         renumber = np.full(len(present), -1, np.int64)
         renumber[present] = np.arange(int(present.sum()))
         edge_a, edge_b = renumber[self.edge_a], renumber[self.edge_b]
         edges = (edge_a >= 0) & (edge_b >= 0)
         kept = present[self.loose]
         anchor = np.where(self.anchor >= 0, renumber[np.maximum(self.anchor, 0)], -1)[kept]
+        neighbours = np.where(self.neighbours >= 0, renumber[np.maximum(self.neighbours, 0)], -1)[kept]
         return CompletionGraph(loose=renumber[self.loose[kept]], features=self.features[present],
                                edge_a=edge_a[edges].astype(np.int32), edge_b=edge_b[edges].astype(np.int32),
                                affinity=self.affinity[edges], anchor=anchor.astype(np.int32),
                                anchor_affinity=np.where(anchor >= 0, self.anchor_affinity[kept], 0).astype(np.float16),
-                               oversized=self.oversized[present])
+                               oversized=self.oversized[present], neighbours=neighbours.astype(np.int32),
+                               in_plane=self.in_plane[kept] & (neighbours >= 0))
 
+    def __post_init__(self):
+        self.around  # computed when the model is loaded, not by its first query (node latency)
+
+    @cached_property
+    def around(self) -> tuple:
+        """What each query reads of the nearest members, computed once: the loose Gaussians'
+        (U, d) float32 lifted features, and per loose Gaussian the (U, d) sum of its nearest
+        members' lifted features, its dot product with its own and its norm (U,) and how many
+        of those members it lies in the plane of (U,); a query corrects the few rows beside its
+        selection rather than gathering all members anew."""
+        lifted = self.features[self.loose].astype(np.float32)
+        present = self.neighbours >= 0
+        total = np.einsum("ukd,uk->ud", self.features[np.maximum(self.neighbours, 0)].astype(np.float32), present)
+        return (lifted, total, np.einsum("ud,ud->u", lifted, total), np.linalg.norm(total, axis=1),
+                self.in_plane.sum(axis=1))
 
 def in_valid_node(tree: ClusterTree, node_valid: np.ndarray) -> np.ndarray:
     """(N,) bool: the Gaussian is a member of at least one node with a feature."""
@@ -136,12 +177,39 @@ def oversized(means: np.ndarray, log_scales: np.ndarray) -> np.ndarray:
     return out
 
 
+def nearest_members(means: np.ndarray, quats: np.ndarray, log_scales: np.ndarray, loose: np.ndarray,
+                    members: np.ndarray) -> tuple:
+    """Per ``loose`` Gaussian (U,) its :data:`NEIGHBOURS` nearest ``members`` (V,) by centre
+    (``means`` (N, 3)), (U, NEIGHBOURS) int32 with −1 past V, and whether it lies in their
+    tangent planes (:class:`CompletionGraph`'s ``in_plane``, (U, NEIGHBOURS) bool); ``quats``
+    (N, 4) and ``log_scales`` (N, 3) give each member's shortest axis."""
+    from scipy.spatial import cKDTree
+
+    from .target import shortest_axes
+
+    neighbours = np.full((len(loose), NEIGHBOURS), -1, np.int32)
+    in_plane = np.zeros((len(loose), NEIGHBOURS), bool)
+    if not len(loose) or not len(members):
+        return neighbours, in_plane
+    means = np.asarray(means, np.float64)
+    k = min(NEIGHBOURS, len(members))
+    _, nearest = cKDTree(means[members], balanced_tree=False, compact_nodes=False).query(means[loose], k=k)
+    nearest = np.asarray(nearest).reshape(len(loose), k)  # positions in ``members``
+    normals = shortest_axes(np.asarray(quats)[members], np.asarray(log_scales)[members])[nearest]
+    offset = means[loose][:, None, :] - means[members[nearest]]
+    length = np.linalg.norm(offset, axis=2)
+    # a loose Gaussian at a member's very centre lies in its plane (0 / 1e-12)
+    in_plane[:, :k] = np.abs(np.einsum("ukd,ukd->uk", normals, offset)) < TANGENT_SINE * np.maximum(length, 1e-12)
+    neighbours[:, :k] = members[nearest]
+    return neighbours, in_plane
+
+
 def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray, dst: np.ndarray,
-                     affinity: np.ndarray, lifted: np.ndarray, means: np.ndarray,
+                     affinity: np.ndarray, lifted: np.ndarray, means: np.ndarray, quats: np.ndarray,
                      log_scales: np.ndarray) -> CompletionGraph:
     """The :class:`CompletionGraph` of a build: its tree and node validity, the relation graph's
     edges ``src`` → ``dst`` (E,) with their ``affinity`` (E,), the (N, d) lifted features, and
-    the Gaussians' centres and log scales (N, 3) each."""
+    the Gaussians' centres (N, 3), rotations (N, 4, w x y z) and log scales (N, 3)."""
     loose = ~in_valid_node(tree, node_valid)
     src, dst, affinity = np.asarray(src), np.asarray(dst), np.asarray(affinity, np.float32)
     keep = loose[src] | loose[dst]
@@ -161,10 +229,12 @@ def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray,
     anchor_affinity = np.zeros(len(loose_index), np.float16)
     anchor[slot] = other[order[first]]
     anchor_affinity[slot] = affinity[ties][order[first]]
+    neighbours, in_plane = nearest_members(means, quats, log_scales, loose_index, np.flatnonzero(~loose))
     return CompletionGraph(loose=loose_index, features=features.astype(np.float16),
                            edge_a=src[keep].astype(np.int32), edge_b=dst[keep].astype(np.int32),
                            affinity=affinity[keep].astype(np.float16), anchor=anchor,
-                           anchor_affinity=anchor_affinity, oversized=oversized(means, log_scales))
+                           anchor_affinity=anchor_affinity, oversized=oversized(means, log_scales),
+                           neighbours=neighbours, in_plane=in_plane)
 
 
 @dataclass(frozen=True)
@@ -225,7 +295,23 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
         loose = graph.loose
         anchored = np.where(graph.anchor >= 0, selected[np.maximum(graph.anchor, 0)], False)
         free = anchored | (graph.anchor_affinity < settings.min_affinity)
-        agrees = (features[loose].astype(np.float32) @ centre >= settings.min_cosine) & surface[loose] & free
+        members = graph.neighbours
+        lifted, total, dot, norm, planes = graph.around
+        own = lifted @ centre
+        agrees = surface[loose] & free & ((own > 0) | (own >= settings.min_cosine))  # the cheap tests first
+        # The other nodes' members among the nearest are all of them but the selected ones,
+        # which only the loose Gaussians beside the selection have: those rows alone are corrected.
+        candidate = np.flatnonzero(agrees)
+        beside = np.append(selected, False)[members[candidate]]  # −1 (no member) reads the False appended
+        on_other = 2 * (planes[candidate] - (graph.in_plane[candidate] & beside).sum(axis=1)) >= members.shape[1]
+        dot, norm = dot[candidate], norm[candidate]
+        rows = np.flatnonzero(beside.any(axis=1) & (own[candidate] < settings.min_cosine))
+        others = total[candidate[rows]] - np.einsum("ukd,uk->ud", features[members[candidate[rows]]].astype(np.float32),
+                                                    beside[rows])
+        dot[rows] = np.einsum("ud,ud->u", lifted[candidate[rows]], others)
+        norm[rows] = np.linalg.norm(others, axis=1)
+        rival = np.maximum(dot, 0.0) / np.maximum(norm, 1e-12)  # 0 where no other node's member is near
+        agrees[candidate] = ((own[candidate] >= settings.min_cosine) | (own[candidate] > rival)) & ~on_other
         active = selected.copy()
         active[loose[agrees]] = True
         keep = (graph.affinity >= settings.min_affinity) & active[graph.edge_a] & active[graph.edge_b]
