@@ -45,5 +45,6 @@ def run_pairgs(scene: BenchmarkScene, encoder, name: str, shared: Dict) -> Selec
     model = shared[params]
     settings = ANSWER_ABLATIONS.get(name, AnswerSettings())
     indices, targets, records = answer_queries(scene, model, encoder, scores_for_oracle=True, settings=settings)
+    oracles = [model.tree.members(r["oracle_node"]) if r.get("oracle_node", -1) >= 0 else None for r in records]
     return Selections(indices, targets, sum(model.timings.values()), model.node_features.shape[1], records,
-                      {"nodes": len(model.tree)})
+                      {"nodes": len(model.tree)}, oracles)

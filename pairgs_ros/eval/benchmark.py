@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -74,7 +74,9 @@ def load_benchmark(path: PathLike) -> BenchmarkScene:
 class Selections:
     """One method's answers on one scene, in query order: the selected Gaussians per query
     (``indices``, rendered for the 2D score), the published target (``targets``, the target
-    metrics' cloud), the seconds it took, and what else it reports per query and per scene."""
+    metrics' cloud), the seconds it took, what else it reports per query and per scene, and for
+    trees per query the members of the oracle node (the best node by 3D IoU; None where the query
+    names nothing), which the evaluation renders like a selection."""
 
     indices: List[np.ndarray]
     targets: List[np.ndarray]
@@ -82,6 +84,7 @@ class Selections:
     feature_dim: int
     per_query: List[Dict] = field(default_factory=list)
     extra: Dict = field(default_factory=dict)
+    oracle_members: List[Optional[np.ndarray]] = field(default_factory=list)
 
 
 def tree_oracle(tree, truth: np.ndarray, valid: np.ndarray):
@@ -122,7 +125,7 @@ def answer_queries(scene, model, encoder, scores_for_oracle: bool, settings=None
             ious = tree_oracle(model.tree, scene.truth(query), valid)
             scores = loaded.engine.cosines(query["text"], settings.centred)
             oracle = int(np.argmax(ious)) if len(ious) else -1
-            record.update({"oracle_iou3d": float(ious[oracle]) if oracle >= 0 else 0.0,
+            record.update({"oracle_node": oracle, "oracle_iou3d": float(ious[oracle]) if oracle >= 0 else 0.0,
                            "oracle_rank": int((scores > scores[oracle]).sum()) if oracle >= 0 else -1,
                            "oracle_level": int(model.tree.level[oracle]) if oracle >= 0 else -1})
         selections.append(answer.selected)

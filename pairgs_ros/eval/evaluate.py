@@ -4,7 +4,9 @@ Every method runs on every scene from the same inputs (:mod:`.benchmark`), its s
 scored by :mod:`.scoring` (OpenGaussian's LERF-OVS 3D protocol), their published target clouds by
 :mod:`.targets`, and :mod:`.report` writes the tables and figures. No method sees a query's
 kind: the selection mode comes from the query text (a plural noun phrase selects several nodes)
-and absent objects are rejected by the method's own rule.
+and absent objects are rejected by the method's own rule. Two reference rows bound what a method
+can score: the ground truth's own render (``truth_render``: every Gaussian of the targets) and,
+per tree method, its oracle node's render (``oracle_miou``).
 
 Methods: ``pairgs`` (full), ``pairgs-fast``, the paper's ablations, ``no-completion``, ``no-promotion`` and
 ``no-centring`` (the answer path without target completion, without ancestor promotion, or scoring the node
@@ -25,7 +27,7 @@ from .ablations import ABLATIONS, run_pairgs
 from .baselines import BASELINES, lang_per_gaussian, per_gaussian_features, point_cluster
 from .benchmark import load_benchmark
 from .report import write_cloud_gallery, write_gallery, write_report
-from .scoring import ALPHA_MASK, MethodResult, bootstrap_miou, score_selection
+from .scoring import ALPHA_MASK, MethodResult, bootstrap_miou, miou_by_kind, score_selection, truth_render
 from .targets import target_metrics
 
 METHODS = tuple(ABLATIONS) + BASELINES
@@ -50,9 +52,11 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
     encoder = encoder or make_encoder("minilm")
     results = {name: MethodResult() for name in methods}
     gallery_data = None
+    truth_queries = []
     for path in scene_paths:
         scene = load_benchmark(path)
         prepared = prepare(scene.inputs.scene, "cpu")
+        truth_queries += truth_render(scene, prepared, os.fspath(path))
         shared: Dict = {}
         baseline_features = None
         selections_by_method = {}
@@ -68,9 +72,12 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
             result.seconds.append(answer.seconds)
             result.feature_dim = answer.feature_dim
             result.extra.setdefault("scenes", []).append({"scene": os.fspath(path), **answer.extra})
-            for query, selected, target, record in zip(scene.queries, answer.indices, answer.targets,
-                                                       answer.per_query):
+            oracles = answer.oracle_members or [None] * len(scene.queries)
+            for query, selected, target, record, oracle in zip(scene.queries, answer.indices, answer.targets,
+                                                               answer.per_query, oracles):
                 scored = score_selection(scene, query, selected, prepared)
+                if oracle is not None:
+                    scored["oracle_ious"] = score_selection(scene, query, oracle, prepared)["ious"]
                 if query["targets"]:
                     scored.update(target_metrics(scene, query, target))
                 result.per_query.append({"scene": os.fspath(path), **scored, **record})
@@ -79,7 +86,9 @@ def evaluate(scene_paths: Sequence[PathLike], out: PathLike, methods: Sequence[s
                 print(f"  {os.path.basename(os.fspath(path))}: {name} in {answer.seconds:.1f} s", flush=True)
         if gallery and gallery_data is None:
             gallery_data = (scene, prepared, selections_by_method)
+    truth_miou, truth_by_kind = miou_by_kind(truth_queries)
     report = {"methods": {name: result.summary() for name, result in results.items()},
+              "truth_render": {"miou": truth_miou, "by_kind": truth_by_kind, "per_query": truth_queries},
               "scenes": [os.fspath(p) for p in scene_paths], "protocol": {"alpha_mask": ALPHA_MASK},
               "absent_rule": list(encoder.absent_rule), "raw_absent_rule": list(encoder.raw_absent_rule)}
     if "pairgs" in results:

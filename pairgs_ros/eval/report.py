@@ -93,9 +93,17 @@ def write_report(report: Dict, out: str) -> None:
     kinds = sorted({k for m in methods.values() for k in m["by_kind"]})
     lines += ["", "## mIoU by query kind", "", "| method | " + " | ".join(kinds) + " |",
               "|---|" + "---|" * len(kinds)]
-    for name, m in methods.items():
-        lines.append(f"| {name} | " + " | ".join(f"{m['by_kind'][k]:.3f}" if k in m["by_kind"] else "—"
-                                                 for k in kinds) + " |")
+    references = [(name, m["by_kind"]) for name, m in methods.items()]
+    if "oracle_by_kind" in methods.get("pairgs", {}):
+        references.append(("*pairgs's oracle node, rendered*", methods["pairgs"]["oracle_by_kind"]))
+    if "truth_render" in report:
+        references.append(("*ground truth's own render (ceiling)*", report["truth_render"]["by_kind"]))
+    for name, by_kind in references:
+        lines.append(f"| {name} | " + " | ".join(f"{by_kind[k]:.3f}" if k in by_kind else "—" for k in kinds) + " |")
+    lines += ["", "The last rows are references, not methods: the tree's best node by 3D IoU per query, and every "
+              "Gaussian of the query's targets, each rendered and thresholded like a selection. A perfect answer "
+              "scores the ceiling, not 1: faint rims below the mask threshold and Gaussians straddling the "
+              "silhouette cost it too."]
     lines += ["", "## Target clouds (as published)", "",
               "The cloud `pairgs query --out` writes (default target options) against the truth, the named "
               f"object's or part's Gaussians at least {SURFACE_OPACITY:g} opaque (near-transparent ones count "

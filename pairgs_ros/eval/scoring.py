@@ -5,7 +5,8 @@ is accumulated alpha > :data:`ALPHA_MASK`, compared with the ground-truth mask o
 targets (views where the targets are not visible are skipped). mIoU is the mean over (view,
 query) pairs of the queries naming something present, mAcc@t the share of pairs with IoU > t;
 the 3D score is the IoU of the selected Gaussians with the targets' Gaussians, boundary noise
-excluded. Queries of kind ``absent`` name nothing in the scene: the right answer is an empty
+excluded. The truth's own render (:func:`truth_render`) is the protocol's ceiling: every
+Gaussian of the query's targets, scored alike. Queries of kind ``absent`` name nothing in the scene: the right answer is an empty
 selection (``absent_rejection``); an empty answer to a present query counts in
 ``present_false_rejection``, also per scene size (Gaussians), except a part query answered with
 nothing because the tree has no node for the part (the answer says so; ``parts_without_node``).
@@ -48,6 +49,26 @@ def score_selection(scene: BenchmarkScene, query: Dict, selected: np.ndarray, pr
         ious.append(float((mask & target).sum() / (mask | target).sum()))
     return {"text": query["text"], "kind": query["kind"], "iou3d": iou3d, "ious": ious,
             "points": int(len(selected)), "gaussians": int(len(scene.entity))}
+
+
+def truth_render(scene: BenchmarkScene, prepared, path: str) -> List[Dict]:
+    """Per present query of ``scene`` (from ``path``) the 2D IoUs of its ground-truth selection
+    itself, every Gaussian of its targets rendered and thresholded like a method's selection: what
+    the protocol gives a perfect answer (faint rims and straddling Gaussians cost it too)."""
+    return [{"scene": path, **score_selection(scene, query, np.nonzero(scene.truth(query))[0], prepared)}
+            for query in scene.queries if query["targets"]]
+
+
+def miou_by_kind(per_query: List[Dict], key: str = "ious") -> Tuple[float, Dict[str, float]]:
+    """The mIoU over the present queries' view IoUs under ``key`` (queries without it left out),
+    and the same per query kind."""
+    present = [q for q in per_query if q["kind"] != "absent" and key in q]
+    ious = [iou for q in present for iou in q[key]]
+    by_kind = {}
+    for kind in sorted({q["kind"] for q in present}):
+        kind_ious = [iou for q in present if q["kind"] == kind for iou in q[key]]
+        by_kind[kind] = float(np.mean(kind_ious)) if kind_ious else 0.0
+    return (float(np.mean(ious)) if ious else 0.0), by_kind
 
 
 BOOTSTRAP_SAMPLES = 2000
@@ -103,11 +124,11 @@ class MethodResult:
         absent = [q for q in self.per_query if q["kind"] == "absent"]
         parts = [q for q in present if q["kind"] == "part"]
         ious = np.array([iou for q in present for iou in q["ious"]])
-        by_kind = {}
-        for kind in sorted({q["kind"] for q in present}):
-            kind_ious = [iou for q in present if q["kind"] == kind for iou in q["ious"]]
-            by_kind[kind] = float(np.mean(kind_ious)) if kind_ious else 0.0
-        return {"miou": float(ious.mean()) if len(ious) else 0.0, "miou_ci95": bootstrap_miou(self.per_query),
+        miou, by_kind = miou_by_kind(present)
+        oracle = {}
+        if any("oracle_ious" in q for q in present):
+            oracle["oracle_miou"], oracle["oracle_by_kind"] = miou_by_kind(present, "oracle_ious")
+        return {"miou": miou, "miou_ci95": bootstrap_miou(self.per_query),
                 "macc25": float(np.mean(ious > 0.25)) if len(ious) else 0.0,
                 "macc50": float(np.mean(ious > 0.5)) if len(ious) else 0.0,
                 "iou3d": float(np.mean([q["iou3d"] for q in present])) if present else 0.0,
@@ -117,4 +138,4 @@ class MethodResult:
                 "present_false_rejection_by_size": _rejection_by_size(present),
                 "by_kind": by_kind, "targets": summarize_targets(self.per_query), "feature_dim": self.feature_dim,
                 "seconds": float(np.mean(self.seconds)) if self.seconds else 0.0,
-                "per_query": self.per_query, **self.extra}
+                **oracle, "per_query": self.per_query, **self.extra}

@@ -25,10 +25,16 @@ def test_ci_suite_end_to_end(ci_scene, tmp_path, minilm):
         assert 0 <= targets["plural"]["instances_found"] <= 1 and targets["object"]["instances_found"] is None
         present = [q for q in method["per_query"] if q["kind"] != "absent"]
         assert all("target_iou3d" in q and "base_coverage" in q for q in present)
+    truth = written["truth_render"]
+    assert {"object", "part", "plural"} <= set(truth["by_kind"]) and 0.5 < truth["miou"] <= 1
+    assert len(truth["per_query"]) == sum(1 for q in written["methods"]["pairgs"]["per_query"] if q["kind"] != "absent")
+    assert set(written["methods"]["pairgs"]["oracle_by_kind"]) == set(truth["by_kind"])
+    assert "oracle_miou" not in written["methods"]["lang-per-gaussian"]
     pairgs = written["methods"]["pairgs"]["targets"]["object"]
     assert pairgs["precision"] > 0.5 and 0 < pairgs["coverage"] <= 1  # the ci scene is too sparse for more
     text = (tmp_path / "out" / "report.md").read_text()
     assert "## Methods" in text and "## Ablations" in text and "emulated SAM" in text
+    assert "| *ground truth's own render (ceiling)* |" in text and "| *pairgs's oracle node, rendered* |" in text
     assert "## Target clouds (as published)" in text and "| lang-per-gaussian | object |" in text
     for png in ("miou.png", "gallery.png", "targets.png"):
         assert (tmp_path / "out" / png).stat().st_size > 1000
