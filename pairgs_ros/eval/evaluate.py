@@ -4,14 +4,9 @@ Every method runs on every scene from the same inputs (:mod:`.benchmark`), its s
 scored by :mod:`.scoring` (OpenGaussian's LERF-OVS 3D protocol), their published target clouds by
 :mod:`.targets`, and :mod:`.report` writes the tables and figures. No method sees a query's
 kind: the selection mode comes from the query text (a plural noun phrase selects several nodes)
-and absent objects are rejected by the method's own rule. Two reference rows bound what a method
-can score: the ground truth's own render (``truth_render``: every Gaussian of the targets) and,
-per tree method, its oracle node's render (``oracle_miou``).
-
-Methods: ``pairgs`` (full), ``pairgs-fast``, the paper's ablations, ``no-completion``, ``no-promotion`` and
-``no-centring`` (the answer path without target completion, without ancestor promotion, or scoring the node
-features as built: the paper's rules) (:mod:`.ablations`), and
-the baselines ``lang-per-gaussian`` and ``point-cluster`` (:mod:`.baselines`).
+and absent objects are rejected by the method's own rule. Two reference rows show what the
+protocol gives a near-perfect answer: the ground truth's own render (``truth_render``: every
+Gaussian of the targets) and, per tree method, its oracle node's render (``oracle_miou``).
 """
 
 from __future__ import annotations

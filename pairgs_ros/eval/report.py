@@ -97,13 +97,14 @@ def write_report(report: Dict, out: str) -> None:
     if "oracle_by_kind" in methods.get("pairgs", {}):
         references.append(("*pairgs's oracle node, rendered*", methods["pairgs"]["oracle_by_kind"]))
     if "truth_render" in report:
-        references.append(("*ground truth's own render (ceiling)*", report["truth_render"]["by_kind"]))
+        references.append(("*ground truth's own render*", report["truth_render"]["by_kind"]))
     for name, by_kind in references:
         lines.append(f"| {name} | " + " | ".join(f"{by_kind[k]:.3f}" if k in by_kind else "—" for k in kinds) + " |")
     lines += ["", "The last rows are references, not methods: the tree's best node by 3D IoU per query, and every "
-              "Gaussian of the query's targets, each rendered and thresholded like a selection. A perfect answer "
-              "scores the ceiling, not 1: faint rims below the mask threshold and Gaussians straddling the "
-              "silhouette cost it too."]
+              "Gaussian of the query's targets, each rendered alone and thresholded like a selection. A perfect answer "
+              "scores the ground truth's row, not 1: Gaussians overhanging the silhouette, and parts that other "
+              "objects hide in the view but the selection rendered alone shows, cost it; a selection that leaves "
+              "out large rim Gaussians can score above it."]
     lines += ["", "## Target clouds (as published)", "",
               "The cloud `pairgs query --out` writes (default target options) against the truth, the named "
               f"object's or part's Gaussians at least {SURFACE_OPACITY:g} opaque (near-transparent ones count "

@@ -5,8 +5,8 @@ is accumulated alpha > :data:`ALPHA_MASK`, compared with the ground-truth mask o
 targets (views where the targets are not visible are skipped). mIoU is the mean over (view,
 query) pairs of the queries naming something present, mAcc@t the share of pairs with IoU > t;
 the 3D score is the IoU of the selected Gaussians with the targets' Gaussians, boundary noise
-excluded. The truth's own render (:func:`truth_render`) is the protocol's ceiling: every
-Gaussian of the query's targets, scored alike. Queries of kind ``absent`` name nothing in the scene: the right answer is an empty
+excluded. The truth's own render (:func:`truth_render`: every Gaussian of the query's targets,
+scored alike) is what the protocol gives the exact answer, a reference rather than a bound. Queries of kind ``absent`` name nothing in the scene: the right answer is an empty
 selection (``absent_rejection``); an empty answer to a present query counts in
 ``present_false_rejection``, also per scene size (Gaussians), except a part query answered with
 nothing because the tree has no node for the part (the answer says so; ``parts_without_node``).
@@ -54,7 +54,8 @@ def score_selection(scene: BenchmarkScene, query: Dict, selected: np.ndarray, pr
 def truth_render(scene: BenchmarkScene, prepared, path: str) -> List[Dict]:
     """Per present query of ``scene`` (from ``path``) the 2D IoUs of its ground-truth selection
     itself, every Gaussian of its targets rendered and thresholded like a method's selection: what
-    the protocol gives a perfect answer (faint rims and straddling Gaussians cost it too)."""
+    the protocol gives the exact answer (Gaussians overhanging the silhouette cost it, and so do
+    parts other objects hide in a view, as the selection is rendered alone)."""
     return [{"scene": path, **score_selection(scene, query, np.nonzero(scene.truth(query))[0], prepared)}
             for query in scene.queries if query["targets"]]
 

@@ -34,7 +34,7 @@ def test_ci_suite_end_to_end(ci_scene, tmp_path, minilm):
     assert pairgs["precision"] > 0.5 and 0 < pairgs["coverage"] <= 1  # the ci scene is too sparse for more
     text = (tmp_path / "out" / "report.md").read_text()
     assert "## Methods" in text and "## Ablations" in text and "emulated SAM" in text
-    assert "| *ground truth's own render (ceiling)* |" in text and "| *pairgs's oracle node, rendered* |" in text
+    assert "| *ground truth's own render* |" in text and "| *pairgs's oracle node, rendered* |" in text
     assert "## Target clouds (as published)" in text and "| lang-per-gaussian | object |" in text
     for png in ("miou.png", "gallery.png", "targets.png"):
         assert (tmp_path / "out" / png).stat().st_size > 1000
