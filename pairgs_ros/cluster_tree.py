@@ -84,6 +84,15 @@ class ClusterTree:
             node = int(self.parent[node])
         return chain
 
+    def descendants(self, node: int) -> np.ndarray:
+        """(M,) bool: the nodes nested below ``node``, itself excluded (one pass in creation
+        order: the constructor checks that parents precede their children)."""
+        below, parents = [False] * len(self), self.parent.tolist()  # lists: a Python pass over numpy scalars is slower
+        for child in range(node + 1, len(self)):
+            parent = parents[child]
+            below[child] = parent == node or (parent > node and below[parent])
+        return np.array(below, bool)
+
     def nested(self, a: int, b: int) -> bool:
         """Whether one of the two nodes contains the other."""
         return a == b or a in self.ancestors(b) or b in self.ancestors(a)

@@ -63,22 +63,18 @@ def score_nodes(features: np.ndarray, valid: np.ndarray, text: np.ndarray,
 
 def part_scores(features: np.ndarray, valid: np.ndarray, tree: ClusterTree, whole: int, phrase: np.ndarray,
                 modifier: np.ndarray) -> np.ndarray:
-    """(M,) for each node nested below ``whole`` with a feature, the cosine of its feature less
-    ``whole``'s with the ``phrase`` embedding less the ``modifier``'s (each L2-normalised); −inf
-    for every other node. ``features`` (M, D), ``valid`` (M,), ``phrase`` and ``modifier`` (D,).
+    """(M,) for each node nested below ``whole`` with a feature, the cosine of its row of
+    ``features`` less ``whole``'s row with the ``phrase`` embedding less the ``modifier``'s (each
+    difference L2-normalised); −inf for every other node. ``features`` (M, D) are the rows the
+    query scores: :func:`centred_features` (each node less the scene's mean, re-normalised), or
+    the features as built; ``valid`` (M,), ``phrase`` and ``modifier`` (D,).
 
     A part is what sets a child apart from its object ("head" of "duck head" is what the duck's
-    head node holds beside the duck), so its reference is the object's own feature, not the
-    scene's mean: centred on the scene, a small part's node keeps more of its few views' noise
+    head node holds beside the duck), so its reference is the object's own row, not the scene's
+    mean alone: centred on the scene, a small part's node keeps more of its few views' noise
     than its object's and scores below it for the phrase itself (docs/method.md, Q).
     """
-    below = np.zeros(len(tree), bool)
-    below[whole] = True
-    parent = np.maximum(tree.parent, 0)
-    for _ in range(int(tree.level.max(initial=0) - tree.level[whole])):  # parents precede children: one level a pass
-        below |= below[parent] & (tree.parent >= 0)
-    below[whole] = False
-    below &= valid
+    below = tree.descendants(whole) & valid
     scores = np.full(len(tree), -np.inf)
     if not below.any():
         return scores

@@ -45,15 +45,16 @@ ANCESTOR_TOLERANCE = 0.3
 #: its own node ("mug handle", "camera strap"); 0.05 lies between (docs/method.md, Q)
 PART_TIE = 0.05
 #: the least :func:`~.node_scores.part_scores` of a node below the object for it to answer a part
-#: query the object's own node does not: the absent-object rule's floor, read the same way (how
-#: far a feature leans towards a text beyond its reference). On the development scenes' centred
-#: features the duck's head nodes score 0.22–0.29, the other nodes below the objects of parts
-#: without a node at most 0.14, fragments apart (docs/method.md, Q)
+#: query the object's own node does not: the centred absent-object rule's floor (0.20; the raw
+#: rule is a relevancy, 0.40), read the same way: how far a feature leans towards a text beyond
+#: its reference. On the development scenes the duck's head nodes score 0.22–0.29, the other
+#: nodes below the objects of parts without a node at most 0.19, fragments apart (docs/method.md, Q)
 PART_FLOOR = 0.20
-#: the least share of its object's Gaussians a part node holds: nodes of a few dozen Gaussians
-#: below an object are fragments seen in few views, whose features lean anywhere (on the
-#: development scenes 0.4–3 % of the object, up to 0.37 of part score; parts 20–50 %)
-PART_SHARE = 0.1
+#: the share of its object's Gaussians a part node holds: below PART_SHARE, fragments seen in few
+#: views, whose features lean anywhere (0.4–3 % of the object, up to 0.38 of part score); above
+#: PART_SHARE_MAX, the object less a few boundary Gaussians, whose difference from it is noise
+#: (0.65–0.98). The parts answered on the development scenes hold 0.22–0.49 of their object
+PART_SHARE, PART_SHARE_MAX = 0.1, 0.6
 
 
 # --------------------------------------------------------------------------- requests
@@ -171,6 +172,8 @@ class QueryResult:
         absent-object rule tested
     part_missing : answered with nothing because the tree has no node for the part a compound
         phrase names (``reason`` says so)
+    part_score : the best :func:`~.node_scores.part_scores` below the object when the part was
+        looked for there (the answer's node when found), None otherwise
     """
 
     text: str
@@ -184,6 +187,7 @@ class QueryResult:
     reason: Optional[str] = None
     match_score: Optional[float] = None
     part_missing: bool = False
+    part_score: Optional[float] = None
 
     @property
     def score(self) -> float:
@@ -205,6 +209,8 @@ class QueryResult:
             out["reason"] = self.reason
         if self.part_missing:
             out["part_missing"] = True
+        if self.part_score is not None:
+            out["part_score"] = self.part_score
         return out
 
 
@@ -317,9 +323,10 @@ class QueryEngine:
               centred: bool = True) -> QueryResult:
         """Select the node(s) a request names; ``reject_absent`` answers nothing when the best of
         them fails the encoder's ``absent_rule`` (the object is not in the scene);
-        ``check_parts``: when a compound phrase ("mug handle") selects what its modifier names,
-        the part's node below that object answers, or nothing with a ``reason`` when the tree has
-        no node for the part (:meth:`_part_check`);
+        ``check_parts``: when a compound phrase ("mug handle") selects what its modifier names
+        (:meth:`_modifier_object`; the unpromoted node first), the part's node below that object
+        answers, or nothing with a ``reason`` when the tree has no node for the part
+        (:meth:`_part_below`);
         ``ancestor_tolerance`` is :func:`select`'s (0: the paper's rule, no promotion); ``centred``
         False scores the node features as built, with the encoder's ``raw_absent_rule``.
 
@@ -348,59 +355,69 @@ class QueryEngine:
             return result
 
         result = selected(ancestor_tolerance)
-        if not (check_parts and result.nodes):
-            return result
-        phrase_contrast = contrast(cosines)
-        checked = self._part_check(result, embedding, phrase_contrast, centred)
-        if not checked.nodes and result.nodes[0] != result.alternatives[0].node:
-            unpromoted = selected(0.0)  # promotion must not turn a part into its object (docs/method.md)
-            kept = self._part_check(unpromoted, embedding, phrase_contrast, centred) if unpromoted.nodes else unpromoted
-            checked = kept if kept.nodes else checked
-        return checked
-
-    def _part_check(self, result: QueryResult, embedding: np.ndarray, phrase_contrast: float,
-                    centred: bool) -> QueryResult:
-        """``result`` answered with nothing (``match`` False), saying why, when its node is what
-        the phrase's modifier names rather than the phrase: "mug handle" selects the mug node,
-        which the modifier "mug" alone selects too (or a node nested with it) and scores higher
-        than the phrase by more than PART_TIE × ``phrase_contrast`` (its cosines' :func:`contrast`) — the
-        tree has no node for the handle as such, and the whole mug is not the answer; a node
-        below the mug that is the handle by what sets it apart from the mug (:meth:`_part_below`)
-        answers instead, when there is one. Closer cosines are
-        a tie and go to the phrase: an object named by a compound ("lego brick") scores its
-        modifier and itself alike (on the centred features within 0.01 of the contrast)."""
-        modifier = compound_modifier(result.text)
+        modifier = compound_modifier(request.text) if check_parts and result.nodes else None
         if modifier is None:
             return result
-        node = result.nodes[0]
+        phrase_contrast = contrast(cosines)
+        whole = self._modifier_object(result.nodes[0], embedding, modifier, phrase_contrast, centred)
+        if whole is None:
+            return result
+        if result.nodes[0] != result.alternatives[0].node:
+            # promotion must not turn a part into its object (docs/method.md): its own node first
+            unpromoted = selected(0.0)
+            if unpromoted.nodes and self._modifier_object(unpromoted.nodes[0], embedding, modifier, phrase_contrast,
+                                                          centred) is None:
+                return unpromoted
+        return self._part_below(result, whole, modifier, scores, request.min_score, reject_absent, centred)
+
+    def _modifier_object(self, node: int, embedding: np.ndarray, modifier: str, phrase_contrast: float,
+                         centred: bool) -> Optional[int]:
+        """The node the phrase's ``modifier`` selects when ``node`` is what the modifier names rather
+        than the phrase (``embedding``), None otherwise: "mug handle" selects the mug node, which
+        "mug" alone selects too (or a node nested with it) and scores higher than the phrase by
+        more than PART_TIE × ``phrase_contrast`` (its cosines' :func:`contrast`) — the tree has no
+        node for the handle as such, and the whole mug is not the answer. Closer cosines are a tie
+        and go to the phrase: an object named by a compound ("lego brick") scores both alike."""
         scores = self.cosines(modifier, centred)
         named = select(self.model.tree, scores, modifier).nodes
         phrase = float(self._scored(centred)[node] @ embedding)  # a cosine, as the modifier's, also under relevancy
-        tolerance = PART_TIE * phrase_contrast
-        if not named or not self.model.tree.nested(node, named[0]) or scores[node] <= phrase + tolerance:
-            return result
-        part = self._part_below(named[0], embedding, modifier, centred)
-        if part is not None:
-            tree = self.model.tree
-            return dataclasses.replace(result, nodes=[part], levels=[int(tree.level[part])],
-                                       scores=[float(self._scored(centred)[part] @ embedding)],
-                                       indices=tree.union([part]))
-        # match False: nothing in the scene is what the phrase names, as for an absent object.
-        return QueryResult(result.text, result.mode, [], [], [], np.zeros(0, np.int64), result.alternatives, False,
-                           f"no tree node for {result.text!r} apart from {modifier!r}: its best node's cosine is "
-                           f"{scores[node]:.3f} with {modifier!r}, {phrase:.3f} with the phrase", result.match_score,
-                           part_missing=True)
+        if not named or not self.model.tree.nested(node, named[0]) or scores[node] <= phrase + PART_TIE * phrase_contrast:
+            return None
+        return named[0]
 
-    def _part_below(self, whole: int, embedding: np.ndarray, modifier: str, centred: bool) -> Optional[int]:
-        """The node below ``whole`` (the object the modifier names) that is the part the phrase
-        (``embedding``) names: the best :func:`~.node_scores.part_scores` of the nodes holding at
-        least PART_SHARE of the object, when it reaches PART_FLOOR; None otherwise."""
-        tree = self.model.tree
-        scores = part_scores(self._scored(centred), self.model.node_valid, tree, whole, embedding,
-                             self._embedding(modifier))
-        scores[tree.size() < PART_SHARE * tree.size(whole)] = -np.inf
-        part = int(np.argmax(scores))
-        return part if scores[part] >= PART_FLOOR else None
+    def _part_below(self, result: QueryResult, whole: int, modifier: str, scores: np.ndarray,
+                    min_score: Optional[float], reject_absent: bool, centred: bool) -> QueryResult:
+        """``result``, whose node is the object ``whole`` the ``modifier`` names, answered by the node
+        below ``whole`` that is the part by what sets it apart from the object: the best
+        :func:`~.node_scores.part_scores` of the nodes holding PART_SHARE to PART_SHARE_MAX of the
+        object, when it reaches PART_FLOOR; its score is read from the query's ``scores`` (M,)
+        (min_score and the absent-object rule apply to it as to any answer). Otherwise nothing
+        (``match`` False, ``part_missing``), with a ``reason`` saying why."""
+        tree, text = self.model.tree, result.text
+        below = part_scores(self._scored(centred), self.model.node_valid, tree, whole, self._embedding(text),
+                            self._embedding(modifier))
+        share = tree.size() / max(tree.size(whole), 1)
+        fits = np.where((share >= PART_SHARE) & (share <= PART_SHARE_MAX), below, -np.inf)
+        part = int(np.argmax(fits))
+        if fits[part] >= PART_FLOOR and (min_score is None or scores[part] >= min_score):
+            found = dataclasses.replace(result, nodes=[part], levels=[int(tree.level[part])],
+                                        scores=[float(scores[part])], indices=tree.union([part]),
+                                        part_score=float(fits[part]))
+            value, reason = self.absent_check(text, part, centred)
+            return found.checked(value, reason if reject_absent else None)
+        node = result.nodes[0]
+        named, phrase = self.cosines(modifier, centred)[node], self.cosines(text, centred)[node]
+        if np.isfinite(fits[part]):
+            why = (f"best part score {fits[part]:.3f} below it < {PART_FLOOR:g}" if fits[part] < PART_FLOOR else
+                   f"its part's score {scores[part]:.3f} < min_score {min_score:g}")
+        else:
+            why = f"no node below it holds {PART_SHARE:.0%}–{PART_SHARE_MAX:.0%} of it"
+        # match False: nothing in the scene is what the phrase names, as for an absent object.
+        return QueryResult(text, result.mode, [], [], [], np.zeros(0, np.int64), result.alternatives, False,
+                           f"no tree node for {text!r} apart from {modifier!r}: its best node's cosine is "
+                           f"{named:.3f} with {modifier!r}, {phrase:.3f} with the phrase; {why}", result.match_score,
+                           part_missing=True,
+                           part_score=float(fits[part]) if np.isfinite(fits[part]) else None)
 
     def cosines(self, text: str, centred: bool = True) -> np.ndarray:
         """(M,) cosine of every node's feature (:attr:`features`, or :attr:`raw_features` when not

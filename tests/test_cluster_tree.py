@@ -17,6 +17,10 @@ def test_navigation():
     assert len(tree) == 4 and tree.roots().tolist() == [0, 1] and tree.children(0).tolist() == [2, 3]
     assert tree.members(2).tolist() == [0, 1] and tree.size(0) == 4 and tree.size().tolist() == [4, 1, 2, 1]
     assert tree.ancestors(3) == [0] and tree.ancestors(1) == []
+    assert tree.descendants(0).tolist() == [False, False, True, True] and not tree.descendants(2).any()
+    deep = ClusterTree(3, parent=[-1, 0, 1, -1], level=[1, 1, 2, 1], threshold=[0.6] * 4,  # levels need not rise
+                       member_start=[0, 3, 5, 6, 7], member_index=[0, 1, 2, 0, 1, 0, 2])
+    assert deep.descendants(0).tolist() == [False, True, True, False]
     assert tree.nested(0, 3) and tree.nested(2, 0) and not tree.nested(2, 3) and not tree.nested(1, 2)
     assert tree.labels().tolist() == [2, 2, 3, 0, 1, -1]
     assert tree.labels(level=1).tolist() == [0, 0, 0, 0, 1, -1]
