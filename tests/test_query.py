@@ -12,7 +12,7 @@ from pairgs_ros.query import (
     parse_request,
     select,
 )
-from pairgs_ros.node_scores import relevancy
+from pairgs_ros.node_scores import relevancy, score_nodes
 
 
 def _tree():
@@ -241,7 +241,8 @@ def test_a_part_promoted_to_its_object_is_answered_by_its_own_node(minilm):
                            [[0, 1, 2, 3, 4, 5], [0, 1, 2, 3], [4, 5], [6, 7], [8, 9], [10, 11]], features)
     assert engine.query("mug handle", check_parts=False).nodes == [0]  # promoted to the mug
     answer = engine.query("mug handle")
-    assert answer.nodes == [2] and answer.match and not answer.part_missing
+    # its own node, not the search below the mug (which reports a part score)
+    assert answer.nodes == [2] and answer.match and not answer.part_missing and answer.part_score is None
 
 
 def test_a_part_below_its_object_is_found_by_what_sets_it_apart_from_the_object(minilm):
@@ -269,6 +270,65 @@ def test_a_part_below_its_object_is_found_by_what_sets_it_apart_from_the_object(
     head = engine.query("duck head")
     assert head.nodes == [1] and head.match and not head.part_missing and head.indices.tolist() == list(range(14, 20))
     assert engine.query("mug handle").part_missing  # the mug has no node below it
+
+
+def _duck(minilm, children):
+    """An engine on "a duck" {0..99} with children (members, lean): each child's feature is the
+    duck's, ``lean`` along "duck head" less "duck" and much noise of a book across it."""
+    duck, modifier, phrase, book = minilm.encode(["a duck", "duck", "duck head", "a book"])
+    direction = (phrase - modifier) / np.linalg.norm(phrase - modifier)
+    noise = book - (book @ direction) * direction
+    rows = [duck] + [duck + lean * direction + 1.5 * noise / np.linalg.norm(noise) for _, lean in children]
+    features = np.stack([row / np.linalg.norm(row) for row in rows])
+    return _scene_engine(minilm, [-1] + [0] * len(children), [list(range(100))] + [m for m, _ in children], features)
+
+
+def test_the_part_below_its_object_holds_a_share_of_it_and_reaches_the_floor(minilm):
+    def head(children, **kwargs):
+        return _duck(minilm, children).query("duck head", **kwargs)
+
+    # part scores 0.22 and 0.15 (centred): the first answers, the second is not the head
+    assert head([(list(range(70, 100)), 0.05)]).nodes == [1]
+    missing = head([(list(range(70, 100)), -0.05)])
+    assert missing.part_missing and missing.nodes == [] and 0.14 < missing.part_score < 0.16
+    assert "best part score 0.149 below it < 0.2" in missing.reason
+    # 0.184 centred, 0.201 on the features as built: the search reads the features the query scores
+    assert head([(list(range(70, 100)), 0.0)]).part_missing
+    assert head([(list(range(70, 100)), 0.0)], centred=False).nodes == [1]
+    # a tenth of the duck at least, and at most 0.6 of it: the rest is the duck less a few Gaussians
+    assert head([(list(range(91, 100)), 0.1)]).part_missing and head([(list(range(89, 100)), 0.1)]).nodes == [1]
+    near = head([(list(range(5, 100)), 0.1)])
+    assert near.part_missing and "no node below it holds 10%–60% of it" in near.reason
+    assert head([(list(range(45, 100)), 0.1)]).nodes == [1]
+
+
+def test_the_part_found_below_is_scored_and_checked_as_any_answer(minilm):
+    engine = _duck(minilm, [(list(range(70, 100)), 0.1)])
+    found = engine.query("duck head")
+    assert found.nodes == [1] and found.part_score == pytest.approx(0.253, abs=1e-3)
+    assert found.score == pytest.approx(engine.cosines("duck head")[1])
+    assert found.match_score == pytest.approx(engine.absent_check("duck head", 1)[0])
+    assert found.to_dict()["part_score"] == found.part_score
+    # under relevancy the part's score is a relevancy, as the alternatives' are
+    relevant = engine.query("duck head", relevancy=True)
+    expected = score_nodes(engine.features, engine.model.node_valid, minilm.encode(["duck head"])[0], engine.negatives)
+    assert relevant.nodes == [1] and relevant.score == pytest.approx(expected[1])
+    assert relevant.alternatives[0].score == pytest.approx(expected.max())
+    # min_score holds for the part: the duck passes it, its head does not
+    cosines = engine.cosines("duck head")
+    assert cosines[1] + 0.01 < cosines[0]
+    refused = engine.query("duck head", min_score=float(cosines[1]) + 0.01)
+    assert refused.part_missing and "min_score" in refused.reason
+
+
+def test_a_plural_part_is_looked_for_below_the_one_object_its_modifier_selects(minilm):
+    """Two ducks with a head each: "duck heads" answers the head of the duck "duck" selects."""
+    duck, head = _duck(minilm, [(list(range(70, 100)), 0.1)]).raw_features[:2]
+    engine = _scene_engine(minilm, [-1, 0, -1, 2], [list(range(100)), list(range(70, 100)),
+                                                    list(range(100, 200)), list(range(170, 200))],
+                           [duck, head, duck, head])
+    answer = engine.query("duck heads")
+    assert answer.mode == "plural" and answer.nodes in ([1], [3]), answer
 
 
 def _counting_engine(minilm):
