@@ -48,7 +48,7 @@ PART_TIE = 0.05
 #: query the object's own node does not: the centred absent-object rule's floor (0.20; the raw
 #: rule is a relevancy, 0.40), read the same way: how far a feature leans towards a text beyond
 #: its reference. On the development scenes the duck's head nodes score 0.22–0.29, the other
-#: nodes below the objects of parts without a node at most 0.19, fragments apart (docs/method.md, Q)
+#: nodes below the objects of parts without a node at most 0.14, fragments apart (docs/method.md, Q)
 PART_FLOOR = 0.20
 #: the share of its object's Gaussians a part node holds: below PART_SHARE, fragments seen in few
 #: views, whose features lean anywhere (0.4–3 % of the object, up to 0.38 of part score); above
