@@ -39,7 +39,7 @@ EMBEDDING_CACHE = 1024
 #: ancestor's score must be for the ancestor to be selected instead (docs/method.md, Q)
 ANCESTOR_TOLERANCE = 0.3
 #: cosines of a node with a phrase and with its modifier closer than this share of the phrase's
-#: contrast are a tie in the part check (QueryEngine._part_check). On the development scenes'
+#: contrast are a tie in the part check (QueryEngine._modifier_object). On the development scenes'
 #: centred features the modifier leads by at most +0.01 of it on an object named by a compound
 #: ("a rabbit figurine", "lego brick") and by +0.07 to +0.29 on the object of a part without
 #: its own node ("mug handle", "camera strap"); 0.05 lies between (docs/method.md, Q)
@@ -381,9 +381,8 @@ class QueryEngine:
         scores = self.cosines(modifier, centred)
         named = select(self.model.tree, scores, modifier).nodes
         phrase = float(self._scored(centred)[node] @ embedding)  # a cosine, as the modifier's, also under relevancy
-        if not named or not self.model.tree.nested(node, named[0]) or scores[node] <= phrase + PART_TIE * phrase_contrast:
-            return None
-        return named[0]
+        ahead = scores[node] > phrase + PART_TIE * phrase_contrast
+        return named[0] if named and self.model.tree.nested(node, named[0]) and ahead else None
 
     def _part_below(self, result: QueryResult, whole: int, modifier: str, scores: np.ndarray,
                     min_score: Optional[float], reject_absent: bool, centred: bool) -> QueryResult:
