@@ -85,9 +85,10 @@ def part_scores(features: np.ndarray, valid: np.ndarray, tree: ClusterTree, whol
     return scores
 
 
-def absent_check(feature: np.ndarray, text: np.ndarray, negatives: np.ndarray, rule) -> Tuple[float, Optional[str]]:
+def absent_check(feature: np.ndarray, text: np.ndarray, negatives: Optional[np.ndarray],
+                 rule) -> Tuple[float, Optional[str]]:
     """(the value ``rule`` tests, why the node ``feature`` (D,) does not match ``text`` or None when
-    it does); ``rule`` is a TextEncoder's ``absent_rule``."""
+    it does); ``rule`` is a TextEncoder's ``absent_rule``; ``negatives`` (n, D) only for relevancy."""
     kind, threshold = rule
     if kind == "cosine":
         value = float(feature @ text)

@@ -427,7 +427,8 @@ class QueryEngine:
         """:func:`absent_check` of ``node`` for ``text`` with the encoder's rule for the features
         scored (``absent_rule`` centred, ``raw_absent_rule`` as built)."""
         rule = self.encoder.absent_rule if centred else self.encoder.raw_absent_rule
-        return absent_check(self._scored(centred)[node], self._embedding(text), self.negatives, rule)
+        negatives = self.negatives if rule[0] == "relevancy" else None  # a cosine rule needs none encoded
+        return absent_check(self._scored(centred)[node], self._embedding(text), negatives, rule)
 
     def _scored(self, centred: bool) -> np.ndarray:
         return self.features if centred else self.raw_features

@@ -352,7 +352,10 @@ def test_the_engine_encodes_a_text_once(minilm):
     engine, calls = _counting_engine(minilm)
     for _ in range(3):
         engine.query("mug handle")
-    # The query, its modifier and the canonical negatives, each once.
+    # The query and its modifier, each once; the centred cosine rule needs no canonical negatives.
+    assert sorted(calls) == ["mug", "mug handle"]
+    for _ in range(2):
+        engine.query("mug handle", centred=False)  # the raw rule is relevancy: the negatives, once
     assert sorted(calls) == sorted(["mug", "mug handle", *CANONICAL_NEGATIVES])
 
 
