@@ -408,13 +408,13 @@ class QueryEngine:
         named, phrase = self.cosines(modifier, centred)[node], self.cosines(text, centred)[node]
         if np.isfinite(fits[part]):
             why = (f"best part score {fits[part]:.3f} below it < {PART_FLOOR:g}" if fits[part] < PART_FLOOR else
-                   f"its part's score {scores[part]:.3f} < min_score {min_score:g}")
+                   f"part's score {scores[part]:.3f} < min_score {min_score:g}")
         else:
             why = f"no node below it holds {PART_SHARE:.0%}–{PART_SHARE_MAX:.0%} of it"
         # match False: nothing in the scene is what the phrase names, as for an absent object.
         return QueryResult(text, result.mode, [], [], [], np.zeros(0, np.int64), result.alternatives, False,
-                           f"no tree node for {text!r} apart from {modifier!r}: its best node's cosine is "
-                           f"{named:.3f} with {modifier!r}, {phrase:.3f} with the phrase; {why}", result.match_score,
+                           f"no tree node for {text!r} apart from {modifier!r} (best node's cosine {named:.2f} "
+                           f"with it, {phrase:.2f} with the phrase; {why})", result.match_score,
                            part_missing=True,
                            part_score=float(fits[part]) if np.isfinite(fits[part]) else None)
 
