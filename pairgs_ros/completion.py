@@ -13,15 +13,16 @@ missing, one of two stacked blocks is absent). After the selection (stage Q):
 2. a loose Gaussian must be **surface** — at least ``min_opacity`` opaque and not *oversized*;
    its **lifted feature** (stage IN's, PCA-reduced, L2-normalised) must agree with the
    selection's mean lifted feature: a cosine of at least ``min_cosine``, or one above both 0
-   and its cosine with the mean lifted feature of the other nodes' members among its
-   :data:`NEIGHBOURS` nearest node members (it resembles the selection more than what
-   surrounds it: in a noisier capture an object's own loose Gaussians fall below any fixed
-   cosine, well above their surroundings'); its **anchor** — the node member it is most
-   strongly tied to — must be selected, or its tie weaker than ``min_affinity``; and it must
-   not lie **on another node's surface**: most of its nearest node members another node's,
-   its centre within their tangent planes (the sine of the angle between its offset from the
-   member and the member's tangent plane, the plane normal to the member's shortest axis,
-   below :data:`TANGENT_SINE`). A loose Gaussian goes with the cluster its masks bind it to
+   and its cosine with the summed lifted features of the unselected ones among its
+   :data:`NEIGHBOURS` nearest node members, of any node (it resembles the selection more than
+   what surrounds it: in a noisier capture an object's own loose Gaussians fall below any fixed
+   cosine, well above their surroundings'; when every one of those members is selected that
+   rival cosine is 0); its **anchor** — the node member it is most strongly tied to — must be
+   selected, or its tie weaker than ``min_affinity``; and it must not lie **on another node's
+   surface**: at least half (4) of its :data:`NEIGHBOURS` nearest node members are unselected
+   members, of any node, whose tangent plane it lies in (the sine of the angle between its
+   offset from the member and the member's tangent plane, the plane normal to the member's
+   shortest axis, below :data:`TANGENT_SINE`). A loose Gaussian goes with the cluster its masks bind it to
    most, and the table's fringe, whose masks bled into the object standing on it, continues the
    table's plane: growth stops at the table's and a sibling part's edge;
 3. **drop** selected Gaussians that are no surface: a planner would take them as surface.
@@ -41,14 +42,17 @@ Gaussian is attributed to the selected node (instance) its connected component r
 so that plural answers stay separable. Everything is reused from the build (no new feature
 pass): the model keeps the edges with a loose end, their affinities, the reduced lifted features,
 the oversized flags and each loose Gaussian's nearest node members, which of them it lies in
-the tangent plane of (:class:`CompletionGraph`); a query costs one pass over those edges.
+the tangent plane of (:class:`CompletionGraph`); a query reads every loose Gaussian's feature
+and those precomputed sums, corrects the rows with a selected nearest member, and makes one pass
+over the edges. A scene edit that moves or removes Gaussians recomputes the nearest members
+(:func:`pairgs_ros.edits.apply_edits`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -62,6 +66,37 @@ SIZE_NEIGHBOUR = 8
 NEIGHBOURS = 8
 #: A loose Gaussian lies in a member's tangent plane below this sine of the angle between them.
 TANGENT_SINE = 0.1
+
+
+def _renumbered(index: np.ndarray, renumber: np.ndarray) -> np.ndarray:
+    """``index`` (any shape, −1 for none) through ``renumber`` (N,) (−1 for a Gaussian that went)."""
+    return np.where(index >= 0, renumber[np.maximum(index, 0)], -1)
+
+
+class Around(NamedTuple):
+    """What each query reads of the loose Gaussians' nearest node members (U loose Gaussians).
+
+    Attributes
+    ----------
+    lifted : (U, d) float32
+        The loose Gaussians' lifted features.
+    total : (U, d) float32
+        The sum of their nearest members' lifted features.
+    dot, norm : (U,) float32
+        ``total``'s dot product with ``lifted`` and its norm.
+    planes : (U,) int
+        How many of the nearest members' tangent planes the loose Gaussian lies in.
+    count : (U,) int
+        How many of its nearest members have a lifted feature (fewer than :data:`NEIGHBOURS`
+        in a small scene or where some have none).
+    """
+
+    lifted: np.ndarray
+    total: np.ndarray
+    dot: np.ndarray
+    norm: np.ndarray
+    planes: np.ndarray
+    count: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -111,7 +146,19 @@ class CompletionGraph:
 
     @classmethod
     def from_arrays(cls, arrays, prefix: str = "") -> "CompletionGraph":
-        return cls(**{name: arrays[prefix + name] for name in cls.FIELDS})
+        """The graph stored under ``prefix``; PairGSError naming the field when the nearest
+        members are not (U, NEIGHBOURS) integers in −1 … N − 1 with a bool ``in_plane`` alike."""
+        from .errors import PairGSError
+
+        fields = {name: arrays[prefix + name] for name in cls.FIELDS}
+        shape = (len(fields["loose"]), NEIGHBOURS)
+        neighbours, in_plane = fields["neighbours"], fields["in_plane"]
+        if neighbours.shape != shape or neighbours.dtype.kind not in "iu" or \
+                (neighbours.size and not -1 <= neighbours.min() <= neighbours.max() < len(fields["features"])):
+            raise PairGSError(f"model field {prefix}neighbours is not {shape} Gaussian indices (-1 for none)")
+        if in_plane.shape != shape or in_plane.dtype != bool:
+            raise PairGSError(f"model field {prefix}in_plane is not {shape} bool")
+        return cls(**fields)
 
     def subset(self, present: np.ndarray) -> "CompletionGraph":
         """The graph over the Gaussians where ``present`` (N,) bool is set, renumbered as
@@ -122,8 +169,8 @@ class CompletionGraph:
         edge_a, edge_b = renumber[self.edge_a], renumber[self.edge_b]
         edges = (edge_a >= 0) & (edge_b >= 0)
         kept = present[self.loose]
-        anchor = np.where(self.anchor >= 0, renumber[np.maximum(self.anchor, 0)], -1)[kept]
-        neighbours = np.where(self.neighbours >= 0, renumber[np.maximum(self.neighbours, 0)], -1)[kept]
+        anchor = _renumbered(self.anchor, renumber)[kept]
+        neighbours = _renumbered(self.neighbours, renumber)[kept]
         return CompletionGraph(loose=renumber[self.loose[kept]], features=self.features[present],
                                edge_a=edge_a[edges].astype(np.int32), edge_b=edge_b[edges].astype(np.int32),
                                affinity=self.affinity[edges], anchor=anchor.astype(np.int32),
@@ -135,17 +182,21 @@ class CompletionGraph:
         self.around  # computed when the model is loaded, not by its first query (node latency)
 
     @cached_property
-    def around(self) -> tuple:
-        """What each query reads of the nearest members, computed once: the loose Gaussians'
-        (U, d) float32 lifted features, and per loose Gaussian the (U, d) sum of its nearest
-        members' lifted features, its dot product with its own and its norm (U,) and how many
-        of those members it lies in the plane of (U,); a query corrects the few rows beside its
+    def around(self) -> Around:
+        """The nearest members' sums, computed once: a query corrects the few rows beside its
         selection rather than gathering all members anew."""
         lifted = self.features[self.loose].astype(np.float32)
         present = self.neighbours >= 0
         total = np.einsum("ukd,uk->ud", self.features[np.maximum(self.neighbours, 0)].astype(np.float32), present)
-        return (lifted, total, np.einsum("ud,ud->u", lifted, total), np.linalg.norm(total, axis=1),
-                self.in_plane.sum(axis=1))
+        return Around(lifted, total, np.einsum("ud,ud->u", lifted, total), np.linalg.norm(total, axis=1),
+                      self.in_plane.sum(axis=1), (present & self.has_feature[self.neighbours]).sum(axis=1))
+
+    @cached_property
+    def has_feature(self) -> np.ndarray:
+        """(N + 1,) bool: the Gaussian has a lifted feature; the last entry, read by a missing
+        member (−1), is False."""
+        return np.append(self.features.any(axis=1), False)
+
 
 def in_valid_node(tree: ClusterTree, node_valid: np.ndarray) -> np.ndarray:
     """(N,) bool: the Gaussian is a member of at least one node with a feature."""
@@ -296,7 +347,7 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
         anchored = np.where(graph.anchor >= 0, selected[np.maximum(graph.anchor, 0)], False)
         free = anchored | (graph.anchor_affinity < settings.min_affinity)
         members = graph.neighbours
-        lifted, total, dot, norm, planes = graph.around
+        lifted, total, dot, norm, planes, count = graph.around
         own = lifted @ centre
         agrees = surface[loose] & free & ((own > 0) | (own >= settings.min_cosine))  # the cheap tests first
         # The other nodes' members among the nearest are all of them but the selected ones,
@@ -304,13 +355,16 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
         candidate = np.flatnonzero(agrees)
         beside = np.append(selected, False)[members[candidate]]  # −1 (no member) reads the False appended
         on_other = 2 * (planes[candidate] - (graph.in_plane[candidate] & beside).sum(axis=1)) >= members.shape[1]
+        unselected = count[candidate] - (beside & graph.has_feature[members[candidate]]).sum(axis=1)
         dot, norm = dot[candidate], norm[candidate]
         rows = np.flatnonzero(beside.any(axis=1) & (own[candidate] < settings.min_cosine))
         others = total[candidate[rows]] - np.einsum("ukd,uk->ud", features[members[candidate[rows]]].astype(np.float32),
                                                     beside[rows])
         dot[rows] = np.einsum("ud,ud->u", lifted[candidate[rows]], others)
         norm[rows] = np.linalg.norm(others, axis=1)
-        rival = np.maximum(dot, 0.0) / np.maximum(norm, 1e-12)  # 0 where no other node's member is near
+        # 0 where no unselected member with a feature is near (the correction's rounding would
+        # leave a cosine of noise); a negative rival needs no floor: the cheap test asked own > 0
+        rival = np.where(unselected > 0, dot / np.maximum(norm, 1e-12), 0.0)
         agrees[candidate] = ((own[candidate] >= settings.min_cosine) | (own[candidate] > rival)) & ~on_other
         active = selected.copy()
         active[loose[agrees]] = True

@@ -1,6 +1,7 @@
 import dataclasses
 
 import numpy as np
+import pytest
 
 from pairgs_ros.cluster_tree import ClusterTree
 from pairgs_ros.completion import (
@@ -9,9 +10,11 @@ from pairgs_ros.completion import (
     complete,
     completion_graph,
     in_valid_node,
+    nearest_members,
     oversized,
     selection_instances,
 )
+from pairgs_ros.errors import PairGSError
 
 E1, E2 = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]
 
@@ -170,3 +173,92 @@ def test_a_subset_renumbers_the_nearest_members_and_forgets_those_removed():
     assert part.neighbours.shape == (4, 8) and -1 in part.neighbours[1]
     kept = graph.neighbours[1][graph.neighbours[1] != 22]
     assert sorted(part.neighbours[1][part.neighbours[1] >= 0].tolist()) == sorted((kept - (kept > 22)).tolist())
+    # 31 lay in 22's plane: a member that went leaves no plane behind, nor a feature in the sums
+    assert graph.in_plane[1].all() and part.in_plane[1].sum() == 7
+    assert graph.anchor[1] == part.anchor[1] == -1  # 31 has no tie to a node's member, before or after
+    present_members = part.neighbours >= 0
+    expected = (part.features[np.maximum(part.neighbours, 0)].astype(np.float32) * present_members[..., None]).sum(1)
+    np.testing.assert_allclose(part.around.total, expected, atol=1e-6)
+    assert part.around.count.tolist() == present_members.sum(axis=1).tolist()
+
+
+def _with(graph, gaussian, feature=None, edge_from=None, in_plane=None):
+    """``graph`` with one loose Gaussian's feature, a strong edge to it or its plane flags replaced."""
+    changes = {}
+    if feature is not None:
+        features = graph.features.copy()
+        features[gaussian] = np.asarray(feature) / np.linalg.norm(feature)
+        changes["features"] = features
+    if edge_from is not None:
+        changes.update(edge_a=np.append(graph.edge_a, edge_from).astype(np.int32),
+                       edge_b=np.append(graph.edge_b, gaussian).astype(np.int32),
+                       affinity=np.append(graph.affinity, 0.9).astype(np.float16))
+    if in_plane is not None:
+        flags = graph.in_plane.copy()
+        flags[np.searchsorted(graph.loose, gaussian)] = in_plane
+        changes["in_plane"] = flags
+    return dataclasses.replace(graph, **changes)
+
+
+def test_the_rival_is_the_unselected_members_alone():
+    tree, graph, opacities = _table_and_object()
+    # 33 beside the column: five of its eight nearest members are the selected object's, three
+    # the table's. Its cosine 0.6 with the object is below the mix of all eight (0.67) but above
+    # the table's alone (0.3): the selected members are no rival.
+    leaning = _with(graph, 33, feature=[0.6, 0.3, np.sqrt(0.55)])
+    assert (np.isin(graph.neighbours[3], np.arange(25, 30))).sum() == 5
+    assert 33 in complete(leaning, tree, [1], opacities, CompletionSettings(min_cosine=0.9)).added
+
+
+def test_members_without_a_feature_or_all_selected_leave_no_rival():
+    tree, graph, opacities = _table_and_object()
+    features = graph.features.copy()
+    features[:25] = 0  # the table's members have no lifted feature
+    bare = dataclasses.replace(graph, features=features)
+    assert bare.around.count[3] == 5 and bare.has_feature[-1] == np.False_
+    # 32 leaned to the table's feature (0.8); now its only unselected members have none
+    assert 32 in complete(bare, tree, [1], opacities, CompletionSettings(min_cosine=0.9)).added
+
+
+def test_a_loose_gaussian_unlike_the_selection_stays_out_however_unlike_its_surroundings():
+    tree, graph, opacities = _table_and_object()
+    # 30 (the object's base) turned against the object (-0.3) and more so against the table (-0.9)
+    against = _with(graph, 30, feature=[-0.3, -0.9, np.sqrt(0.1)])
+    assert complete(against, tree, [1], opacities).added.tolist() == [33]
+
+
+def test_a_loose_gaussian_in_the_plane_of_its_own_nodes_members_joins():
+    tree, graph, opacities = _table_and_object()
+    # 31 continues the table's plane: with the table's feature and an edge from it, it joins the table
+    fringe = _with(graph, 31, feature=[0.0, 1.0, 0.0], edge_from=22)
+    assert graph.in_plane[1].all() and complete(fringe, tree, [0], opacities).added.tolist() == [31]
+
+
+def test_half_the_nearest_members_planes_make_another_nodes_surface():
+    tree, graph, opacities = _table_and_object()
+    four = np.arange(8) < 4
+    assert 31 not in complete(_with(graph, 31, in_plane=four), tree, [1], opacities).added
+    assert 31 in complete(_with(graph, 31, in_plane=np.arange(8) < 3), tree, [1], opacities).added
+
+
+def test_a_loose_gaussian_lies_in_a_members_plane_below_the_sine_bound():
+    # one member at the origin, flat along z; loose Gaussians 1 mm away at sines 0.05 and 0.2
+    means = np.array([[0, 0, 0], [1e-3, 0, 5e-5], [1e-3, 0, 2e-4]])
+    log_scales = np.log(np.array([[1e-3, 1e-3, 1e-4]] * 3))
+    neighbours, in_plane = nearest_members(means, np.tile([1.0, 0, 0, 0], (3, 1)), log_scales, np.array([1, 2]),
+                                           np.array([0]))
+    assert neighbours[:, 0].tolist() == [0, 0] and (neighbours[:, 1:] == -1).all()
+    assert in_plane[:, 0].tolist() == [True, False] and not in_plane[:, 1:].any()
+
+
+def test_stored_nearest_members_of_the_wrong_shape_or_range_are_refused():
+    _, graph, _ = _table_and_object()
+    arrays = graph.to_arrays("c_")
+    for name, value, message in [
+            ("c_neighbours", graph.neighbours[:, :3], "c_neighbours is not"),
+            ("c_neighbours", graph.neighbours.astype(np.float32), "c_neighbours is not"),
+            ("c_neighbours", np.where(graph.neighbours > 0, 34, graph.neighbours), "c_neighbours is not"),
+            ("c_neighbours", np.full_like(graph.neighbours, -2), "c_neighbours is not"),
+            ("c_in_plane", graph.in_plane.astype(np.int8), "c_in_plane is not")]:
+        with pytest.raises(PairGSError, match=message):
+            CompletionGraph.from_arrays({**arrays, name: value}, "c_")
