@@ -86,8 +86,9 @@ class SegmentationModel:
     input_hashes: Dict[str, dict] = field(default_factory=dict)
 
     def save(self, path: PathLike) -> None:
-        meta = {"format": MODEL_FORMAT, "encoder": self.encoder, "params": self.params.to_dict(),
-                "timings": self.timings, "info": self.info, "key": self.key, "inputs": self.input_hashes}
+        meta = {"format": MODEL_FORMAT, "algorithm": ALGORITHM_VERSION, "encoder": self.encoder,
+                "params": self.params.to_dict(), "timings": self.timings, "info": self.info, "key": self.key,
+                "inputs": self.input_hashes}
         with atomic_path(path) as tmp:
             np.savez(tmp, model_meta=np.array(json.dumps(meta)), node_features=self.node_features,
                      node_valid=self.node_valid, gaussian_weight=self.gaussian_weight,
@@ -105,7 +106,8 @@ class SegmentationModel:
                 raise PairGSError(f"not a model of format {MODEL_FORMAT}", path)
             tree = ClusterTree.from_arrays(arrays, "tree_")
             missing = [f"completion_{name}" for name in CompletionGraph.FIELDS if f"completion_{name}" not in arrays]
-            if 0 < len(missing) < len(CompletionGraph.FIELDS):  # none: an older version's model, rebuilt by its key
+            # An older version's model may lack some or all of them: its key makes it stale and rebuilt.
+            if missing and meta.get("algorithm") == ALGORITHM_VERSION:
                 raise PairGSError(f"model file lacks {missing[0]}", path)
             model = cls(tree=tree, node_features=arrays["node_features"], node_valid=arrays["node_valid"],
                         encoder=meta["encoder"], params=PairGSParams.from_dict(meta["params"]),

@@ -26,8 +26,8 @@ def _model():
                                                         anchor=np.array([2], np.int32),
                                                         anchor_affinity=np.array([0.5], np.float16),
                                                         oversized=np.array([False, False, True, False]),
-                                                        neighbours=np.array([[0, 1]], np.int32),
-                                                        in_plane=np.array([[True, False]])),
+                                                        neighbours=np.array([[0, 1] + [-1] * 6], np.int32),
+                                                        in_plane=np.arange(8)[None] == 0),
                              input_hashes={"/scene/a.ply": {"stat": [1, 2, 3, 4, 5], "hashed_ns": 6, "sha256": "f"}})
 
 
@@ -41,16 +41,31 @@ def test_save_load_round_trip(tmp_path):
     assert again.completion.loose.tolist() == [3] and again.completion.affinity.tolist() == [0.5]
     np.testing.assert_array_equal(again.completion.features, np.eye(4, 2))
     assert again.completion.oversized.tolist() == [False, False, True, False]
+    np.testing.assert_array_equal(again.completion.neighbours, _model().completion.neighbours)
+    np.testing.assert_array_equal(again.completion.in_plane, _model().completion.in_plane)
 
 
-def test_a_model_without_completion_arrays_loads_without_completion_and_one_lacking_some_is_refused(tmp_path):
+def test_an_older_models_missing_completion_arrays_make_it_stale_and_a_current_one_lacking_them_is_refused(
+        tmp_path, monkeypatch):
     path = tmp_path / "m.npz"
     _model().save(path)
     arrays = dict(np.load(path))
-    np.savez(path, **{name: value for name, value in arrays.items() if not name.startswith("completion_")})
-    assert SegmentationModel.load(path).completion is None  # an older version's model: its key rebuilds it
-    np.savez(path, **{name: value for name, value in arrays.items() if name != "completion_oversized"})
-    with pytest.raises(PairGSError, match="model file lacks completion_oversized"):
+    newer = ("completion_neighbours", "completion_in_plane")  # what a version-6 model lacks
+    for dropped in (newer, [name for name in arrays if name.startswith("completion_")]):
+        monkeypatch.setattr(cache, "ALGORITHM_VERSION", "8")  # the model is now an older version's
+        np.savez(path, **{name: value for name, value in arrays.items() if name not in dropped})
+        assert SegmentationModel.load(path).completion is None  # loads: its key makes it stale, rebuilt
+        monkeypatch.undo()
+        with pytest.raises(PairGSError, match=f"model file lacks {dropped[0]}"):
+            SegmentationModel.load(path)
+
+
+def test_stored_nearest_members_that_do_not_fit_are_one_line_errors(tmp_path):
+    path = tmp_path / "m.npz"
+    _model().save(path)
+    arrays = dict(np.load(path))
+    np.savez(path, **{**arrays, "completion_neighbours": np.zeros((3, 8), np.int32)})
+    with pytest.raises(PairGSError, match=r"m.npz: model field completion_neighbours is not \(1, 8\)"):
         SegmentationModel.load(path)
 
 
