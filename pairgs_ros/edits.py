@@ -15,6 +15,9 @@ their index in the scene file (so that the log outlives any model of the scene),
 - ``move``: a rigid motion (scene coordinates) of the Gaussians' centres, rotations and view
   centres (so that their normals keep facing the side they were seen from).
 
+Target completion's nearest node members are found anew in the edited scene, among the members
+of the nodes that still answer.
+
 The log is JSON (no pickled objects), written atomically to ``<cache_dir>/edits-<tag>.json``,
 the tag hashing the scene's folder as the model's file name does; it records how many
 Gaussians the scene had, and a log made for another scene is refused. No ROS here.
@@ -35,6 +38,7 @@ from scipy.spatial.transform import Rotation
 
 from .cache import SegmentationModel, scene_identity
 from .cluster_tree import ClusterTree
+from .completion import CompletionGraph, in_valid_node, nearest_members
 from .errors import PairGSError, PathLike
 from .io.atomic import atomic_path
 from .io.discovery import SceneFiles
@@ -209,11 +213,21 @@ def apply_edits(scene: GaussianScene, model: SegmentationModel,
     tree, kept = _filtered_tree(model.tree, present)
     valid = model.node_valid & (kept >= 1.0 - STALE_FRACTION)
     features = np.where(valid[:, None], model.node_features, 0).astype(model.node_features.dtype)
-    completion = None if model.completion is None else model.completion.subset(present)
+    completion = None if model.completion is None else _moved_completion(model.completion.subset(present), edited,
+                                                                          in_valid_node(tree, valid))
     model = dataclasses.replace(model, tree=tree, node_valid=valid, node_features=features,
                                 gaussian_weight=model.gaussian_weight[original], view_centres=view_centres[original],
                                 completion=completion)
     return edited, model, original
+
+
+def _moved_completion(graph: CompletionGraph, scene: GaussianScene, member: np.ndarray) -> CompletionGraph:
+    """``graph`` with each loose Gaussian's nearest node members found anew in the edited
+    ``scene`` among those where ``member`` (N',) bool is set: a move changed their offsets and
+    planes, a removal left rows short of members, and a node that stopped answering has none."""
+    neighbours, in_plane = nearest_members(scene.means, scene.quats, scene.log_scales, graph.loose,
+                                           np.flatnonzero(member))
+    return dataclasses.replace(graph, neighbours=neighbours, in_plane=in_plane)
 
 
 def _filtered_tree(tree: ClusterTree, present: np.ndarray) -> Tuple[ClusterTree, np.ndarray]:

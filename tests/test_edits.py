@@ -8,6 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pairgs_ros.answer import load_scene
+from pairgs_ros.completion import in_valid_node
 from pairgs_ros.edits import STALE_FRACTION, Edit, EditLog, apply_edits, edits_path, scene_motion
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.io.discovery import discover
@@ -130,6 +131,25 @@ def test_stale_nodes_stop_answering(loaded):
     _, model, _ = apply_edits(loaded.scene, loaded.model, EditLog(len(loaded.scene), (Edit("remove", kept),)))
     assert model.node_valid[node] == loaded.model.node_valid[node]
     assert model.tree.size(node) == len(members) - 1 and model.tree.n_points == len(loaded.scene) - 1
+
+
+def test_completion_finds_the_nearest_members_anew_in_the_edited_scene(loaded):
+    loaded, _ = loaded
+    tree, graph = loaded.model.tree, loaded.model.completion
+    node = int(np.argmax(np.where(loaded.model.node_valid, tree.size(), 0)))
+    members = tree.members(node)
+    lost = members[: int(np.ceil(len(members) * STALE_FRACTION)) + 1]
+    moved = graph.loose[:50]
+    log = EditLog(len(loaded.scene), (Edit("remove", lost), Edit("move", moved, (0.0, 0.0, 0.0, 1.0), (0.2, 0, 0))))
+    scene, model, original = apply_edits(loaded.scene, loaded.model, log)
+    answering = np.flatnonzero(in_valid_node(model.tree, model.node_valid))
+    # the node that stopped answering held some loose Gaussians' nearest members; none is left
+    assert np.isin(graph.neighbours, original[np.setdiff1d(model.tree.members(node), answering)]).any()
+    done = model.completion
+    assert np.isin(done.neighbours, answering).all()  # and every row is full again
+    for row in (0, 1, len(done.loose) - 1):  # moved, and one far from the moves
+        gaps = np.linalg.norm(scene.means[answering] - scene.means[done.loose[row]], axis=1)
+        assert done.neighbours[row, 0] == answering[np.argmin(gaps)]
 
 
 def test_move_is_rigid_and_keeps_normals_facing_their_views(loaded):
