@@ -66,6 +66,8 @@ SIZE_NEIGHBOUR = 8
 NEIGHBOURS = 8
 #: A loose Gaussian lies in a member's tangent plane below this sine of the angle between them.
 TANGENT_SINE = 0.1
+#: Loose Gaussians per block when gathering their nearest members (bounds the temporaries).
+CHUNK = 1 << 16
 
 
 def _renumbered(index: np.ndarray, renumber: np.ndarray) -> np.ndarray:
@@ -187,7 +189,11 @@ class CompletionGraph:
         selection rather than gathering all members anew."""
         lifted = self.features[self.loose].astype(np.float32)
         present = self.neighbours >= 0
-        total = np.einsum("ukd,uk->ud", self.features[np.maximum(self.neighbours, 0)].astype(np.float32), present)
+        total = np.zeros_like(lifted)
+        for start in range(0, len(lifted), CHUNK):
+            rows = slice(start, start + CHUNK)
+            gathered = self.features[np.maximum(self.neighbours[rows], 0)].astype(np.float32)
+            total[rows] = np.einsum("ukd,uk->ud", gathered, present[rows])
         return Around(lifted, total, np.einsum("ud,ud->u", lifted, total), np.linalg.norm(total, axis=1),
                       self.in_plane.sum(axis=1), (present & self.has_feature[self.neighbours]).sum(axis=1))
 
@@ -244,14 +250,19 @@ def nearest_members(means: np.ndarray, quats: np.ndarray, log_scales: np.ndarray
         return neighbours, in_plane
     means = np.asarray(means, np.float64)
     k = min(NEIGHBOURS, len(members))
-    _, nearest = cKDTree(means[members], balanced_tree=False, compact_nodes=False).query(means[loose], k=k)
-    nearest = np.asarray(nearest).reshape(len(loose), k)  # positions in ``members``
-    normals = shortest_axes(np.asarray(quats)[members], np.asarray(log_scales)[members])[nearest]
-    offset = means[loose][:, None, :] - means[members[nearest]]
-    length = np.linalg.norm(offset, axis=2)
-    # a loose Gaussian at a member's very centre lies in its plane (0 / 1e-12)
-    in_plane[:, :k] = np.abs(np.einsum("ukd,ukd->uk", normals, offset)) < TANGENT_SINE * np.maximum(length, 1e-12)
-    neighbours[:, :k] = members[nearest]
+    search = cKDTree(means[members], balanced_tree=False, compact_nodes=False)
+    axes = shortest_axes(np.asarray(quats)[members], np.asarray(log_scales)[members])
+    for start in range(0, len(loose), CHUNK):
+        rows = slice(start, start + CHUNK)
+        centres = means[loose[rows]]
+        _, nearest = search.query(centres, k=k)
+        nearest = np.asarray(nearest).reshape(len(centres), k)  # positions in ``members``
+        offset = centres[:, None, :] - means[members[nearest]]
+        length = np.linalg.norm(offset, axis=2)
+        # a loose Gaussian at a member's very centre lies in its plane (0 / 1e-12)
+        in_plane[rows, :k] = np.abs(np.einsum("ukd,ukd->uk", axes[nearest], offset)) < \
+            TANGENT_SINE * np.maximum(length, 1e-12)
+        neighbours[rows, :k] = members[nearest]
     return neighbours, in_plane
 
 

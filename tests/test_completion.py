@@ -3,6 +3,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from pairgs_ros import completion
 from pairgs_ros.cluster_tree import ClusterTree
 from pairgs_ros.completion import (
     CompletionGraph,
@@ -262,3 +263,13 @@ def test_stored_nearest_members_of_the_wrong_shape_or_range_are_refused():
             ("c_in_plane", graph.in_plane.astype(np.int8), "c_in_plane is not")]:
         with pytest.raises(PairGSError, match=message):
             CompletionGraph.from_arrays({**arrays, name: value}, "c_")
+
+
+def test_blocks_of_loose_gaussians_give_the_same_nearest_members_and_sums(monkeypatch):
+    _, whole, _ = _table_and_object()
+    monkeypatch.setattr(completion, "CHUNK", 3)  # the four loose Gaussians in two blocks
+    _, blocks, _ = _table_and_object()
+    np.testing.assert_array_equal(blocks.neighbours, whole.neighbours)
+    np.testing.assert_array_equal(blocks.in_plane, whole.in_plane)
+    for mine, theirs in zip(blocks.around, whole.around):
+        np.testing.assert_array_equal(mine, theirs)
