@@ -162,23 +162,31 @@ class CompletionGraph:
             raise PairGSError(f"model field {prefix}in_plane is not {shape} bool")
         return cls(**fields)
 
-    def subset(self, present: np.ndarray) -> "CompletionGraph":
+    def subset(self, present: np.ndarray, scene=None, members=None) -> "CompletionGraph":
         """The graph over the Gaussians where ``present`` (N,) bool is set, renumbered as
         ``np.flatnonzero(present)`` (a scene edit removed the others): their edges go, and an
-        anchor or a nearest member that went leaves its loose Gaussian without it."""
+        anchor or a nearest member that went leaves its loose Gaussian without it. Given the edited
+        ``scene`` (its Gaussians numbered so) and ``members`` (N',) bool, the nearest members are
+        found anew among those instead (a move changed their offsets and planes, a removal left
+        rows short, a node that stopped answering has none), so the graph is made once."""
         renumber = np.full(len(present), -1, np.int64)
         renumber[present] = np.arange(int(present.sum()))
         edge_a, edge_b = renumber[self.edge_a], renumber[self.edge_b]
         edges = (edge_a >= 0) & (edge_b >= 0)
         kept = present[self.loose]
         anchor = _renumbered(self.anchor, renumber)[kept]
-        neighbours = _renumbered(self.neighbours, renumber)[kept]
-        return CompletionGraph(loose=renumber[self.loose[kept]], features=self.features[present],
+        loose = renumber[self.loose[kept]]
+        if scene is None:
+            neighbours = _renumbered(self.neighbours, renumber)[kept].astype(np.int32)
+            in_plane = self.in_plane[kept] & (neighbours >= 0)
+        else:
+            neighbours, in_plane = nearest_members(scene.means, scene.quats, scene.log_scales, loose,
+                                                   np.flatnonzero(members))
+        return CompletionGraph(loose=loose, features=self.features[present],
                                edge_a=edge_a[edges].astype(np.int32), edge_b=edge_b[edges].astype(np.int32),
                                affinity=self.affinity[edges], anchor=anchor.astype(np.int32),
                                anchor_affinity=np.where(anchor >= 0, self.anchor_affinity[kept], 0).astype(np.float16),
-                               oversized=self.oversized[present], neighbours=neighbours.astype(np.int32),
-                               in_plane=self.in_plane[kept] & (neighbours >= 0))
+                               oversized=self.oversized[present], neighbours=neighbours, in_plane=in_plane)
 
     def __post_init__(self):
         self.around  # computed when the model is loaded, not by its first query (node latency)

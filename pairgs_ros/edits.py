@@ -38,7 +38,7 @@ from scipy.spatial.transform import Rotation
 
 from .cache import SegmentationModel, scene_identity
 from .cluster_tree import ClusterTree
-from .completion import CompletionGraph, in_valid_node, nearest_members
+from .completion import in_valid_node
 from .errors import PairGSError, PathLike
 from .io.atomic import atomic_path
 from .io.discovery import SceneFiles
@@ -213,21 +213,12 @@ def apply_edits(scene: GaussianScene, model: SegmentationModel,
     tree, kept = _filtered_tree(model.tree, present)
     valid = model.node_valid & (kept >= 1.0 - STALE_FRACTION)
     features = np.where(valid[:, None], model.node_features, 0).astype(model.node_features.dtype)
-    completion = None if model.completion is None else _moved_completion(model.completion.subset(present), edited,
-                                                                          in_valid_node(tree, valid))
+    completion = None if model.completion is None else model.completion.subset(present, edited,
+                                                                                in_valid_node(tree, valid))
     model = dataclasses.replace(model, tree=tree, node_valid=valid, node_features=features,
                                 gaussian_weight=model.gaussian_weight[original], view_centres=view_centres[original],
                                 completion=completion)
     return edited, model, original
-
-
-def _moved_completion(graph: CompletionGraph, scene: GaussianScene, member: np.ndarray) -> CompletionGraph:
-    """``graph`` with each loose Gaussian's nearest node members found anew in the edited
-    ``scene`` among those where ``member`` (N',) bool is set: a move changed their offsets and
-    planes, a removal left rows short of members, and a node that stopped answering has none."""
-    neighbours, in_plane = nearest_members(scene.means, scene.quats, scene.log_scales, graph.loose,
-                                           np.flatnonzero(member))
-    return dataclasses.replace(graph, neighbours=neighbours, in_plane=in_plane)
 
 
 def _filtered_tree(tree: ClusterTree, present: np.ndarray) -> Tuple[ClusterTree, np.ndarray]:
