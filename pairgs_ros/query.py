@@ -20,7 +20,8 @@ import numpy as np
 from .cluster_tree import ClusterTree
 from .encoders import TextEncoder, check_encoder
 from .errors import PairGSError
-from .node_scores import absent_check, centred_features, part_scores, score_nodes
+from .node_scores import absent_check, centred_features, score_nodes
+from .parts import check_part
 from .phrases import compound_modifier, is_plural_phrase
 
 if TYPE_CHECKING:
@@ -38,23 +39,6 @@ EMBEDDING_CACHE = 1024
 #: how close to the best node, as a share of the query's contrast (:func:`contrast`), an
 #: ancestor's score must be for the ancestor to be selected instead (docs/method.md, Q)
 ANCESTOR_TOLERANCE = 0.3
-#: cosines of a node with a phrase and with its modifier closer than this share of the phrase's
-#: contrast are a tie in the part check (QueryEngine._modifier_object). On the development scenes'
-#: centred features the modifier leads by at most +0.01 of it on an object named by a compound
-#: ("a rabbit figurine", "lego brick") and by +0.07 to +0.29 on the object of a part without
-#: its own node ("mug handle", "camera strap"); 0.05 lies between (docs/method.md, Q)
-PART_TIE = 0.05
-#: the least :func:`~.node_scores.part_scores` of a node below the object for it to answer a part
-#: query the object's own node does not: the centred absent-object rule's floor (0.20; the raw
-#: rule is a relevancy, 0.40), read the same way: how far a feature leans towards a text beyond
-#: its reference. On the development scenes the duck's head nodes score 0.22–0.29, the other
-#: nodes below the objects of parts without a node at most 0.14, fragments apart (docs/method.md, Q)
-PART_FLOOR = 0.20
-#: the share of its object's Gaussians a part node holds: below PART_SHARE, fragments seen in few
-#: views, whose features lean anywhere (0.4–3 % of the object, up to 0.38 of part score); above
-#: PART_SHARE_MAX, the object less a few boundary Gaussians, whose difference from it is noise
-#: (0.65–0.98). The parts answered on the development scenes hold 0.22–0.49 of their object
-PART_SHARE, PART_SHARE_MAX = 0.1, 0.6
 
 
 # --------------------------------------------------------------------------- requests
@@ -315,7 +299,8 @@ class QueryEngine:
         self.raw_features = np.asarray(model.node_features, np.float32)
         self._shared = shared
         self._negatives = None
-        self._embedding = lru_cache(maxsize=EMBEDDING_CACHE)(self._encode) if shared is None else shared._embedding
+        #: text -> (D,) embedding, the last EMBEDDING_CACHE texts kept (:meth:`_encode`)
+        self.embedding = lru_cache(maxsize=EMBEDDING_CACHE)(self._encode) if shared is None else shared.embedding
 
     def query(self, request: Union[QueryRequest, str], mode: Optional[str] = None, min_score: Optional[float] = None,
               relevancy: bool = False, margin: float = 0.05, reject_absent: bool = True,
@@ -324,9 +309,9 @@ class QueryEngine:
         """Select the node(s) a request names; ``reject_absent`` answers nothing when the best of
         them fails the encoder's ``absent_rule`` (the object is not in the scene);
         ``check_parts``: when a compound phrase ("mug handle") selects what its modifier names
-        (:meth:`_modifier_object`; the unpromoted node first), the part's node below that object
-        answers, or nothing with a ``reason`` when the tree has no node for the part
-        (:meth:`_part_below`);
+        (:func:`~.parts.modifier_object`; the unpromoted node first), the part's node below that
+        object answers, or nothing with a ``reason`` when the tree has no node for the part
+        (:func:`~.parts.check_part`);
         ``ancestor_tolerance`` is :func:`select`'s (0: the paper's rule, no promotion); ``centred``
         False scores the node features as built, with the encoder's ``raw_absent_rule``.
 
@@ -337,9 +322,9 @@ class QueryEngine:
             request = QueryRequest(request, mode or "auto", min_score)
         elif mode is not None or min_score is not None:
             raise PairGSError("mode and min_score belong in the QueryRequest when one is given")
-        embedding = self._embedding(request.text)
+        embedding = self.embedding(request.text)
         cosines = self.cosines(request.text, centred)  # the part check compares cosines also under relevancy
-        scores = (score_nodes(self._scored(centred), self.model.node_valid, embedding, self.negatives) if relevancy
+        scores = (score_nodes(self.scored(centred), self.model.node_valid, embedding, self.negatives) if relevancy
                   else cosines)
 
         def check(node: int) -> Tuple[float, Optional[str]]:
@@ -358,83 +343,33 @@ class QueryEngine:
         modifier = compound_modifier(request.text) if check_parts and result.nodes else None
         if modifier is None:
             return result
-        phrase_contrast = contrast(cosines)
-        whole = self._modifier_object(result.nodes[0], embedding, modifier, phrase_contrast, centred)
-        if whole is None:
-            return result
-        if result.nodes[0] != result.alternatives[0].node:
-            # promotion must not turn a part into its object (docs/method.md): its own node first
-            unpromoted = selected(0.0)
-            if unpromoted.nodes and self._modifier_object(unpromoted.nodes[0], embedding, modifier, phrase_contrast,
-                                                          centred) is None:
-                return unpromoted
-        return self._part_below(result, whole, modifier, scores, request.min_score, reject_absent, centred)
+        return check_part(self, result, modifier, scores, contrast(cosines), selected, request.min_score,
+                          reject_absent, centred)
 
-    def _modifier_object(self, node: int, embedding: np.ndarray, modifier: str, phrase_contrast: float,
-                         centred: bool) -> Optional[int]:
-        """The node the phrase's ``modifier`` selects when ``node`` is what the modifier names rather
-        than the phrase (``embedding``), None otherwise: "mug handle" selects the mug node, which
-        "mug" alone selects too (or a node nested with it) and scores higher than the phrase by
-        more than PART_TIE × ``phrase_contrast`` (its cosines' :func:`contrast`) — the tree has no
-        node for the handle as such, and the whole mug is not the answer. Closer cosines are a tie
-        and go to the phrase: an object named by a compound ("lego brick") scores both alike."""
-        scores = self.cosines(modifier, centred)
-        named = select(self.model.tree, scores, modifier).nodes
-        phrase = float(self._scored(centred)[node] @ embedding)  # a cosine, as the modifier's, also under relevancy
-        ahead = scores[node] > phrase + PART_TIE * phrase_contrast
-        return named[0] if named and self.model.tree.nested(node, named[0]) and ahead else None
-
-    def _part_below(self, result: QueryResult, whole: int, modifier: str, scores: np.ndarray,
-                    min_score: Optional[float], reject_absent: bool, centred: bool) -> QueryResult:
-        """``result``, whose node is the object ``whole`` the ``modifier`` names, answered by the node
-        below ``whole`` that is the part by what sets it apart from the object: the best
-        :func:`~.node_scores.part_scores` of the nodes holding PART_SHARE to PART_SHARE_MAX of the
-        object, when it reaches PART_FLOOR; its score is read from the query's ``scores`` (M,)
-        (min_score and the absent-object rule apply to it as to any answer). Otherwise nothing
-        (``match`` False, ``part_missing``), with a ``reason`` saying why."""
-        tree, text = self.model.tree, result.text
-        below = part_scores(self._scored(centred), self.model.node_valid, tree, whole, self._embedding(text),
-                            self._embedding(modifier))
-        share = tree.size() / max(tree.size(whole), 1)
-        fits = np.where((share >= PART_SHARE) & (share <= PART_SHARE_MAX), below, -np.inf)
-        part = int(np.argmax(fits))
-        if fits[part] >= PART_FLOOR and (min_score is None or scores[part] >= min_score):
-            found = dataclasses.replace(result, nodes=[part], levels=[int(tree.level[part])],
-                                        scores=[float(scores[part])], indices=tree.union([part]),
-                                        part_score=float(fits[part]))
-            value, reason = self.absent_check(text, part, centred)
-            return found.checked(value, reason if reject_absent else None)
-        node = result.nodes[0]
-        named, phrase = self.cosines(modifier, centred)[node], self.cosines(text, centred)[node]
-        if np.isfinite(fits[part]):
-            why = (f"best part score {fits[part]:.3f} below it < {PART_FLOOR:g}" if fits[part] < PART_FLOOR else
-                   f"part's score {scores[part]:.3f} < min_score {min_score:g}")
-        else:
-            why = f"no node below it holds {PART_SHARE:.0%}–{PART_SHARE_MAX:.0%} of it"
-        # match False: nothing in the scene is what the phrase names, as for an absent object.
-        return QueryResult(text, result.mode, [], [], [], np.zeros(0, np.int64), result.alternatives, False,
-                           f"no tree node for {text!r} apart from {modifier!r} (best node's cosine {named:.2f} "
-                           f"with it, {phrase:.2f} with the phrase; {why})", result.match_score,
-                           part_missing=True,
-                           part_score=float(fits[part]) if np.isfinite(fits[part]) else None)
+    def best_node(self, text: str, centred: bool = True) -> Optional[int]:
+        """The node :func:`select` picks for ``text`` alone in ``best`` mode (None: no node has a
+        feature)."""
+        nodes = select(self.model.tree, self.cosines(text, centred), text).nodes
+        return nodes[0] if nodes else None
 
     def cosines(self, text: str, centred: bool = True) -> np.ndarray:
         """(M,) cosine of every node's feature (:attr:`features`, or :attr:`raw_features` when not
         ``centred``) with ``text``; −inf where the node has none."""
-        return score_nodes(self._scored(centred), self.model.node_valid, self._embedding(text))
+        return score_nodes(self.scored(centred), self.model.node_valid, self.embedding(text))
 
     def absent_check(self, text: str, node: int, centred: bool = True) -> Tuple[float, Optional[str]]:
         """:func:`absent_check` of ``node`` for ``text`` with the encoder's rule for the features
         scored (``absent_rule`` centred, ``raw_absent_rule`` as built)."""
         rule = self.encoder.absent_rule if centred else self.encoder.raw_absent_rule
         negatives = self.negatives if rule[0] == "relevancy" else None  # a cosine rule needs none encoded
-        return absent_check(self._scored(centred)[node], self._embedding(text), negatives, rule)
+        return absent_check(self.scored(centred)[node], self.embedding(text), negatives, rule)
 
-    def _scored(self, centred: bool) -> np.ndarray:
+    def scored(self, centred: bool) -> np.ndarray:
+        """(M, D) the node features queries score: :attr:`features`, or :attr:`raw_features`."""
         return self.features if centred else self.raw_features
 
     def _encode(self, text: str) -> np.ndarray:
-        """(D,) embedding of ``text``; the engine keeps the last EMBEDDING_CACHE (``_embedding``):
+        """(D,) embedding of ``text``; the engine keeps the last EMBEDDING_CACHE (``embedding``):
         the part check encodes the same few modifiers ("mug", "camera") for every compound query,
         a robot repeats its queries, and one forward pass costs about 20 ms on a busy CPU
         (docs/ros.md, latency)."""
