@@ -5,13 +5,15 @@ When the node a query selects is what the phrase's modifier ("mug") names rather
 (:func:`modifier_object`), the whole object is not the answer: the node the selection started
 from answers when it is the part's own (promotion took it up to its object), else the node below
 the object that the phrase sets apart from it (:func:`part_below`), else nothing, with a reason.
+When the modifier leads on the node by a tie only, that node below answers if there is one, else
+the node (the phrase may name the object itself, "a rabbit figurine").
 Split from :mod:`.query` (requests and selection), whose engine it reads scores from.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Callable, Optional
+from typing import TYPE_CHECKING, Callable, Optional, Tuple
 
 import numpy as np
 
@@ -46,13 +48,21 @@ def check_part(engine: "QueryEngine", result: "QueryResult", modifier: str, scor
 
     ``scores`` (M,) are the query's node scores; ``phrase_contrast`` its cosines'
     :func:`~.query.contrast`; ``reselect(tolerance)`` the query's selection again under another
-    ancestor tolerance (0: unpromoted). Unchanged when its node is not what the modifier names;
-    else its unpromoted node when that is not (the part's own node), else :func:`part_below`.
+    ancestor tolerance (0: unpromoted). Unchanged when its node is not what the modifier names
+    or the phrase scores it as high as the modifier; on a tie (:func:`modifier_object`) the part
+    :func:`part_below` finds, else unchanged; else its unpromoted node when that is not what the
+    modifier names (the part's own node), else :func:`part_below`, the part or nothing.
     """
     embedding = engine.embedding(result.text)
-    whole = modifier_object(engine, result.nodes[0], embedding, modifier, phrase_contrast, centred)
-    if whole is None:
+    whole, lead = modifier_lead(engine, result.nodes[0], embedding, modifier, centred)
+    if whole is None or lead <= 0:
         return result
+    if lead <= PART_TIE * phrase_contrast:
+        # A tie: the phrase names the object itself ("a rabbit figurine") or a part the object's
+        # node holds ("camera lens"); a node below the object that the phrase sets apart from it
+        # tells them apart, and without one the object answers.
+        part = part_below(engine, result, whole, modifier, scores, min_score, reject_absent, centred)
+        return part if part.nodes else result
     if result.nodes[0] != result.alternatives[0].node:
         # promotion must not turn a part into its object (docs/method.md): its own node first
         unpromoted = reselect(0.0)
@@ -62,19 +72,28 @@ def check_part(engine: "QueryEngine", result: "QueryResult", modifier: str, scor
     return part_below(engine, result, whole, modifier, scores, min_score, reject_absent, centred)
 
 
+def modifier_lead(engine: "QueryEngine", node: int, embedding: np.ndarray, modifier: str,
+                  centred: bool) -> Tuple[Optional[int], float]:
+    """(the node the phrase's ``modifier`` selects, how much higher the modifier's cosine with
+    ``node`` is than the phrase's (``embedding``)); (None, 0) when the two nodes are not nested
+    (``node`` is not what the modifier names)."""
+    named = engine.best_node(modifier, centred)
+    if named is None or not engine.model.tree.nested(node, named):
+        return None, 0.0
+    phrase = float(engine.scored(centred)[node] @ embedding)  # a cosine, as the modifier's, also under relevancy
+    return named, float(engine.cosines(modifier, centred)[node]) - phrase
+
+
 def modifier_object(engine: "QueryEngine", node: int, embedding: np.ndarray, modifier: str, phrase_contrast: float,
                     centred: bool) -> Optional[int]:
     """The node the phrase's ``modifier`` selects when ``node`` is what the modifier names rather
     than the phrase (``embedding``), None otherwise: "mug handle" selects the mug node, which
     "mug" alone selects too (or a node nested with it) and scores higher than the phrase by
     more than PART_TIE × ``phrase_contrast`` (its cosines' contrast) — the tree has no node for
-    the handle as such, and the whole mug is not the answer. Closer cosines are a tie and go to
-    the phrase: an object named by a compound ("lego brick") scores both alike."""
-    scores = engine.cosines(modifier, centred)
-    named = engine.best_node(modifier, centred)
-    phrase = float(engine.scored(centred)[node] @ embedding)  # a cosine, as the modifier's, also under relevancy
-    ahead = scores[node] > phrase + PART_TIE * phrase_contrast
-    return named if named is not None and engine.model.tree.nested(node, named) and ahead else None
+    the handle as such, and the whole mug is not the answer. Closer cosines are a tie
+    (:func:`check_part`): an object named by a compound ("lego brick") scores both alike."""
+    named, lead = modifier_lead(engine, node, embedding, modifier, centred)
+    return named if named is not None and lead > PART_TIE * phrase_contrast else None
 
 
 def part_below(engine: "QueryEngine", result: "QueryResult", whole: int, modifier: str, scores: np.ndarray,

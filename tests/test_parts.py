@@ -134,3 +134,36 @@ def test_a_plural_part_is_looked_for_below_the_one_object_its_modifier_selects(m
                            [duck, head, duck, head])
     answer = engine.query("duck heads")
     assert answer.mode == "plural" and answer.nodes in ([1], [3]), answer
+
+
+def _camera(minilm, lean):
+    """An engine on "a camera" {0..99}, its feature tied between "camera" and "camera lens", with
+    one child {70..99} whose feature leans ``lean`` along "camera lens" less "camera"."""
+    camera, lens, book = minilm.encode(["camera", "camera lens", "a book"])
+    direction = (lens - camera) / np.linalg.norm(lens - camera)
+    noise = book - (book @ direction) * direction
+    tied = 2.5 * camera + lens
+    child = tied / np.linalg.norm(tied) + lean * direction + noise / np.linalg.norm(noise)
+    features = np.stack([row / np.linalg.norm(row) for row in (tied, child)])
+    return scene_engine(minilm, [-1, 0], [list(range(100)), list(range(70, 100))], features)
+
+
+def test_on_a_tie_a_part_below_the_object_answers_and_the_object_otherwise(minilm):
+    """"camera lens" scores the camera's node a hair below "camera" (a tie): the phrase may name
+    the object or a part of it, and the node below that the phrase sets apart answers when there
+    is one."""
+    from pairgs_ros.parts import PART_TIE, modifier_lead
+    from pairgs_ros.query import contrast
+
+    def tie(engine):
+        whole, lead = modifier_lead(engine, 0, engine.embedding("camera lens"), "camera", True)
+        return whole == 0 and 0 < lead <= PART_TIE * contrast(engine.cosines("camera lens"))
+
+    engine = _camera(minilm, 0.3)
+    assert engine.query("camera lens", check_parts=False).nodes == [0] and tie(engine)
+    answer = engine.query("camera lens")
+    assert answer.nodes == [1] and answer.match and answer.part_score >= 0.2
+    # nothing below leans to the lens: the tie goes to the phrase, the object answers
+    engine = _camera(minilm, -0.3)
+    unchanged = engine.query("camera lens")
+    assert tie(engine) and unchanged.nodes == [0] and unchanged.match and not unchanged.part_missing
