@@ -23,10 +23,11 @@ if TYPE_CHECKING:
     from .query import QueryEngine, QueryResult
 
 #: cosines of a node with a phrase and with its modifier closer than this share of the phrase's
-#: contrast are a tie in the part check (:func:`modifier_object`). On the development scenes'
-#: centred features the modifier leads by at most +0.01 of it on an object named by a compound
-#: ("a rabbit figurine", "lego brick") and by +0.07 to +0.29 on the object of a part without
-#: its own node ("mug handle", "camera strap"); 0.05 lies between (docs/method.md, Q)
+#: contrast are a tie in the part check (:func:`check_part`). On the development scenes'
+#: centred features the modifier leads by at most +0.03 of it on an object named by a compound
+#: ("a rabbit figurine") or one whose node holds the part ("camera lens") and by +0.07 to +0.29
+#: on the object of a part without its own node ("mug handle", "camera strap"); 0.05 lies
+#: between (docs/method.md, Q)
 PART_TIE = 0.05
 #: the least :func:`~.node_scores.part_scores` of a node below the object for it to answer a part
 #: query the object's own node does not: the centred absent-object rule's floor (0.20; the raw
