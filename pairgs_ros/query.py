@@ -310,8 +310,9 @@ class QueryEngine:
         them fails the encoder's ``absent_rule`` (the object is not in the scene);
         ``check_parts``: when a compound phrase ("mug handle") selects what its modifier names
         (:func:`~.parts.modifier_object`; the unpromoted node first), the part's node below that
-        object answers, or nothing with a ``reason`` when the tree has no node for the part
-        (:func:`~.parts.check_part`);
+        object answers, or nothing with a ``reason`` when the tree has no node for the part; on a
+        tie between the phrase and the modifier, the part's node below when there is one, else the
+        object (:func:`~.parts.check_part`);
         ``ancestor_tolerance`` is :func:`select`'s (0: the paper's rule, no promotion); ``centred``
         False scores the node features as built, with the encoder's ``raw_absent_rule``.
 
