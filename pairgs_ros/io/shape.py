@@ -8,6 +8,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from .cameras.camera import Camera
 from .scene import LOG_SCALE_LIMIT, GaussianScene
@@ -22,6 +23,12 @@ KNN = 8
 KNN_QUERIES = 50_000
 #: Opacity below which a Gaussian counts as near-transparent.
 LOW_OPACITY = 0.1
+#: Overhang: a Gaussian's tips lie this many sigmas out along its longest axis, and a tip lies
+#: beyond the surface when every centre is farther from it than this share of that reach (its own
+#: centre is at the whole reach, so the ratio is at most 1).
+TIP_SIGMAS, TIP_GAP = 2.0, 0.5
+#: the overhang's share among the largest Gaussians: this top share by max scale
+LARGEST = 0.3
 _SEED = 0
 
 
@@ -76,6 +83,53 @@ def knn_distances(means: np.ndarray, k: int = KNN, queries: int = KNN_QUERIES) -
     tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
     distances, _ = tree.query(points[index], k=k, workers=-1)
     return index, distances[:, k - 1]
+
+
+def tip_gaps(tree: cKDTree, points: np.ndarray, directions: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """Per Gaussian, the farther of its two tips ``points ± reach·directions`` from the centres of
+    ``tree``, per ``reach``.
+
+    Parameters
+    ----------
+    tree : cKDTree of the centres a tip may land among
+    points : (N, 3) centres
+    directions : (N, 3) unit axes
+    reach : (N,) > 0
+
+    Returns
+    -------
+    gaps : (N,) float64; at most 1 when ``tree`` holds the centres themselves.
+    """
+    tips = [tree.query(points + sign * reach[:, None] * directions, workers=-1)[0] for sign in (1.0, -1.0)]
+    return np.maximum(*tips) / reach
+
+
+def overhang(scene: GaussianScene, queries: int = KNN_QUERIES) -> Optional[Dict]:
+    """How often a Gaussian's footprint reaches past the surface the Gaussians form: the tip gap of
+    :func:`tip_gaps` along the longest axis, ``TIP_SIGMAS`` out, among the Gaussians at least
+    ``LOW_OPACITY`` opaque (a fixed-seed sample of them queries).
+
+    Returns
+    -------
+    overhang : dict or None
+        ``tip_gap`` its q10_q50_q90; ``beyond`` the share of the queried Gaussians with a tip
+        gap above ``TIP_GAP``; ``beyond_largest_30`` that share among the ``LARGEST`` of them by
+        max scale. None below ``KNN`` opaque Gaussians.
+    """
+    opaque = np.nonzero(scene.opacities >= LOW_OPACITY)[0]
+    if len(opaque) < KNN:
+        return None
+    means = scene.means.astype(np.float64)
+    index = opaque if len(opaque) <= queries else \
+        np.sort(np.random.default_rng(_SEED).choice(opaque, queries, replace=False))
+    log_scales = np.clip(scene.log_scales[index].astype(np.float64), -LOG_SCALE_LIMIT, LOG_SCALE_LIMIT)
+    longest = np.argmax(log_scales, axis=1)
+    axes = Rotation.from_quat(scene.quats[index][:, [1, 2, 3, 0]].astype(np.float64)).as_matrix()
+    reach = TIP_SIGMAS * np.exp(log_scales.max(axis=1))
+    gaps = tip_gaps(cKDTree(means[opaque]), means[index], axes[np.arange(len(index)), :, longest], reach)
+    largest = reach >= np.quantile(reach, 1 - LARGEST)
+    return {"queries": len(index), "tip_gap": {"q10_q50_q90": _quantiles(gaps)},
+            "beyond": float(np.mean(gaps > TIP_GAP)), "beyond_largest_30": float(np.mean(gaps[largest] > TIP_GAP))}
 
 
 def up_axis(cameras: Sequence[Camera]) -> Dict:
@@ -171,6 +225,7 @@ def shape_statistics(scene: GaussianScene, cameras: Sequence[Camera] = ()) -> Op
         shape["knn_queries"] = len(index)
         shape["log_knn8_distance"] = _with_spread(_quantiles(np.log(distance[positive])))
         shape["max_scale_per_knn8"] = {"q10_q50_q90": _quantiles(np.exp(log_max[index][positive]) / distance[positive])}
+    shape["overhang"] = overhang(scene)
     if cameras:
         shape["up_axis"] = up_axis(cameras)
         shape["unseen_gaussians"] = unseen(scene.means, cameras)

@@ -8,7 +8,7 @@ from pairgs_ros.io.cameras.camera import Camera
 from pairgs_ros.io.cameras.rigs import orbit_cameras
 from pairgs_ros.io.gaussians import read_gaussians
 from pairgs_ros.io.scene import GaussianScene, logit
-from pairgs_ros.io.shape import knn_distances, shape_statistics, unseen, up_axis
+from pairgs_ros.io.shape import knn_distances, overhang, shape_statistics, unseen, up_axis
 
 def lattice(n=12, h=0.1):
     """n³ centres on a cubic lattice of spacing h; σ = (0.05, 0.02, 0.01); opacity 0.05 or 0.5."""
@@ -35,6 +35,37 @@ def test_statistics_of_a_lattice_are_exact():
     assert shape["log_knn8_distance"]["q10_q50_q90"] == pytest.approx([np.log(h * np.sqrt(2))] * 3, abs=1e-6)
     assert shape["max_scale_per_knn8"]["q10_q50_q90"][1] == pytest.approx(0.05 / (h * np.sqrt(2)), rel=1e-6)
     assert "up_axis" not in shape and "unseen_gaussians" not in shape
+
+
+def wall_and_one(inset):
+    """A 10 × 10 wall of Gaussians in z = 0 at spacing 0.1, each 0.05 long along y (its tips, two
+    sigmas out, land on its neighbours: only the rows y = 0 and y = 0.9 reach past the wall),
+    and one Gaussian 0.1 long along x in row y = 0.5, ``inset`` in from the wall's edge x = 0.9."""
+    axis = np.arange(10) * 0.1
+    wall = np.stack(np.meshgrid(axis, axis, [0.0], indexing="ij"), axis=-1).reshape(-1, 3)
+    means = np.vstack([wall, [[0.9 - inset, 0.5, 0.0]]]).astype(np.float32)
+    turn = np.float32([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])  # local x along world y
+    quats = np.vstack([np.tile(turn, (100, 1)), [[1, 0, 0, 0]]]).astype(np.float32)
+    scales = np.vstack([np.tile([0.05, 0.01, 0.001], (100, 1)), [[0.1, 0.01, 0.001]]])
+    return GaussianScene(means=means, quats=quats, log_scales=np.log(scales).astype(np.float32),
+                         opacity_logits=np.zeros(101, np.float32), sh=np.zeros((101, 1, 3), np.float32))
+
+
+def test_overhang_of_a_gaussian_past_a_wall_edge():
+    # 0.05 in from the edge, its tip 0.2 out along x lies 0.15 past the edge column: gap 0.75;
+    # the other tip lands 0.05 from a column: 0.25
+    past = overhang(wall_and_one(0.05))
+    assert past["queries"] == 101 and past["beyond"] == pytest.approx(21 / 101)
+    assert past["tip_gap"]["q10_q50_q90"] == pytest.approx([0, 0, 1], abs=1e-6)
+    # 0.25 in, both tips land 0.05 from a column: inside the wall
+    inside = overhang(wall_and_one(0.25))
+    assert inside["beyond"] == pytest.approx(20 / 101) and inside["beyond_largest_30"] == pytest.approx(20 / 101)
+    # the largest 30 % by size: the one Gaussian and the wall's, tied, all of them
+    assert past["beyond_largest_30"] == pytest.approx(21 / 101)
+    # near-transparent Gaussians neither query nor count as surface
+    faint = wall_and_one(0.05)
+    faint.opacity_logits[:] = logit(0.05)
+    assert overhang(faint) is None and shape_statistics(faint)["overhang"] is None
 
 
 def test_knn_queries_are_a_fixed_sample():
