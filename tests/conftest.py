@@ -74,11 +74,14 @@ def copy_toy_scene(toy_scene_dir, tmp_path):
 
 
 #: The ranges of four public trained captures (kNN rows: of the three complete ones, which
-#: train-1000's scattered first records are not); the bounds are given to two digits.
+#: train-1000's scattered first records are not; the overhang row: of donut_fused.ply and
+#: playbot_lod3_sog, 0.005 and 0.019); the bounds are given to two digits.
 CAPTURE_RANGES = {"log_max_scale_spread": (1.7, 2.9), "log_anisotropy_q50": (1.2, 3.5),
                   "log_anisotropy_q90": (2.2, 5.8), "opacity_q50": (0.17, 0.65), "opacity_below_0.1": (0.12, 0.35),
-                  "log_knn8_spread": (1.4, 1.9), "max_scale_per_knn8_q50": (1.2, 1.5)}
-KNN_ROWS = ("log_knn8_spread", "max_scale_per_knn8_q50")
+                  "log_knn8_spread": (1.4, 1.9), "max_scale_per_knn8_q50": (1.2, 1.5),
+                  "overhang_beyond_largest_30": (0.0, 0.02)}
+#: rows a scattered subset of a capture (train-1000.ply) says nothing about: its centres' neighbours
+KNN_ROWS = ("log_knn8_spread", "max_scale_per_knn8_q50", "overhang_beyond_largest_30")
 
 
 @pytest.fixture(scope="session")
@@ -92,7 +95,8 @@ def outside_captures():
                "log_anisotropy_q90": shape["log_anisotropy"]["q10_q50_q90"][2],
                "opacity_q50": shape["opacity"]["q10_q50_q90"][1], "opacity_below_0.1": shape["opacity"]["below_0.1"],
                "log_knn8_spread": shape["log_knn8_distance"]["spread"],
-               "max_scale_per_knn8_q50": shape["max_scale_per_knn8"]["q10_q50_q90"][1]}
+               "max_scale_per_knn8_q50": shape["max_scale_per_knn8"]["q10_q50_q90"][1],
+               "overhang_beyond_largest_30": shape["overhang"]["beyond_largest_30"]}
         return {key: round(row[key], 3) for key, (low, high) in CAPTURE_RANGES.items()
                 if (knn or key not in KNN_ROWS) and not low <= round(row[key], 2) <= high}
     return outside

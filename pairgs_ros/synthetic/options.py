@@ -50,6 +50,7 @@ class SynthOptions:
     transparent_fraction: float = 0.0  # near-transparent fuzz and Gaussians under the surface (2)
     floater_fraction: float = 0.0    # floaters in free space in front of the cameras (2)
     room_fraction: float = 0.0       # floor and walls around the table (2)
+    silhouette_fit: float = 0.0      # overhang (training pixels) past which Gaussians shrink to the surface (2); 0: off
     # SAM's and CLIP's further traits (docs/eval/emulation.md); these defaults leave them out, as v1
     thin_miss_rate: float = 0.0      # masks that lose their thin structures ...
     thin_px: int = 2                 # ... those an opening of this many pixels removes
@@ -116,9 +117,10 @@ class SynthOptions:
                        and getattr(self, f.name) != f.default]
             if changed:
                 raise PairGSError(f"option(s) {', '.join(changed)} need gaussian_model 2")
-        elif not (self.detail_contrast >= 1 and self.overlap > 0 and self.size_jitter >= 0 and self.anisotropy >= 0):
+        elif not (self.detail_contrast >= 1 and self.overlap > 0 and self.size_jitter >= 0 and self.anisotropy >= 0
+                  and self.silhouette_fit >= 0):
             raise PairGSError("gaussian_model 2 needs detail_contrast >= 1, overlap > 0, "
-                              "size_jitter >= 0 and anisotropy >= 0")
+                              "size_jitter >= 0, anisotropy >= 0 and silhouette_fit >= 0")
         elif sum(getattr(self, name) for name in _V2_FRACTIONS) + self.noise_fraction > 0.8:
             raise PairGSError("noise, transparent, floater and room fractions together exceed 0.8")
         if self.thin_px < 1 or self.leak_px < 1:
@@ -129,5 +131,5 @@ class SynthOptions:
 
 #: fields only emulation v2's Gaussians read, and those of them that are shares of all Gaussians
 _V2_FIELDS = ("detail_contrast", "overlap", "size_jitter", "anisotropy", "transparent_fraction", "floater_fraction",
-              "room_fraction")
+              "room_fraction", "silhouette_fit")
 _V2_FRACTIONS = ("transparent_fraction", "floater_fraction", "room_fraction")

@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from ..io.cameras.camera import Camera
 from ..io.scene import SH_C0, GaussianScene, logit
+from ..io.shape import TIP_GAP, TIP_SIGMAS, tip_gaps
 from .layout import NO_LABEL, Layout
 from .options import SynthOptions
 from .room import floater_centres, room_meshes
@@ -43,6 +44,9 @@ TRANSPARENT_OPACITY = (0.005, 0.1)
 STRADDLE_SIZE, STRADDLE_OPACITY = (2.5, 6.0), (0.05, 0.5)
 #: floaters: size per distance to the nearest camera (radians) and opacity, both log-uniform
 FLOATER_ANGLE, FLOATER_OPACITY = (0.005, 0.03), (0.01, 0.3)
+#: silhouette fit: an axis whose tip lies beyond the surface (as the overhang statistic of
+#: docs/formats.md tests it) shrinks by SHRINK per round, at most FIT_ROUNDS times
+SHRINK, FIT_ROUNDS = 0.75, 10
 
 
 @dataclass
@@ -133,6 +137,47 @@ def _flat_scales(size: np.ndarray, options: SynthOptions, rng: np.random.Generat
     return np.column_stack([size, second, thickness])
 
 
+def fit_to_surface(surface: np.ndarray, points: np.ndarray, quats: np.ndarray, scales: np.ndarray,
+                   pixel: np.ndarray, tolerance: float) -> np.ndarray:
+    """Scales of Gaussians after the silhouette fit that optimisation leaves.
+
+    A Gaussian whose footprint reaches past the surface (over an object's silhouette, an edge, a
+    thin part) paints its colour over what lies behind in the views that see that silhouette, and
+    the photometric loss shrinks it across the silhouette until the overhang no longer shows: each
+    in-plane axis shrinks while the point ``TIP_SIGMAS`` sigmas out along it (either way) lies
+    beyond the surface (farther than ``TIP_GAP`` × that reach from every surface centre) by more
+    than ``tolerance`` training pixels; an overhang of a pixel or two costs the loss next to nothing.
+
+    Parameters
+    ----------
+    surface : (S, 3) the surface centres
+    points : (N, 3) the centres of the Gaussians to fit
+    quats : (N, 4) (w, x, y, z), local x and y in the surface plane
+    scales : (N, 3) along local x, y, z
+    pixel : (N,) the width of a training pixel at each centre
+    tolerance : float > 0, in pixels
+
+    Returns
+    -------
+    scales : (N, 3) the fitted scales; a shrunk one's normal axis stays at most its shorter in-plane one.
+    """
+    scales, shrunk = scales.copy(), np.zeros(len(points), bool)
+    tree = cKDTree(surface)
+    axes = Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix()
+    for axis in (0, 1):
+        rows = np.arange(len(points))
+        for _ in range(FIT_ROUNDS):
+            reach = TIP_SIGMAS * scales[rows, axis]
+            gap = tip_gaps(tree, points[rows], axes[rows, :, axis], reach)
+            rows = rows[(gap > TIP_GAP) & (gap * reach > tolerance * pixel[rows])]
+            if not rows.size:
+                break
+            scales[rows, axis] *= SHRINK
+            shrunk[rows] = True
+    scales[shrunk, 2] = np.minimum(scales[shrunk, 2], scales[shrunk, :2].min(axis=1))
+    return scales
+
+
 def trained_gaussians(layout: Layout, cameras: Sequence[Camera], options: SynthOptions, rng: np.random.Generator
                       ) -> Tuple[GaussianScene, np.ndarray, np.ndarray]:
     """(scene, entity per Gaussian (−1 background), boundary-noise flag) of emulation v2."""
@@ -214,7 +259,17 @@ def trained_gaussians(layout: Layout, cameras: Sequence[Camera], options: SynthO
     noise.append(np.zeros(n_float, bool))
 
     opacity_all = np.clip(np.concatenate(opacity), 1e-4, 0.999)
-    scene = GaussianScene(means=np.concatenate(means), quats=_oriented(np.concatenate(normals), rng),
+    quats = _oriented(np.concatenate(normals), rng)
+    if options.silhouette_fit:
+        # the surface and the straddling Gaussians; the faint ones show no overhang, floaters no surface
+        fitted = np.concatenate(noise)
+        fitted[:len(spacing)] = True
+        all_scales, all_means = np.concatenate(scales), np.concatenate(means)
+        pixel = cKDTree(centres).query(all_means[fitted], workers=-1)[0] / np.mean([c.fx for c in cameras])
+        all_scales[fitted] = fit_to_surface(surface.points, all_means[fitted], quats[fitted], all_scales[fitted], pixel,
+                                            options.silhouette_fit)
+        scales = [all_scales]
+    scene = GaussianScene(means=np.concatenate(means), quats=quats,
                           log_scales=np.log(np.concatenate(scales)), opacity_logits=logit(opacity_all),
                           sh=((np.concatenate(colors) - 0.5) / SH_C0)[:, None, :])
     return scene, np.concatenate(entity), np.concatenate(noise)

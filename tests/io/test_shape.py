@@ -105,3 +105,10 @@ def test_trained_captures_lie_in_the_table_ranges(real_data, outside_captures, n
     scene = read_gaussians(real_data / name, "ply")
     outside = outside_captures(shape_statistics(scene), knn=name == "donut_fused.ply")
     assert not outside, f"{name}: outside the captures' range: {outside}"
+
+
+def test_a_second_capture_keeps_its_large_gaussians_on_the_surface(real_data):
+    # playbot_lod3_sog is one level of detail of a capture (merged Gaussians: its other rows lie
+    # outside the table), but its silhouettes were fitted as a capture's are
+    scene = read_gaussians(real_data / "playbot_lod3_sog", "sog")
+    assert overhang(scene)["beyond_largest_30"] <= 0.02  # measured: 0.019; the generator's v1 0.58

@@ -76,11 +76,13 @@ def test_synth_makes_v2_scenes_and_v1_stays_reachable(tmp_path, minilm, capsys):
     assert "error: v0: no such file (shipped options: v1, v2)" in capsys.readouterr().err
 
     # the v1 emulation's Gaussians are unlike a trained capture's: one opacity, no transparent
-    # population, sizes of a narrow spread (docs/eval/emulation.md)
+    # population, sizes of a narrow spread, points apart whose tips reach past each other
+    # (docs/eval/emulation.md)
     capsys.readouterr()
     assert main(["inspect", str(tmp_path / "v1"), "--stats", "--json"]) == 0
     shape = json.loads(capsys.readouterr().out)["shape"]
     assert shape["opacity"]["below_0.1"] == 0 and shape["log_max_scale_per_extent"]["spread"] < 1.7
+    assert shape["overhang"]["beyond_largest_30"] > 0.3  # captures: at most 0.02
     assert shape["up_axis"]["nearest"] == "+z" and shape["unseen_gaussians"] < 0.05 * 10000
 
 

@@ -7,13 +7,15 @@ from pairgs_ros.io.cameras.cameras_json import read_cameras_json
 from pairgs_ros.io.scene import read_ply
 from pairgs_ros.io.shape import shape_statistics, unseen
 from pairgs_ros.synthetic.options import SynthOptions
-from pairgs_ros.synthetic.splats import Candidates, detail, thin
+from pairgs_ros.synthetic.splats import SHRINK, Candidates, detail, fit_to_surface, thin
 from pairgs_ros.synthetic.tabletop import generate
 
 # 20,000 Gaussians and 8 views: every statistic within 0.07 of a 200,000-Gaussian, 100-view scene's
-# (measured on seeds 0-5: log-size spread 1.92-1.98 against 1.92-1.93, kNN spread 1.64-1.68
-# against 1.67-1.68, largest scale per kNN distance 1.32-1.34 against 1.31, the others equal)
-SMALL_V2 = SynthOptions.from_json("v2", n_gaussians=20000, train_views=8, eval_views=1, width=64, height=48)
+# (measured on seeds 0-5 before the silhouette fit: log-size spread 1.92-1.98 against 1.92-1.93, kNN spread 1.64-1.68
+# against 1.67-1.68, largest scale per kNN distance 1.32-1.34 against 1.31, the others equal), at
+# the full views' size: the silhouette fit tolerates an overhang of a few training pixels, so
+# smaller images leave more of it (64 x 48: 0.17 of the largest Gaussians reach past the surface)
+SMALL_V2 = SynthOptions.from_json("v2", n_gaussians=20000, train_views=8, eval_views=1)
 
 
 @pytest.fixture(scope="module")
@@ -78,3 +80,21 @@ def test_thin_keeps_density_proportional_to_the_weight():
     kept = thin(weight, 10000, rng)
     assert len(kept) == 10000 and len(np.unique(kept)) == 10000
     assert 3.6 < (kept >= 50000).sum() / (kept < 50000).sum() < 4.4
+
+
+def test_the_silhouette_fit_shrinks_what_reaches_past_the_surface():
+    # a 1 m square of surface centres at 1 cm, and Gaussians 4 cm long along x (reach 8 cm):
+    # 2.5 cm in from the edge x = 1, inside, and at the edge with pixels that hide the overhang
+    axis = np.arange(101) * 0.01
+    surface = np.stack(np.meshgrid(axis, axis, [0.0], indexing="ij"), axis=-1).reshape(-1, 3)
+    points = np.array([[0.975, 0.5, 0], [0.5, 0.5, 0], [0.975, 0.2, 0]])
+    scales = np.tile([0.04, 0.01, 0.02], (3, 1))
+    fitted = fit_to_surface(surface, points, np.tile([1.0, 0, 0, 0], (3, 1)), scales, np.array([0.001, 0.001, 0.1]),
+                            tolerance=2)
+    # its tip lies 5.5 cm past the edge column (over half the reach): shrunk to 3 cm, still 3.5 cm
+    # past of 6, then to 2.25 cm, 2 cm past of 4.5: within the surface
+    assert fitted[0, :2] == pytest.approx([0.04 * SHRINK ** 2, 0.01])
+    # a shrunk one's normal axis stays at most its shorter in-plane one
+    assert fitted[0, 2] == pytest.approx(0.01)
+    # inside, or past by less than two pixels: as they were
+    np.testing.assert_array_equal(fitted[1:], scales[1:])
