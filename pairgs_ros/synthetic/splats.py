@@ -3,7 +3,8 @@
 Optimisation densifies where the images have detail and leaves flat uniform surfaces to few,
 large Gaussians; it ends with Gaussians of one to two orders of magnitude of size, of varied
 elongation and opacity, overlapping their neighbours, a near-transparent population (fuzz at
-silhouettes, Gaussians under the surface) and floaters. This module draws each of these on the
+silhouettes, Gaussians under the surface) and floaters, and no large Gaussian reaching past the
+surface (the loss shrinks what paints over a silhouette). This module draws each of these on the
 mesh surfaces a training camera sees; docs/eval/emulation.md gives each property's reason and
 its measured statistic. Labels stay exact: a Gaussian on or under an entity's surface is that
 entity's; a large Gaussian straddling two entities is labelled with the entity it was spawned on
