@@ -39,8 +39,9 @@ MODEL_FORMAT = "pairgs-model/4"  # 3: per-Gaussian view weight and view centre; 
 #: Bumped whenever a change to the method changes the model built from the same inputs.
 # 3: PairGS-Fast composites views of 960 × 720 and more at a lower resolution; the completion graph;
 # 4: the completion graph's oversized flags; 5: the relation graph leaves out Gaussians no view
-# gives a mask, and relates by graph.relation_codes; 6: PairGS-Fast's depth test instead of compositing.
-ALGORITHM_VERSION = "7"
+# gives a mask, and relates by graph.relation_codes; 6: PairGS-Fast's depth test instead of compositing;
+# 8: the completion graph links the loose Gaussians outside the relation graph by position.
+ALGORITHM_VERSION = "8"
 #: A kept hash is trusted only for a file last changed at least this long before it was hashed:
 #: file timestamps advance in ticks (FAT's are 2 s long), and a same-size write in the tick of
 #: the hash would leave the stat unchanged (git's "racy" files).

@@ -9,7 +9,11 @@ missing, one of two stacked blocks is absent). After the selection (stage Q):
 1. **grow** into *loose* Gaussians — those in no node with a feature — over the relation graph's
    edges (stage SP's kNN edges with stage PA's affinity e_ij ≥ ``min_affinity``): a loose
    Gaussian joins when it is connected to the selection through loose Gaussians that each pass
-   the tests below;
+   the tests below. A loose Gaussian that no view gave a mask has no relation-graph edge (stage
+   SP relates only Gaussians with a mask); it is *linked* to its :data:`LINKS` nearest centres
+   instead, at affinity 1: no mask tells it apart from what it touches, so position relates it
+   and the tests below decide (in a noisier capture a third of the loose Gaussians, most of an
+   object's base);
 2. a loose Gaussian must be **surface** — at least ``min_opacity`` opaque and not *oversized*;
    its **lifted feature** (stage IN's, PCA-reduced, L2-normalised) must agree with the
    selection's mean lifted feature: a cosine of at least ``min_cosine``, or one above both 0
@@ -40,7 +44,7 @@ the neighbour.
 Growth never enters another node with a feature, so a part query stays on its part. Each added
 Gaussian is attributed to the selected node (instance) its connected component reached first,
 so that plural answers stay separable. Everything is reused from the build (no new feature
-pass): the model keeps the edges with a loose end, their affinities, the reduced lifted features,
+pass): the model keeps the edges with a loose end, their affinities, the links, the reduced lifted features,
 the oversized flags and each loose Gaussian's nearest node members, which of them it lies in
 the tangent plane of (:class:`CompletionGraph`); a query reads every loose Gaussian's feature
 and those precomputed sums, corrects the rows with a selected nearest member, and makes one pass
@@ -66,6 +70,8 @@ SIZE_NEIGHBOUR = 8
 NEIGHBOURS = 8
 #: A loose Gaussian lies in a member's tangent plane below this sine of the angle between them.
 TANGENT_SINE = 0.1
+#: A loose Gaussian outside the relation graph is linked to this many nearest other centres.
+LINKS = 8
 #: Loose Gaussians per block when gathering their nearest members (bounds the temporaries).
 CHUNK = 1 << 16
 
@@ -112,9 +118,10 @@ class CompletionGraph:
     features : (N, d) float16
         Lifted features (stage IN, PCA-reduced), L2-normalised; zeros where none was lifted.
     edge_a, edge_b : (E,) int32
-        Relation-graph edges (either direction) with at least one loose end.
+        Relation-graph edges (either direction) with at least one loose end, then the position
+        links of the loose Gaussians outside the relation graph (:func:`position_links`).
     affinity : (E,) float16
-        Their affinity e_ij (stage PA).
+        Their affinity e_ij (stage PA); 1 for a link.
     anchor, anchor_affinity : (U,) int32 and float16
         Per loose Gaussian the member of a node with a feature it has its strongest edge with
         (−1 and 0 when it has none), and that edge's affinity.
@@ -274,6 +281,24 @@ def nearest_members(means: np.ndarray, quats: np.ndarray, log_scales: np.ndarray
     return neighbours, in_plane
 
 
+def position_links(means: np.ndarray, outside: np.ndarray) -> tuple:
+    """Each of the Gaussians ``outside`` (L,) linked to its :data:`LINKS` nearest other centres
+    (``means`` (N, 3)): two (L · LINKS,) int32 arrays of edge ends, fewer links in a scene of no
+    more than :data:`LINKS` Gaussians."""
+    from scipy.spatial import cKDTree
+
+    k = min(LINKS, len(means) - 1)
+    if not len(outside) or k < 1:
+        return np.zeros(0, np.int32), np.zeros(0, np.int32)
+    means = np.asarray(means, np.float64)
+    _, nearest = cKDTree(means, balanced_tree=False, compact_nodes=False).query(means[outside], k=k + 1)
+    nearest = np.asarray(nearest).reshape(len(outside), k + 1)
+    # itself is among its k + 1 nearest unless more than k others share its centre: the first k others
+    other = nearest != outside[:, None]
+    keep = other & (np.cumsum(other, axis=1) <= k)
+    return np.broadcast_to(outside[:, None], nearest.shape)[keep].astype(np.int32), nearest[keep].astype(np.int32)
+
+
 def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray, dst: np.ndarray,
                      affinity: np.ndarray, lifted: np.ndarray, means: np.ndarray, quats: np.ndarray,
                      log_scales: np.ndarray) -> CompletionGraph:
@@ -300,9 +325,17 @@ def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray,
     anchor[slot] = other[order[first]]
     anchor_affinity[slot] = affinity[ties][order[first]]
     neighbours, in_plane = nearest_members(means, quats, log_scales, loose_index, np.flatnonzero(~loose))
+    # The loose Gaussians no view gave a mask (outside the relation graph, no edge) are linked by
+    # position, with affinity 1: no mask tells them apart from what they touch. Links make no anchor.
+    touched = np.zeros(len(loose), bool)
+    touched[src] = True
+    touched[dst] = True
+    link_a, link_b = position_links(means, loose_index[~touched[loose_index]])
     return CompletionGraph(loose=loose_index, features=features.astype(np.float16),
-                           edge_a=src[keep].astype(np.int32), edge_b=dst[keep].astype(np.int32),
-                           affinity=affinity[keep].astype(np.float16), anchor=anchor,
+                           edge_a=np.concatenate([src[keep], link_a]).astype(np.int32),
+                           edge_b=np.concatenate([dst[keep], link_b]).astype(np.int32),
+                           affinity=np.concatenate([affinity[keep], np.ones(len(link_a), np.float32)]).astype(np.float16),
+                           anchor=anchor,
                            anchor_affinity=anchor_affinity, oversized=oversized(means, log_scales),
                            neighbours=neighbours, in_plane=in_plane)
 

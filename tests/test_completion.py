@@ -97,6 +97,31 @@ def test_plural_growth_is_attributed_to_the_instance_it_grew_from():
     assert selection_instances(tree, [2, 0])[[0, 10, 4]].tolist() == [1, 0, -1]
 
 
+def test_loose_gaussians_outside_the_relation_graph_are_linked_by_position():
+    """Six Gaussians 1 mm apart: node 0 holds 0-2, edge 2-3 reaches loose 3; 4 and 5 have no
+    edge (no view gave them a mask), 4 agreeing with the object, 5 not."""
+    tree = ClusterTree(6, parent=[-1], level=[1], threshold=[0.6], member_start=[0, 3], member_index=[0, 1, 2],
+                       thresholds=[0.6])
+    features = np.array([E1] * 5 + [E2], np.float32)
+    means = np.stack([np.arange(6) * 1e-3, np.zeros(6), np.zeros(6)], axis=1)
+    graph = completion_graph(tree, np.ones(1, bool), np.array([0, 2]), np.array([1, 3]), np.array([0.9, 0.9]),
+                             features, means, np.tile([1.0, 0, 0, 0], (6, 1)), np.full((6, 3), np.log(1e-3)))
+    links = graph.affinity == 1
+    # each of 4 and 5 to all five others (fewer Gaussians than LINKS), and no anchor from them
+    assert sorted(zip(graph.edge_a[links].tolist(), graph.edge_b[links].tolist())) == \
+        [(a, b) for a in (4, 5) for b in range(6) if b != a]
+    assert graph.anchor.tolist() == [2, -1, -1]
+    assert complete(graph, tree, [0], np.full(6, 0.9)).added.tolist() == [3, 4]
+
+
+def test_position_links_skip_the_gaussian_itself_also_among_shared_centres():
+    means = np.zeros((12, 3))
+    means[11] = 1.0
+    a, b = completion.position_links(means, np.array([0, 11]))
+    assert len(a) == 2 * completion.LINKS and not (a == b).any()
+    assert len(set(b[a == 0].tolist())) == len(set(b[a == 11].tolist())) == completion.LINKS
+
+
 def test_an_empty_selection_or_graph_completes_to_nothing_new():
     tree, graph, opacities = _scene()
     assert len(complete(graph, tree, [], opacities).indices) == 0
