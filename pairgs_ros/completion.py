@@ -7,49 +7,38 @@ barely shows them; a grasp planner reading the cloud does (the base sits too hig
 missing, one of two stacked blocks is absent). After the selection (stage Q):
 
 1. **grow** into *loose* Gaussians — those in no node with a feature — over the relation graph's
-   edges (stage SP's kNN edges with stage PA's affinity e_ij ≥ ``min_affinity``): a loose
-   Gaussian joins when it is connected to the selection through loose Gaussians that each pass
-   the tests below. A loose Gaussian that no view gave a mask has no relation-graph edge (stage
-   SP relates only Gaussians with a mask); it is *linked* to its :data:`LINKS` nearest centres
-   instead, at affinity 1: no mask tells it apart from what it touches, so position relates it
-   and the tests below decide (in a noisier capture a third of the loose Gaussians, most of an
-   object's base);
+   edges (stage SP's kNN edges with stage PA's affinity e_ij ≥ ``min_affinity``) through loose
+   Gaussians that each pass the tests below. One that no view gave a mask has no edge (SP relates
+   only Gaussians with a mask): it is *linked* to its :data:`LINKS` nearest centres at affinity 1
+   instead (no mask tells it apart from what it touches; in a noisier capture most of a base);
 2. a loose Gaussian must be **surface** — at least ``min_opacity`` opaque and not *oversized*;
    its **lifted feature** (stage IN's, PCA-reduced, L2-normalised) must agree with the
    selection's mean lifted feature: a cosine of at least ``min_cosine``, or one above both 0
    and its cosine with the summed lifted features of the unselected ones among its
    :data:`NEIGHBOURS` nearest node members, of any node (it resembles the selection more than
-   what surrounds it: in a noisier capture an object's own loose Gaussians fall below any fixed
-   cosine, well above their surroundings'; when every one of those members is selected that
-   rival cosine is 0); its **anchor** — the node member it is most strongly tied to — must be
-   selected, or its tie weaker than ``min_affinity``; and it must not lie **on another node's
-   surface**: at least half (4) of its :data:`NEIGHBOURS` nearest node members are unselected
-   members, of any node, whose tangent plane it lies in (the sine of the angle between its
-   offset from the member and the member's tangent plane, the plane normal to the member's
-   shortest axis, below :data:`TANGENT_SINE`). A loose Gaussian goes with the cluster its masks bind it to
-   most, and the table's fringe, whose masks bled into the object standing on it, continues the
-   table's plane: growth stops at the table's and a sibling part's edge;
+   what surrounds it; that rival is 0 when all are selected); its **anchor** — the node member
+   it is most strongly tied to — must be selected, or its tie weaker than ``min_affinity``; and
+   it must not lie **on another node's surface**: in the tangent plane (normal to the shortest
+   axis; sine below :data:`TANGENT_SINE`) of at least half of those nearest members, unselected.
+   A loose Gaussian goes with the cluster its masks bind it to most, and the table's fringe,
+   whose masks bled into the object on it, continues the table's plane;
 3. **drop** selected Gaussians that are no surface: a planner would take them as surface.
 
-A Gaussian is no surface when it is nearly transparent (below ``min_opacity``: the fuzz just
-outside a trained surface and the remnants under it) or *oversized*: its largest axis is more
-than :data:`OVERSIZE` times the scene's typical size for its spacing (the median over the scene
-of largest axis / distance to the 8th nearest centre). Opacity alone cannot tell: a trained
-capture's surface Gaussians span opacities 0.1–1 (overlapping ones of middling opacity reach full
-coverage together), and the Gaussians that straddle two entities where they meet (an object and
-the table, a brick and its tray) are as opaque as they are, but several times larger than their
-neighbours' spacing, their centre between the two surfaces; growth through them crosses into
-the neighbour.
+A Gaussian is no surface when it is nearly transparent (below ``min_opacity``: the fuzz outside a
+trained surface, the remnants under it) or *oversized*: its largest axis is more than
+:data:`OVERSIZE` times the scene's median of largest axis / distance to the 8th nearest centre.
+Opacity alone cannot tell: surface Gaussians span opacities 0.1–1, and those that straddle two
+entities where they meet (an object and the table) are as opaque, but several times their
+neighbours' spacing, centred between the two surfaces; growth through them crosses over.
 
 Growth never enters another node with a feature, so a part query stays on its part. Each added
-Gaussian is attributed to the selected node (instance) its connected component reached first,
-so that plural answers stay separable. Everything is reused from the build (no new feature
-pass): the model keeps the edges with a loose end, their affinities, the links, the reduced lifted features,
-the oversized flags and each loose Gaussian's nearest node members, which of them it lies in
-the tangent plane of (:class:`CompletionGraph`); a query reads every loose Gaussian's feature
-and those precomputed sums, corrects the rows with a selected nearest member, and makes one pass
-over the edges. A scene edit that moves or removes Gaussians recomputes the nearest members
-(:func:`pairgs_ros.edits.apply_edits`).
+Gaussian goes to the selected node (instance) its connected component reached first, so that
+plural answers stay separable. Everything comes from the build (:class:`CompletionGraph`: the
+edges with a loose end and the links, affinities, anchors, reduced lifted features, oversized
+flags, each loose Gaussian's nearest node members and their planes); a query reads the loose
+Gaussians' features and precomputed nearest-member sums, corrects only the rows beside its
+selection (found from its members), and makes one pass over the edges. A scene edit that moves
+or removes Gaussians recomputes the nearest members (:func:`pairgs_ros.edits.apply_edits`).
 """
 
 from __future__ import annotations
@@ -86,17 +75,13 @@ class Around(NamedTuple):
 
     Attributes
     ----------
-    lifted : (U, d) float32
-        The loose Gaussians' lifted features.
-    total : (U, d) float32
-        The sum of their nearest members' lifted features.
+    lifted, total : (U, d) float32
+        The loose Gaussians' lifted features, and the sum of their nearest members'.
     dot, norm : (U,) float32
         ``total``'s dot product with ``lifted`` and its norm.
-    planes : (U,) int
-        How many of the nearest members' tangent planes the loose Gaussian lies in.
-    count : (U,) int
-        How many of its nearest members have a lifted feature (fewer than :data:`NEIGHBOURS`
-        in a small scene or where some have none).
+    planes, count : (U,) int
+        How many of the nearest members' tangent planes the loose Gaussian lies in, and how many
+        of them have a lifted feature (fewer than :data:`NEIGHBOURS` in a small scene).
     """
 
     lifted: np.ndarray
@@ -196,12 +181,28 @@ class CompletionGraph:
                                oversized=self.oversized[present], neighbours=neighbours, in_plane=in_plane)
 
     def __post_init__(self):
-        self.around  # computed when the model is loaded, not by its first query (node latency)
+        self.around, self.member_rows  # made when the model is loaded, not by its first query (node latency)
+
+    @cached_property
+    def member_rows(self) -> tuple:
+        """CSR of the rows (loose Gaussians) with each Gaussian among their nearest members:
+        (N + 1,) starts into (U · NEIGHBOURS at most,) rows, so that a query finds the rows
+        beside its selection from the selection's members alone."""
+        flat = self.neighbours.ravel()
+        order = np.flatnonzero(flat >= 0)
+        order = order[np.argsort(flat[order], kind="stable")]
+        start = np.searchsorted(flat[order], np.arange(len(self.features) + 1))
+        return start, (order // self.neighbours.shape[1]).astype(np.int32)
+
+    def rows_beside(self, members: np.ndarray) -> np.ndarray:
+        """(R,) sorted rows of the loose Gaussians with one of ``members`` (M,) among their nearest."""
+        start, rows = self.member_rows
+        begin, counts = start[members], start[members + 1] - start[members]
+        return np.unique(rows[np.repeat(begin - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())])
 
     @cached_property
     def around(self) -> Around:
-        """The nearest members' sums, computed once: a query corrects the few rows beside its
-        selection rather than gathering all members anew."""
+        """The nearest members' sums, once: a query corrects the few rows beside its selection."""
         lifted = self.features[self.loose].astype(np.float32)
         present = self.neighbours >= 0
         total = np.zeros_like(lifted)
@@ -402,18 +403,22 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
         lifted, total, dot, norm, planes, count = graph.around
         own = lifted @ centre
         agrees = surface[loose] & free & ((own > 0) | (own >= settings.min_cosine))  # the cheap tests first
-        # The other nodes' members among the nearest are all of them but the selected ones,
-        # which only the loose Gaussians beside the selection have: those rows alone are corrected.
+        # The other nodes' members among the nearest are all of them but the selected ones, which
+        # only the rows beside the selection have (found from its members): those alone are corrected.
         candidate = np.flatnonzero(agrees)
-        beside = np.append(selected, False)[members[candidate]]  # −1 (no member) reads the False appended
-        on_other = 2 * (planes[candidate] - (graph.in_plane[candidate] & beside).sum(axis=1)) >= members.shape[1]
-        unselected = count[candidate] - (beside & graph.has_feature[members[candidate]]).sum(axis=1)
-        dot, norm = dot[candidate], norm[candidate]
-        rows = np.flatnonzero(beside.any(axis=1) & (own[candidate] < settings.min_cosine))
-        others = total[candidate[rows]] - np.einsum("ukd,uk->ud", features[members[candidate[rows]]].astype(np.float32),
-                                                    beside[rows])
-        dot[rows] = np.einsum("ud,ud->u", lifted[candidate[rows]], others)
-        norm[rows] = np.linalg.norm(others, axis=1)
+        near = graph.rows_beside(np.concatenate([tree.members(node) for node in nodes]))
+        near = near[agrees[near]]
+        at = np.searchsorted(candidate, near)  # their positions among the candidates
+        beside = np.append(selected, False)[members[near]]  # −1 (no member) reads the False appended
+        planes, unselected, dot, norm = planes[candidate], count[candidate], dot[candidate], norm[candidate]
+        planes[at] -= (graph.in_plane[near] & beside).sum(axis=1)
+        unselected[at] -= (beside & graph.has_feature[members[near]]).sum(axis=1)
+        on_other = 2 * planes >= members.shape[1]
+        rows = np.flatnonzero(own[near] < settings.min_cosine)
+        others = total[near[rows]] - np.einsum("ukd,uk->ud", features[members[near[rows]]].astype(np.float32),
+                                               beside[rows])
+        dot[at[rows]] = np.einsum("ud,ud->u", lifted[near[rows]], others)
+        norm[at[rows]] = np.linalg.norm(others, axis=1)
         # 0 where no unselected member with a feature is near (the correction's rounding would
         # leave a cosine of noise); a negative rival needs no floor: the cheap test asked own > 0
         rival = np.where(unselected > 0, dot / np.maximum(norm, 1e-12), 0.0)

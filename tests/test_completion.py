@@ -298,3 +298,13 @@ def test_blocks_of_loose_gaussians_give_the_same_nearest_members_and_sums(monkey
     np.testing.assert_array_equal(blocks.in_plane, whole.in_plane)
     for mine, theirs in zip(blocks.around, whole.around):
         np.testing.assert_array_equal(mine, theirs)
+
+
+def test_the_rows_beside_a_selection_are_those_with_a_selected_nearest_member():
+    _, graph, _ = _table_and_object()
+    rng = np.random.default_rng(0)
+    neighbours = rng.integers(-1, 34, size=graph.neighbours.shape).astype(np.int32)
+    graph = dataclasses.replace(graph, neighbours=neighbours)
+    for members in (np.array([22]), np.arange(25), rng.choice(34, 5, replace=False), np.zeros(0, np.int64)):
+        expected = np.flatnonzero(np.isin(neighbours, members).any(axis=1))
+        assert graph.rows_beside(members).tolist() == expected.tolist()
