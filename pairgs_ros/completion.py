@@ -335,7 +335,7 @@ def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray,
     return CompletionGraph(loose=loose_index, features=features.astype(np.float16),
                            edge_a=np.concatenate([src[keep], link_a]).astype(np.int32),
                            edge_b=np.concatenate([dst[keep], link_b]).astype(np.int32),
-                           affinity=np.concatenate([affinity[keep], np.ones(len(link_a), np.float32)]).astype(np.float16),
+                           affinity=np.append(affinity[keep], np.ones(len(link_a), np.float32)).astype(np.float16),
                            anchor=anchor,
                            anchor_affinity=anchor_affinity, oversized=oversized(means, log_scales),
                            neighbours=neighbours, in_plane=in_plane)

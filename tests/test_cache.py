@@ -52,7 +52,7 @@ def test_an_older_models_missing_completion_arrays_make_it_stale_and_a_current_o
     arrays = dict(np.load(path))
     newer = ("completion_neighbours", "completion_in_plane")  # what a version-6 model lacks
     for dropped in (newer, [name for name in arrays if name.startswith("completion_")]):
-        monkeypatch.setattr(cache, "ALGORITHM_VERSION", "8")  # the model is now an older version's
+        monkeypatch.setattr(cache, "ALGORITHM_VERSION", cache.ALGORITHM_VERSION + "-next")  # the model: older
         np.savez(path, **{name: value for name, value in arrays.items() if name not in dropped})
         assert SegmentationModel.load(path).completion is None  # loads: its key makes it stale, rebuilt
         monkeypatch.undo()
