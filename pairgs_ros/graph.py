@@ -111,12 +111,18 @@ def node_descriptors(semantic: np.ndarray, means: np.ndarray, k: int = 10, sampl
 
 @dataclass(frozen=True)
 class EdgeSet:
-    """Directed edges src[e] → dst[e], (E,) int64 each, sorted by source."""
+    """Directed edges src[e] → dst[e], (E,) int64 each, sorted by source.
+
+    ``order`` (E,) int64, when given, lists the edges with their sources in the kNN tree's
+    order, so that sources near each other in z follow each other: a pass that reads both ends'
+    (N, V) rows (:func:`affinity`) finds most of them still in cache in that order.
+    """
 
     src: np.ndarray
     dst: np.ndarray
     k: int
     mode: str
+    order: Optional[np.ndarray] = None
 
 
 def _drop_self(index: np.ndarray, k: int) -> np.ndarray:
@@ -140,6 +146,38 @@ def knn_torch(z: torch.Tensor, k: int, chunk: Optional[int] = None) -> torch.Ten
         d = norms[start:start + chunk, None] - 2 * q @ z.T + norms[None, :]
         out[start:start + chunk] = torch.topk(d, k + 1, dim=1, largest=False).indices
     return out
+
+
+def self_knn(points: np.ndarray, k: int):
+    """The k nearest of the (N, D) ``points`` to each of them (itself among them), by one exact
+    cKDTree query of every point.
+
+    The points query in the tree's own order: neighbouring queries walk the same branches while
+    they are in cache, which took half the CPU time of the query in the points' order on the 1 M
+    benchmark's descriptors, with the same answers (each query is independent of the others).
+
+    Returns
+    -------
+    index : (N, k) int64
+        As ``cKDTree(points).query(points, k)[1]``.
+    order : (N,) int64
+        The points in the tree's order.
+    """
+    tree = cKDTree(points)
+    order = tree.indices
+    _, found = tree.query(points[order], k=k, workers=-1)
+    index = np.empty((len(points), k), np.int64)
+    index[order] = np.reshape(found, (len(points), k))
+    return index, order
+
+
+def _edges_in_order(src: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
+    """(E,) the edges of ``src`` (E,) sorted, rows 0..n−1, source by source in the order ``rows``."""
+    counts = np.bincount(src, minlength=n)
+    first = np.cumsum(counts) - counts
+    lengths = counts[rows]
+    placed = np.cumsum(lengths) - lengths  # where each source's edges start in the new order
+    return np.arange(len(src), dtype=np.int64) - np.repeat(placed - first[rows], lengths)
 
 
 def related(codes: np.ndarray) -> np.ndarray:
@@ -167,8 +205,9 @@ def knn_edges(z: np.ndarray, k: int = 10, mode: str = "directed", device="cpu",
     n = len(z)
     if not 1 <= k < n:
         raise PairGSError(f"k must lie in 1..{n - 1}, got {k}")
+    tree_order = None
     if torch.device(device).type == "cpu":
-        _, index = cKDTree(z).query(z, k=k + 1, workers=-1)
+        index, tree_order = self_knn(z, k + 1)
     else:
         index = knn_torch(torch.as_tensor(z, device=device), k).cpu().numpy()
     index = _drop_self(np.asarray(index, np.int64), k)
@@ -185,18 +224,20 @@ def knn_edges(z: np.ndarray, k: int = 10, mode: str = "directed", device="cpu",
             src, dst = both // n, both % n
     order = np.argsort(src, kind="stable")
     src, dst = src[order], dst[order]
+    locality = None if tree_order is None else _edges_in_order(src, tree_order, n)
     if ids is not None:
         ids = np.asarray(ids, np.int64)
         if ids.shape != (n,):
             raise PairGSError(f"ids must name each of the {n} rows of z, got shape {ids.shape}")
         src, dst = ids[src], ids[dst]
-    return EdgeSet(src=src, dst=dst, k=k, mode=mode)
+    return EdgeSet(src=src, dst=dst, k=k, mode=mode, order=locality)
 
 
 @numba.njit(parallel=True, cache=True)
-def _affinity_kernel(src, dst, codes, weight, out):
+def _affinity_kernel(src, dst, order, codes, weight, out):
     n_views = codes.shape[1]
-    for e in numba.prange(src.shape[0]):
+    for q in numba.prange(order.shape[0]):
+        e = order[q]
         i, j = src[e], dst[e]
         num = 0.0
         den = 0.0
@@ -237,7 +278,8 @@ def affinity(edges: EdgeSet, codes: np.ndarray, weight: np.ndarray, device="cpu"
         raise PairGSError(f"mask codes {codes.shape} and weights {weight.shape} must be one (N, V) shape")
     if torch.device(device).type == "cpu":
         out = np.empty(len(edges.src), np.float32)
-        _affinity_kernel(edges.src, edges.dst, codes, weight, out)
+        order = np.arange(len(edges.src)) if edges.order is None else edges.order
+        _affinity_kernel(edges.src, edges.dst, order, codes, weight, out)
         return out
     as_t = lambda a: torch.as_tensor(a, device=device)  # noqa: E731
     return affinity_torch(as_t(edges.src), as_t(edges.dst), as_t(codes), as_t(weight)).cpu().numpy()
@@ -254,7 +296,21 @@ def relation_codes(m_iv: np.ndarray, m_center: np.ndarray, m_max: np.ndarray) ->
     views cost an object Gaussian its affinity to its neighbours in about 10 % of its visible
     views (more for larger Gaussians), and a quarter of an object's Gaussians ended in no cluster.
     """
-    return np.where((m_iv == NOISE) & (m_center >= 0) & (m_max < 0), m_center, m_iv).astype(np.int16, copy=False)
+    as_int16 = lambda a: np.ascontiguousarray(a, np.int16)  # noqa: E731
+    m_iv, m_center, m_max = as_int16(m_iv), as_int16(m_center), as_int16(m_max)
+    if not m_iv.shape == m_center.shape == m_max.shape:
+        raise PairGSError(f"mask codes {m_iv.shape}, {m_center.shape} and {m_max.shape} must be one shape")
+    out = np.empty_like(m_iv)
+    # one pass in place of numpy's five over (N, V) arrays (150 M entries at 1 M Gaussians)
+    _relation_kernel(m_iv.reshape(-1), m_center.reshape(-1), m_max.reshape(-1), out.reshape(-1))
+    return out
+
+
+@numba.njit(parallel=True, cache=True)
+def _relation_kernel(m_iv, m_center, m_max, out):
+    for e in numba.prange(m_iv.shape[0]):
+        keep_centre = m_iv[e] == NOISE and m_center[e] >= 0 and m_max[e] < 0
+        out[e] = m_center[e] if keep_centre else m_iv[e]
 
 
 def centre_only_codes(m_iv: np.ndarray, m_center: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ from conftest import cube_scene
 from raster_reference import assert_matches_reference, reference
 from scipy.spatial import cKDTree
 
-from pairgs_ros.graph import _affinity_kernel, _drop_self, affinity_torch, knn_edges, knn_torch
+from pairgs_ros.graph import EdgeSet, _drop_self, affinity, affinity_torch, knn_edges, knn_torch
 from pairgs_ros.io.cameras.camera import Camera
 from pairgs_ros.io.cameras.rigs import look_at
 from pairgs_ros.raster import prepare, view_stats
@@ -84,8 +84,7 @@ def test_affinity_matches_numba(device):
     codes = rng.integers(-2, 6, (n, views)).astype(np.int16)
     weight = rng.uniform(0, 1, (n, views)).astype(np.float32)
     src, dst = np.sort(rng.integers(0, n, e)), rng.integers(0, n, e)
-    expected = np.empty(e, np.float32)
-    _affinity_kernel(src, dst, codes, weight, expected)
+    expected = affinity(EdgeSet(src=src, dst=dst, k=10, mode="directed"), codes, weight)
     as_t = lambda a: torch.as_tensor(a, device=device)  # noqa: E731
     got = affinity_torch(as_t(src), as_t(dst), as_t(codes), as_t(weight)).cpu().numpy()
     np.testing.assert_allclose(got, expected, atol=1e-6)

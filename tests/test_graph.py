@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 import torch
+from scipy.spatial import cKDTree
 
 from pairgs_ros.errors import PairGSError
 from pairgs_ros.graph import (
@@ -14,6 +15,7 @@ from pairgs_ros.graph import (
     node_descriptors,
     related,
     relation_codes,
+    self_knn,
 )
 from pairgs_ros.raster import INVISIBLE, NOISE
 
@@ -73,6 +75,32 @@ def test_knn_out_degree_and_modes():
     assert agree > 0.98
 
 
+def test_self_knn_answers_as_the_plain_query():
+    rng = np.random.default_rng(3)
+    z = rng.normal(size=(500, 9)).astype(np.float32)  # rows in no tree order: the order is undone
+    z[7] = z[8]
+    for k in (1, 11):
+        _, plain = cKDTree(z).query(z, k=k)
+        index, order = self_knn(z, k)
+        assert np.array_equal(index, np.reshape(plain, (500, k)))
+        assert np.array_equal(order, cKDTree(z).indices)
+
+
+def test_edge_order_lists_every_edge_once_source_by_source_in_tree_order():
+    rng = np.random.default_rng(4)
+    z = rng.normal(size=(300, 5)).astype(np.float32)
+    ids = np.arange(300) * 2 + 1
+    edges = knn_edges(z, k=6, mode="undirected", ids=ids)  # out-degrees differ from node to node
+    assert np.array_equal(np.sort(edges.order), np.arange(len(edges.src)))
+    sources = edges.src[edges.order]
+    runs = sources[np.r_[True, sources[1:] != sources[:-1]]]
+    assert np.array_equal(runs, ids[self_knn(z, 7)[1]])
+    codes = rng.integers(-2, 3, size=(600, 8)).astype(np.int16)
+    weight = rng.random((600, 8)).astype(np.float32)
+    unordered = EdgeSet(src=edges.src, dst=edges.dst, k=6, mode="undirected")
+    assert np.array_equal(affinity(edges, codes, weight), affinity(unordered, codes, weight))
+
+
 def test_related_gaussians_and_a_graph_over_them():
     codes = np.array([[I, N, 2], [N, N, N], [I, I, I], [0, I, N]], np.int16)
     assert related(codes).tolist() == [0, 3]
@@ -121,3 +149,13 @@ def test_weighted_pca():
     np.testing.assert_allclose(weighted.mean, [100 / 101, 0], rtol=1e-6)
     small = fit_pca(np.eye(2, 5), dim=6)
     assert small.components.shape == (6, 5) and not small.components[2:].any()
+
+
+def test_relation_codes_of_many_views_as_numpy_forms_them():
+    rng = np.random.default_rng(5)
+    m_iv, m_center, m_max = (rng.integers(-2, 4, size=(200, 30)).astype(np.int16) for _ in range(3))
+    expected = np.where((m_iv == N) & (m_center >= 0) & (m_max < 0), m_center, m_iv)
+    got = relation_codes(m_iv, m_center, m_max)
+    assert got.dtype == np.int16 and np.array_equal(got, expected)
+    with pytest.raises(PairGSError, match="must be one shape"):
+        relation_codes(m_iv, m_center[:, :5], m_max)
