@@ -253,8 +253,11 @@ def run_pipeline(inputs: SceneInputs, params: PairGSParams, device="auto", progr
     seen = stats.weight.sum(axis=1, dtype=np.float64)
     centres = np.stack([camera.center for camera in inputs.cameras]).astype(np.float32)
     view_centres = (stats.weight @ centres) / np.maximum(seen, 1e-30)[:, None]
+    started = time.perf_counter()
     completion = completion_graph(tree, refined.valid, edges.src, edges.dst, weights, stats.lifted,
                                   inputs.scene.means, inputs.scene.quats, inputs.scene.log_scales)
+    # made after the paper's five stages, so timed apart from them
+    info["completion_s"] = time.perf_counter() - started
     return SegmentationModel(tree=tree, node_features=refined.features, node_valid=refined.valid,
                              encoder=inputs.encoder, params=params, gaussian_weight=seen.astype(np.float32),
                              view_centres=view_centres.astype(np.float32), timings=timer.timings, info=info,

@@ -50,6 +50,8 @@ def case_real_scale(scene_dir: str, variant: str, device: str) -> Dict:
     return {"variant": variant, "device": str(model.info["device"]), "gaussians": len(inputs.scene),
             "views": len(inputs.cameras), "resolution": f"{width}x{height}", "seconds": seconds,
             "total_s": sum(seconds.values()), "cpu_seconds": dict(zip(STAGES, np.diff(marks).tolist())),
+            # the completion graph, made after SR: not in total_s, its CPU time in SR's
+            "completion_s": model.info["completion_s"],
             "nodes": len(model.tree), "edges": model.info["edges"], "evaluations": model.info["evaluations"],
             "evaluations_per_view": model.info["evaluations"] / len(inputs.cameras)}
 

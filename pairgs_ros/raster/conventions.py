@@ -26,6 +26,7 @@ to an independent float64 reference and to each other.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Optional
 
@@ -80,6 +81,16 @@ class PreparedScene:
 
     def __len__(self) -> int:
         return int(self.means.shape[0])
+
+    @functools.cached_property
+    def alpha_reach(self) -> np.ndarray:
+        """(N,) float32: √(2·ln(max(1, 255·o)) + ALPHA_EXTENT_MARGIN), in standard deviations, how
+        far from its centre a Gaussian's α can reach 1/255. It depends on the opacity alone, so
+        the CPU projection reads it instead of taking a logarithm per Gaussian and view (a fifth
+        of the projection's time at 1 M Gaussians)."""
+        out = np.empty(len(self), np.float32)
+        _alpha_reach(np.ascontiguousarray(self.opacities.detach().cpu().numpy(), np.float32), out)
+        return out
 
     @classmethod
     def from_scene(cls, scene: GaussianScene, device="cpu") -> "PreparedScene":
@@ -235,7 +246,14 @@ def project(prepared: PreparedScene, camera: Camera, near: float = DEFAULT_NEAR)
 
 
 @numba.njit(parallel=True, cache=True)
-def _project_kernel(means, cov3d, opacities, rot, trans, fx, fy, cx, cy, width, height, near, lim_x, lim_y,
+def _alpha_reach(opacities, out):
+    for i in numba.prange(opacities.shape[0]):
+        out[i] = np.sqrt(np.float32(2.0) * np.log(max(np.float32(1.0), np.float32(255.0) * opacities[i]))
+                         + np.float32(ALPHA_EXTENT_MARGIN))
+
+
+@numba.njit(parallel=True, cache=True)
+def _project_kernel(means, cov3d, opacities, alpha_reach, rot, trans, fx, fy, cx, cy, width, height, near, lim_x, lim_y,
                     splat, bounds, center_px, depth):
     f32 = np.float32
     for i in numba.prange(means.shape[0]):
@@ -279,9 +297,8 @@ def _project_kernel(means, cov3d, opacities, rot, trans, fx, fy, cx, cy, width, 
         inv_det = f32(1.0) / det
         mid = f32(0.5) * (a + c)
         radius = np.ceil(f32(SIGMA_EXTENT) * np.sqrt(mid + np.sqrt(max(f32(0.1), mid * mid - det))))
-        reach = np.sqrt(f32(2.0) * np.log(max(f32(1.0), f32(255.0) * opacities[i])) + f32(ALPHA_EXTENT_MARGIN))
-        rx = min(radius, np.ceil(reach * np.sqrt(a)))
-        ry = min(radius, np.ceil(reach * np.sqrt(c)))
+        rx = min(radius, np.ceil(alpha_reach[i] * np.sqrt(a)))
+        ry = min(radius, np.ceil(alpha_reach[i] * np.sqrt(c)))
         splat[i, 0], splat[i, 1] = u, v
         splat[i, 2], splat[i, 3], splat[i, 4] = c * inv_det, -b * inv_det, a * inv_det
         splat[i, 5] = opacities[i]
@@ -345,7 +362,7 @@ def project_cpu(prepared: PreparedScene, camera: Camera, near: float = DEFAULT_N
                        center_px=np.empty(n, np.int64), depth=np.empty(n, np.float32),
                        key=np.empty(n, np.uint64))
     f32 = np.float32
-    _project_kernel(prepared.means.numpy(), prepared.cov3d.numpy(), prepared.opacities.numpy(),
+    _project_kernel(prepared.means.numpy(), prepared.cov3d.numpy(), prepared.opacities.numpy(), prepared.alpha_reach,
                     camera.rotation.astype(np.float32), camera.translation.astype(np.float32),
                     f32(camera.fx), f32(camera.fy), f32(camera.cx), f32(camera.cy), camera.width,
                     camera.height, f32(near), f32(FRUSTUM_CLAMP * 0.5 * camera.width / camera.fx),

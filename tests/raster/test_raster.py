@@ -22,7 +22,7 @@ from pairgs_ros.raster import (
     write_overlay_png,
 )
 from pairgs_ros.raster import numba_backend
-from pairgs_ros.raster.conventions import CompositeResult, _depth_keys, footprint_bounds, project, project_cpu
+from pairgs_ros.raster.conventions import ALPHA_EXTENT_MARGIN, CompositeResult, _depth_keys, footprint_bounds, project, project_cpu
 from pairgs_ros.raster.multiview import fast_resolution, sample_at
 from pairgs_ros.raster.stats import composite
 
@@ -135,6 +135,14 @@ def test_projections_agree():
     x0, x1, y0, y1 = footprint_bounds(t, camera.width, camera.height)
     boxes = np.stack([x0.numpy(), x1.numpy(), y0.numpy(), y1.numpy()], 1)[live]
     assert (boxes == c.bounds[live]).all(axis=1).mean() > 0.99
+
+
+def test_alpha_reach_is_computed_once_per_scene():
+    prepared = prepare(cube_scene(300, seed=5), "cpu")
+    opacity = prepared.opacities.numpy().astype(np.float64)
+    expected = np.sqrt(2 * np.log(np.maximum(1.0, 255 * opacity)) + ALPHA_EXTENT_MARGIN)
+    np.testing.assert_allclose(prepared.alpha_reach, expected, rtol=1e-6)
+    assert prepared.alpha_reach is prepared.alpha_reach
 
 
 def _square_box_projection(projected, radius, width, height):
