@@ -40,7 +40,9 @@ MODEL_FORMAT = "pairgs-model/4"  # 3: per-Gaussian view weight and view centre; 
 # 3: PairGS-Fast composites views of 960 × 720 and more at a lower resolution; the completion graph;
 # 4: the completion graph's oversized flags; 5: the relation graph leaves out Gaussians no view
 # gives a mask, and relates by graph.relation_codes; 6: PairGS-Fast's depth test instead of compositing;
-# 8: the completion graph links the loose Gaussians outside the relation graph by position.
+# 7: the completion graph keeps each loose Gaussian's nearest node members (and whether it lies in
+# their planes) for completion's comparison, validated on load; 8: the completion graph links the
+# loose Gaussians outside the relation graph by position (kept apart from its edges: link_a, link_b).
 ALGORITHM_VERSION = "8"
 #: A kept hash is trusted only for a file last changed at least this long before it was hashed:
 #: file timestamps advance in ticks (FAT's are 2 s long), and a same-size write in the tick of
@@ -108,6 +110,9 @@ class SegmentationModel:
             tree = ClusterTree.from_arrays(arrays, "tree_")
             missing = [f"completion_{name}" for name in CompletionGraph.FIELDS if f"completion_{name}" not in arrays]
             # An older version's model may lack some or all of them: its key makes it stale and rebuilt.
+            # One of this version lacking one (a version-8 model made before the links were kept
+            # apart from the edges, or a damaged file) is a one-line error naming it; a build then
+            # rebuilds it, a query asks for 'pairgs build'.
             if missing and meta.get("algorithm") == ALGORITHM_VERSION:
                 raise PairGSError(f"model file lacks {missing[0]}", path)
             model = cls(tree=tree, node_features=arrays["node_features"], node_valid=arrays["node_valid"],

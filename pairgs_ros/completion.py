@@ -9,8 +9,9 @@ missing, one of two stacked blocks is absent). After the selection (stage Q):
 1. **grow** into *loose* Gaussians — those in no node with a feature — over the relation graph's
    edges (stage SP's kNN edges with stage PA's affinity e_ij ≥ ``min_affinity``) through loose
    Gaussians that each pass the tests below. One that no view gave a mask has no edge (SP relates
-   only Gaussians with a mask): it is *linked* to its :data:`LINKS` nearest centres at affinity 1
-   instead (no mask tells it apart from what it touches; in a noisier capture most of a base);
+   only Gaussians with a mask): it is *linked* to its :data:`~.completion_neighbours.LINKS`
+   nearest centres at affinity 1 instead (no mask tells it apart from what it touches; in a
+   noisier capture most of a base);
 2. a loose Gaussian must be **surface** — at least ``min_opacity`` opaque and not *oversized*;
    its **lifted feature** (stage IN's, PCA-reduced, L2-normalised) must agree with the
    selection's mean lifted feature: a cosine of at least ``min_cosine``, or one above both 0
@@ -19,7 +20,8 @@ missing, one of two stacked blocks is absent). After the selection (stage Q):
    what surrounds it; that rival is 0 when all are selected); its **anchor** — the node member
    it is most strongly tied to — must be selected, or its tie weaker than ``min_affinity``; and
    it must not lie **on another node's surface**: in the tangent plane (normal to the shortest
-   axis; sine below :data:`TANGENT_SINE`) of at least half of those nearest members, unselected.
+   axis; sine below :data:`~.completion_neighbours.TANGENT_SINE`) of at least half of those
+   nearest members, unselected.
    A loose Gaussian goes with the cluster its masks bind it to most, and the table's fringe,
    whose masks bled into the object on it, continues the table's plane;
 3. **drop** selected Gaussians that are no surface: a planner would take them as surface.
@@ -37,8 +39,10 @@ plural answers stay separable. Everything comes from the build (:class:`Completi
 edges with a loose end and the links, affinities, anchors, reduced lifted features, oversized
 flags, each loose Gaussian's nearest node members and their planes); a query reads the loose
 Gaussians' features and precomputed nearest-member sums, corrects only the rows beside its
-selection (found from its members), and makes one pass over the edges. A scene edit that moves
-or removes Gaussians recomputes the nearest members (:func:`pairgs_ros.edits.apply_edits`).
+selection (found from its members), and makes one pass over the edges and links. A scene edit
+that moves or removes Gaussians finds the nearest members and the links anew
+(:meth:`CompletionGraph.subset`, :func:`pairgs_ros.edits.apply_edits`): links kept from before a
+move would tie the moved Gaussians to where they were.
 """
 
 from __future__ import annotations
@@ -50,24 +54,33 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from .cluster_tree import ClusterTree
+from .completion_neighbours import CHUNK, NEIGHBOURS, nearest_members, position_links
 
 #: A Gaussian is oversized beyond this many times the scene's median relative size (module docstring).
 OVERSIZE = 3.0
 #: Relative size: largest axis over the distance to this nearest centre.
 SIZE_NEIGHBOUR = 8
-#: How many nearest node members each loose Gaussian is compared with (feature and surface).
-NEIGHBOURS = 8
-#: A loose Gaussian lies in a member's tangent plane below this sine of the angle between them.
-TANGENT_SINE = 0.1
-#: A loose Gaussian outside the relation graph is linked to this many nearest other centres.
-LINKS = 8
-#: Loose Gaussians per block when gathering their nearest members (bounds the temporaries).
-CHUNK = 1 << 16
 
 
 def _renumbered(index: np.ndarray, renumber: np.ndarray) -> np.ndarray:
     """``index`` (any shape, −1 for none) through ``renumber`` (N,) (−1 for a Gaussian that went)."""
     return np.where(index >= 0, renumber[np.maximum(index, 0)], -1)
+
+
+def _kept_pairs(a: np.ndarray, b: np.ndarray, renumber: np.ndarray) -> tuple:
+    """The pairs ``a`` – ``b`` (P,) whose two ends remain, through ``renumber`` (N,) (−1 for a
+    Gaussian that went): their ends, (P',) int32 each, and which pairs those are, (P,) bool."""
+    a, b = renumber[a], renumber[b]
+    kept = (a >= 0) & (b >= 0)
+    return a[kept].astype(np.int32), b[kept].astype(np.int32), kept
+
+
+def _untouched(loose: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray, n: int) -> np.ndarray:
+    """The ``loose`` Gaussians (U,) sorted that no edge ``edge_a`` – ``edge_b`` touches, of ``n``."""
+    touched = np.zeros(n, bool)
+    touched[edge_a] = True
+    touched[edge_b] = True
+    return loose[~touched[loose]]
 
 
 class Around(NamedTuple):
@@ -103,10 +116,13 @@ class CompletionGraph:
     features : (N, d) float16
         Lifted features (stage IN, PCA-reduced), L2-normalised; zeros where none was lifted.
     edge_a, edge_b : (E,) int32
-        Relation-graph edges (either direction) with at least one loose end, then the position
-        links of the loose Gaussians outside the relation graph (:func:`position_links`).
+        Relation-graph edges (either direction) with at least one loose end.
     affinity : (E,) float16
-        Their affinity e_ij (stage PA); 1 for a link.
+        Their affinity e_ij (stage PA).
+    link_a, link_b : (L,) int32
+        The position links of the loose Gaussians no relation edge touches, at affinity 1
+        (:func:`~pairgs_ros.completion_neighbours.position_links`): kept apart from the edges,
+        since they follow the centres, which a scene edit moves.
     anchor, anchor_affinity : (U,) int32 and float16
         Per loose Gaussian the member of a node with a feature it has its strongest edge with
         (−1 and 0 when it has none), and that edge's affinity.
@@ -118,7 +134,7 @@ class CompletionGraph:
     in_plane : (U, NEIGHBOURS) bool
         The loose Gaussian lies in each of those members' tangent plane (normal to its shortest
         axis): the sine of the angle between its offset from the member and the plane is below
-        :data:`TANGENT_SINE`.
+        :data:`~.completion_neighbours.TANGENT_SINE`.
     """
 
     loose: np.ndarray
@@ -126,57 +142,82 @@ class CompletionGraph:
     edge_a: np.ndarray
     edge_b: np.ndarray
     affinity: np.ndarray
+    link_a: np.ndarray
+    link_b: np.ndarray
     anchor: np.ndarray
     anchor_affinity: np.ndarray
     oversized: np.ndarray
     neighbours: np.ndarray
     in_plane: np.ndarray
 
-    FIELDS = ("loose", "features", "edge_a", "edge_b", "affinity", "anchor", "anchor_affinity", "oversized",
-              "neighbours", "in_plane")
+    FIELDS = ("loose", "features", "edge_a", "edge_b", "affinity", "link_a", "link_b", "anchor", "anchor_affinity",
+              "oversized", "neighbours", "in_plane")
 
     def to_arrays(self, prefix: str = "") -> dict:
         return {prefix + name: getattr(self, name) for name in self.FIELDS}
 
     @classmethod
     def from_arrays(cls, arrays, prefix: str = "") -> "CompletionGraph":
-        """The graph stored under ``prefix``; PairGSError naming the field when the nearest
-        members are not (U, NEIGHBOURS) integers in −1 … N − 1 with a bool ``in_plane`` alike."""
+        """The graph stored under ``prefix``; PairGSError naming the first field whose shape, type
+        or range does not fit the others (as the attributes say), so that a damaged or foreign
+        file fails on load in one line, not with a traceback or at the first query."""
         from .errors import PairGSError
 
         fields = {name: arrays[prefix + name] for name in cls.FIELDS}
-        shape = (len(fields["loose"]), NEIGHBOURS)
-        neighbours, in_plane = fields["neighbours"], fields["in_plane"]
-        if neighbours.shape != shape or neighbours.dtype.kind not in "iu" or \
-                (neighbours.size and not -1 <= neighbours.min() <= neighbours.max() < len(fields["features"])):
-            raise PairGSError(f"model field {prefix}neighbours is not {shape} Gaussian indices (-1 for none)")
-        if in_plane.shape != shape or in_plane.dtype != bool:
-            raise PairGSError(f"model field {prefix}in_plane is not {shape} bool")
+
+        def check(name, fits, what):
+            if not fits(fields[name]):
+                raise PairGSError(f"model field {prefix}{name} is not {what}")
+
+        check("features", lambda value: value.ndim == 2 and value.dtype.kind == "f", "a 2-D float array")
+        n = len(fields["features"])
+
+        def indices(shape, low=0):
+            return lambda value: value.shape == shape and value.dtype.kind in "iu" and \
+                (not value.size or low <= value.min() <= value.max() < n)
+
+        loose = fields["loose"]
+        check("loose", lambda value: value.ndim == 1 and indices(value.shape)(value) and
+              (np.diff(value.astype(np.int64)) > 0).all(), f"sorted distinct Gaussian indices in 0 … {n - 1}")
+        check("affinity", lambda value: value.ndim == 1 and value.dtype.kind == "f", "a 1-D float array")
+        check("link_a", lambda value: value.ndim == 1, "a 1-D array")
+        u, e, links = (len(loose),), fields["affinity"].shape, fields["link_a"].shape
+        for name, shape in (("edge_a", e), ("edge_b", e), ("link_a", links), ("link_b", links)):
+            check(name, indices(shape), f"{shape} Gaussian indices")
+        check("anchor", indices(u, -1), f"{u} Gaussian indices (-1 for none)")
+        check("anchor_affinity", lambda value: value.shape == u and value.dtype.kind == "f", f"{u} floats")
+        check("oversized", lambda value: value.shape == (n,) and value.dtype == bool, f"{(n,)} bool")
+        shape = (len(loose), NEIGHBOURS)
+        check("neighbours", indices(shape, -1), f"{shape} Gaussian indices (-1 for none)")
+        check("in_plane", lambda value: value.shape == shape and value.dtype == bool, f"{shape} bool")
         return cls(**fields)
 
     def subset(self, present: np.ndarray, scene=None, members=None) -> "CompletionGraph":
         """The graph over the Gaussians where ``present`` (N,) bool is set, renumbered as
-        ``np.flatnonzero(present)`` (a scene edit removed the others): their edges go, and an
-        anchor or a nearest member that went leaves its loose Gaussian without it. Given the edited
-        ``scene`` (its Gaussians numbered so) and ``members`` (N',) bool, the nearest members are
-        found anew among those instead (a move changed their offsets and planes, a removal left
-        rows short, a node that stopped answering has none), so the graph is made once."""
+        ``np.flatnonzero(present)`` (a scene edit removed the others): their edges and links go,
+        and an anchor or a nearest member that went leaves its loose Gaussian without it. Given
+        the edited ``scene`` (its Gaussians numbered so) and ``members`` (N',) bool, the nearest
+        members are found anew among those, and the links anew for the loose Gaussians no
+        remaining edge touches (a move changed the offsets, planes and nearest centres, a
+        removal left rows short and may have taken a Gaussian's last edge, a node that stopped
+        answering has no members), so the graph is made once."""
         renumber = np.full(len(present), -1, np.int64)
         renumber[present] = np.arange(int(present.sum()))
-        edge_a, edge_b = renumber[self.edge_a], renumber[self.edge_b]
-        edges = (edge_a >= 0) & (edge_b >= 0)
+        edge_a, edge_b, edges = _kept_pairs(self.edge_a, self.edge_b, renumber)
         kept = present[self.loose]
         anchor = _renumbered(self.anchor, renumber)[kept]
         loose = renumber[self.loose[kept]]
         if scene is None:
             neighbours = _renumbered(self.neighbours, renumber)[kept].astype(np.int32)
             in_plane = self.in_plane[kept] & (neighbours >= 0)
+            link_a, link_b, _ = _kept_pairs(self.link_a, self.link_b, renumber)
         else:
             neighbours, in_plane = nearest_members(scene.means, scene.quats, scene.log_scales, loose,
                                                    np.flatnonzero(members))
-        return CompletionGraph(loose=loose, features=self.features[present],
-                               edge_a=edge_a[edges].astype(np.int32), edge_b=edge_b[edges].astype(np.int32),
-                               affinity=self.affinity[edges], anchor=anchor.astype(np.int32),
+            link_a, link_b = position_links(scene.means, _untouched(loose, edge_a, edge_b, len(scene.means)))
+        return CompletionGraph(loose=loose, features=self.features[present], edge_a=edge_a, edge_b=edge_b,
+                               affinity=self.affinity[edges], link_a=link_a, link_b=link_b,
+                               anchor=anchor.astype(np.int32),
                                anchor_affinity=np.where(anchor >= 0, self.anchor_affinity[kept], 0).astype(np.float16),
                                oversized=self.oversized[present], neighbours=neighbours, in_plane=in_plane)
 
@@ -250,56 +291,6 @@ def oversized(means: np.ndarray, log_scales: np.ndarray) -> np.ndarray:
     return out
 
 
-def nearest_members(means: np.ndarray, quats: np.ndarray, log_scales: np.ndarray, loose: np.ndarray,
-                    members: np.ndarray) -> tuple:
-    """Per ``loose`` Gaussian (U,) its :data:`NEIGHBOURS` nearest ``members`` (V,) by centre
-    (``means`` (N, 3)), (U, NEIGHBOURS) int32 with −1 past V, and whether it lies in their
-    tangent planes (:class:`CompletionGraph`'s ``in_plane``, (U, NEIGHBOURS) bool); ``quats``
-    (N, 4) and ``log_scales`` (N, 3) give each member's shortest axis."""
-    from scipy.spatial import cKDTree
-
-    from .target import shortest_axes
-
-    neighbours = np.full((len(loose), NEIGHBOURS), -1, np.int32)
-    in_plane = np.zeros((len(loose), NEIGHBOURS), bool)
-    if not len(loose) or not len(members):
-        return neighbours, in_plane
-    means = np.asarray(means, np.float64)
-    k = min(NEIGHBOURS, len(members))
-    search = cKDTree(means[members], balanced_tree=False, compact_nodes=False)
-    axes = shortest_axes(np.asarray(quats)[members], np.asarray(log_scales)[members])
-    for start in range(0, len(loose), CHUNK):
-        rows = slice(start, start + CHUNK)
-        centres = means[loose[rows]]
-        _, nearest = search.query(centres, k=k)
-        nearest = np.asarray(nearest).reshape(len(centres), k)  # positions in ``members``
-        offset = centres[:, None, :] - means[members[nearest]]
-        length = np.linalg.norm(offset, axis=2)
-        # a loose Gaussian at a member's very centre lies in its plane (0 / 1e-12)
-        in_plane[rows, :k] = np.abs(np.einsum("ukd,ukd->uk", axes[nearest], offset)) < \
-            TANGENT_SINE * np.maximum(length, 1e-12)
-        neighbours[rows, :k] = members[nearest]
-    return neighbours, in_plane
-
-
-def position_links(means: np.ndarray, outside: np.ndarray) -> tuple:
-    """Each of the Gaussians ``outside`` (L,) linked to its :data:`LINKS` nearest other centres
-    (``means`` (N, 3)): two (L · LINKS,) int32 arrays of edge ends, fewer links in a scene of no
-    more than :data:`LINKS` Gaussians."""
-    from scipy.spatial import cKDTree
-
-    k = min(LINKS, len(means) - 1)
-    if not len(outside) or k < 1:
-        return np.zeros(0, np.int32), np.zeros(0, np.int32)
-    means = np.asarray(means, np.float64)
-    _, nearest = cKDTree(means, balanced_tree=False, compact_nodes=False).query(means[outside], k=k + 1)
-    nearest = np.asarray(nearest).reshape(len(outside), k + 1)
-    # itself is among its k + 1 nearest unless more than k others share its centre: the first k others
-    other = nearest != outside[:, None]
-    keep = other & (np.cumsum(other, axis=1) <= k)
-    return np.broadcast_to(outside[:, None], nearest.shape)[keep].astype(np.int32), nearest[keep].astype(np.int32)
-
-
 def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray, dst: np.ndarray,
                      affinity: np.ndarray, lifted: np.ndarray, means: np.ndarray, quats: np.ndarray,
                      log_scales: np.ndarray) -> CompletionGraph:
@@ -328,15 +319,11 @@ def completion_graph(tree: ClusterTree, node_valid: np.ndarray, src: np.ndarray,
     neighbours, in_plane = nearest_members(means, quats, log_scales, loose_index, np.flatnonzero(~loose))
     # The loose Gaussians no view gave a mask (outside the relation graph, no edge) are linked by
     # position, with affinity 1: no mask tells them apart from what they touch. Links make no anchor.
-    touched = np.zeros(len(loose), bool)
-    touched[src] = True
-    touched[dst] = True
-    link_a, link_b = position_links(means, loose_index[~touched[loose_index]])
-    return CompletionGraph(loose=loose_index, features=features.astype(np.float16),
-                           edge_a=np.concatenate([src[keep], link_a]).astype(np.int32),
-                           edge_b=np.concatenate([dst[keep], link_b]).astype(np.int32),
-                           affinity=np.append(affinity[keep], np.ones(len(link_a), np.float32)).astype(np.float16),
-                           anchor=anchor,
+    # (Every edge touching a loose Gaussian is kept: those are the loose Gaussians no kept edge touches.)
+    edge_a, edge_b = src[keep].astype(np.int32), dst[keep].astype(np.int32)
+    link_a, link_b = position_links(means, _untouched(loose_index, edge_a, edge_b, len(loose)))
+    return CompletionGraph(loose=loose_index, features=features.astype(np.float16), edge_a=edge_a, edge_b=edge_b,
+                           affinity=affinity[keep].astype(np.float16), link_a=link_a, link_b=link_b, anchor=anchor,
                            anchor_affinity=anchor_affinity, oversized=oversized(means, log_scales),
                            neighbours=neighbours, in_plane=in_plane)
 
@@ -392,7 +379,7 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
     surface = (np.asarray(opacities) >= settings.min_opacity) & ~graph.oversized
     removed = np.flatnonzero(selected & ~surface)
     added = np.zeros(0, np.int64)
-    if selected.any() and len(graph.edge_a):
+    if selected.any() and (len(graph.edge_a) or len(graph.link_a)):
         features = graph.features
         centre = features[selected].astype(np.float32).sum(axis=0)
         centre /= max(float(np.linalg.norm(centre)), 1e-12)
@@ -426,7 +413,9 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
         active = selected.copy()
         active[loose[agrees]] = True
         keep = (graph.affinity >= settings.min_affinity) & active[graph.edge_a] & active[graph.edge_b]
-        a, b = graph.edge_a[keep], graph.edge_b[keep]
+        linked = active[graph.link_a] & active[graph.link_b] & (settings.min_affinity <= 1.0)  # a link's is 1
+        a = np.concatenate([graph.edge_a[keep], graph.link_a[linked]])
+        b = np.concatenate([graph.edge_b[keep], graph.link_b[linked]])
         if len(a):
             # Components over the Gaussians these edges touch, numbered compactly (a lookup, not
             # np.unique: no sort of the endpoints).

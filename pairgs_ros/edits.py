@@ -16,7 +16,10 @@ their index in the scene file (so that the log outlives any model of the scene),
   centres (so that their normals keep facing the side they were seen from).
 
 Target completion's nearest node members are found anew in the edited scene, among the members
-of the nodes that still answer.
+of the nodes that still answer, and so are its position links (each loose Gaussian that no
+remaining relation edge touches, linked to its nearest centres): links kept from the scene as
+built would tie moved Gaussians to where they were, and leave a loose Gaussian whose last edge a
+removal took unlinked.
 
 The log is JSON (no pickled objects), written atomically to ``<cache_dir>/edits-<tag>.json``,
 the tag hashing the scene's folder as the model's file name does; it records how many

@@ -23,6 +23,8 @@ def _model():
                              completion=CompletionGraph(loose=np.array([3]), features=np.eye(4, 2, dtype=np.float16),
                                                         edge_a=np.array([2], np.int32), edge_b=np.array([3], np.int32),
                                                         affinity=np.array([0.5], np.float16),
+                                                        link_a=np.array([1], np.int32),
+                                                        link_b=np.array([0], np.int32),
                                                         anchor=np.array([2], np.int32),
                                                         anchor_affinity=np.array([0.5], np.float16),
                                                         oversized=np.array([False, False, True, False]),
@@ -39,6 +41,7 @@ def test_save_load_round_trip(tmp_path):
     np.testing.assert_array_equal(again.node_features, np.eye(2, 3))
     np.testing.assert_array_equal(again.gaussian_weight, np.arange(4))
     assert again.completion.loose.tolist() == [3] and again.completion.affinity.tolist() == [0.5]
+    assert again.completion.link_a.tolist() == [1] and again.completion.link_b.tolist() == [0]
     np.testing.assert_array_equal(again.completion.features, np.eye(4, 2))
     assert again.completion.oversized.tolist() == [False, False, True, False]
     np.testing.assert_array_equal(again.completion.neighbours, _model().completion.neighbours)
@@ -51,7 +54,9 @@ def test_an_older_models_missing_completion_arrays_make_it_stale_and_a_current_o
     _model().save(path)
     arrays = dict(np.load(path))
     newer = ("completion_neighbours", "completion_in_plane")  # what a version-6 model lacks
-    for dropped in (newer, [name for name in arrays if name.startswith("completion_")]):
+    # a version-8 model that kept its links among the edges lacks the links' own fields
+    links = ("completion_link_a", "completion_link_b")
+    for dropped in (newer, links, [name for name in arrays if name.startswith("completion_")]):
         monkeypatch.setattr(cache, "ALGORITHM_VERSION", cache.ALGORITHM_VERSION + "-next")  # the model: older
         np.savez(path, **{name: value for name, value in arrays.items() if name not in dropped})
         assert SegmentationModel.load(path).completion is None  # loads: its key makes it stale, rebuilt
@@ -66,6 +71,19 @@ def test_stored_nearest_members_that_do_not_fit_are_one_line_errors(tmp_path):
     arrays = dict(np.load(path))
     np.savez(path, **{**arrays, "completion_neighbours": np.zeros((3, 8), np.int32)})
     with pytest.raises(PairGSError, match=r"m.npz: model field completion_neighbours is not \(1, 8\)"):
+        SegmentationModel.load(path)
+
+
+@pytest.mark.parametrize("name, value, message", [
+    ("completion_loose", np.array([0, 7]), "completion_loose is not sorted distinct Gaussian indices in 0 … 3"),
+    ("completion_edge_a", np.array([99], np.int32), r"completion_edge_a is not \(1,\) Gaussian indices"),
+    ("completion_link_b", np.array([4], np.int32), r"completion_link_b is not \(1,\) Gaussian indices"),
+])
+def test_stored_completion_indices_outside_the_scene_are_one_line_errors(tmp_path, name, value, message):
+    path = tmp_path / "m.npz"
+    _model().save(path)
+    np.savez(path, **{**dict(np.load(path)), name: value})
+    with pytest.raises(PairGSError, match=f"m.npz: model field {message}"):
         SegmentationModel.load(path)
 
 

@@ -1,4 +1,5 @@
 import dataclasses
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -11,7 +12,6 @@ from pairgs_ros.completion import (
     complete,
     completion_graph,
     in_valid_node,
-    nearest_members,
     oversized,
     selection_instances,
 )
@@ -46,6 +46,7 @@ def test_the_graph_keeps_loose_gaussians_their_edges_and_unit_features():
     assert in_valid_node(tree, np.array([True, False, True])).nonzero()[0].tolist() == [0, 1, 2, 3, 10, 11]
     # Edges with a loose end only: 0-1 and 11-10 join two members of nodes.
     assert list(zip(graph.edge_a.tolist(), graph.edge_b.tolist())) == [(3, 4), (4, 5), (5, 6), (5, 8), (2, 9)]
+    assert len(graph.link_a) == len(graph.link_b) == 0  # every loose Gaussian has an edge
     np.testing.assert_allclose(np.linalg.norm(graph.features.astype(np.float32), axis=1), 1, atol=1e-3)
     # The strongest edge of each loose Gaussian to a node's member: 8 and 9 have none but 9's 2.
     assert graph.anchor.tolist() == [3, 6, -1, 2]
@@ -106,27 +107,64 @@ def test_loose_gaussians_outside_the_relation_graph_are_linked_by_position():
     means = np.stack([np.arange(6) * 1e-3, np.zeros(6), np.zeros(6)], axis=1)
     graph = completion_graph(tree, np.ones(1, bool), np.array([0, 2]), np.array([1, 3]), np.array([0.9, 0.9]),
                              features, means, np.tile([1.0, 0, 0, 0], (6, 1)), np.full((6, 3), np.log(1e-3)))
-    links = graph.affinity == 1
     # each of 4 and 5 to all five others (fewer Gaussians than LINKS), and no anchor from them
-    assert sorted(zip(graph.edge_a[links].tolist(), graph.edge_b[links].tolist())) == \
+    assert sorted(zip(graph.link_a.tolist(), graph.link_b.tolist())) == \
         [(a, b) for a in (4, 5) for b in range(6) if b != a]
+    assert list(zip(graph.edge_a.tolist(), graph.edge_b.tolist())) == [(2, 3)]
     assert graph.anchor.tolist() == [2, -1, -1]
     assert complete(graph, tree, [0], np.full(6, 0.9)).added.tolist() == [3, 4]
+    assert complete(graph, tree, [0], np.full(6, 0.9), CompletionSettings(min_affinity=1.01)).added.tolist() == []
 
 
-def test_position_links_skip_the_gaussian_itself_also_among_shared_centres():
-    means = np.zeros((12, 3))
-    means[11] = 1.0
-    a, b = completion.position_links(means, np.array([0, 11]))
-    assert len(a) == 2 * completion.LINKS and not (a == b).any()
-    assert len(set(b[a == 0].tolist())) == len(set(b[a == 11].tolist())) == completion.LINKS
+def _table_and_elsewhere():
+    """A table node (0-9, 1 mm apart along x) and an object node far along x (11-20, 100-109 mm),
+    all flat along x; loose 10 at 10 mm has the table's feature and no relation edge (linked)."""
+    tree = ClusterTree(21, parent=[-1, -1], level=[1, 1], threshold=[0.6] * 2, member_start=[0, 10, 20],
+                       member_index=list(range(10)) + list(range(11, 21)), thresholds=[0.6])
+    x = np.r_[np.arange(11), np.arange(100, 110)] * 1e-3
+    means = np.c_[x, np.zeros(21), np.zeros(21)]
+    features = np.array([E2] * 11 + [E1] * 10, np.float32)
+    scene = SimpleNamespace(means=means, quats=np.tile([1.0, 0, 0, 0], (21, 1)),
+                            log_scales=np.log(np.tile([1e-4, 1e-3, 1e-3], (21, 1))))
+    graph = completion_graph(tree, np.ones(2, bool), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
+                             features, scene.means, scene.quats, scene.log_scales)
+    return tree, graph, scene
+
+
+def test_an_edit_links_the_loose_gaussians_anew_where_they_are_now():
+    tree, graph, scene = _table_and_elsewhere()
+    assert sorted(graph.link_b.tolist()) == list(range(2, 10))
+    assert complete(graph, tree, [0], np.ones(21)).added.tolist() == [10]
+    # 10 moves among the object's members: links kept from before would still tie it to the table
+    means = scene.means.copy()
+    means[10, 0] = 105.5e-3
+    edited = graph.subset(np.ones(21, bool), SimpleNamespace(**{**vars(scene), "means": means}),
+                          in_valid_node(tree, np.ones(2, bool)))
+    assert edited.link_a.tolist() == [10] * 8 and sorted(edited.link_b.tolist()) == list(range(13, 21))
+    assert complete(edited, tree, [0], np.ones(21)).added.tolist() == []
+    # without the scene (a removal alone moves nothing) the links are renumbered, those to a Gaussian that went gone
+    kept = graph.subset(np.arange(21) != 9)
+    assert sorted(kept.link_b.tolist()) == list(range(2, 9)) and kept.link_a.tolist() == [9] * 7
+
+
+def test_a_removal_that_takes_a_loose_gaussians_last_edge_links_it_by_position():
+    tree, graph, scene = _table_and_elsewhere()
+    graph = dataclasses.replace(graph, edge_a=np.array([9], np.int32), edge_b=np.array([10], np.int32),
+                                affinity=np.array([0.9], np.float16), link_a=np.zeros(0, np.int32),
+                                link_b=np.zeros(0, np.int32))
+    present = np.arange(21) != 9
+    edited = graph.subset(present, SimpleNamespace(means=scene.means[present], quats=scene.quats[present],
+                                                   log_scales=scene.log_scales[present]), np.arange(20) != 9)
+    assert len(edited.edge_a) == 0 and sorted(edited.link_b.tolist()) == list(range(1, 9))
+    assert edited.link_a.tolist() == [9] * 8  # 10 renumbered
 
 
 def test_an_empty_selection_or_graph_completes_to_nothing_new():
     tree, graph, opacities = _scene()
     assert len(complete(graph, tree, [], opacities).indices) == 0
     bare = dataclasses.replace(graph, edge_a=np.zeros(0, np.int32), edge_b=np.zeros(0, np.int32),
-                               affinity=np.zeros(0, np.float16))
+                               affinity=np.zeros(0, np.float16), link_a=np.zeros(0, np.int32),
+                               link_b=np.zeros(0, np.int32))
     assert complete(bare, tree, [0], opacities).indices.tolist() == [0, 2, 3]
 
 
@@ -267,35 +305,50 @@ def test_half_the_nearest_members_planes_make_another_nodes_surface():
     assert 31 in complete(_with(graph, 31, in_plane=np.arange(8) < 3), tree, [1], opacities).added
 
 
-def test_a_loose_gaussian_lies_in_a_members_plane_below_the_sine_bound():
-    # one member at the origin, flat along z; loose Gaussians 1 mm away at sines 0.05 and 0.2
-    means = np.array([[0, 0, 0], [1e-3, 0, 5e-5], [1e-3, 0, 2e-4]])
-    log_scales = np.log(np.array([[1e-3, 1e-3, 1e-4]] * 3))
-    neighbours, in_plane = nearest_members(means, np.tile([1.0, 0, 0, 0], (3, 1)), log_scales, np.array([1, 2]),
-                                           np.array([0]))
-    assert neighbours[:, 0].tolist() == [0, 0] and (neighbours[:, 1:] == -1).all()
-    assert in_plane[:, 0].tolist() == [True, False] and not in_plane[:, 1:].any()
+def _refused(graph, name, value, message):
+    with pytest.raises(PairGSError, match=f"model field c_{name} is not {message}"):
+        CompletionGraph.from_arrays({**graph.to_arrays("c_"), "c_" + name: value}, "c_")
 
 
-def test_stored_nearest_members_of_the_wrong_shape_or_range_are_refused():
-    _, graph, _ = _table_and_object()
-    arrays = graph.to_arrays("c_")
+def test_stored_fields_of_the_wrong_shape_type_or_range_are_refused_by_name():
+    _, graph, _ = _table_and_object()  # 34 Gaussians, 4 loose, 4 edges
+    CompletionGraph.from_arrays(graph.to_arrays("c_"), "c_")  # as stored: fits
     for name, value, message in [
-            ("c_neighbours", graph.neighbours[:, :3], "c_neighbours is not"),
-            ("c_neighbours", graph.neighbours.astype(np.float32), "c_neighbours is not"),
-            ("c_neighbours", np.where(graph.neighbours > 0, 34, graph.neighbours), "c_neighbours is not"),
-            ("c_neighbours", np.full_like(graph.neighbours, -2), "c_neighbours is not"),
-            ("c_in_plane", graph.in_plane.astype(np.int8), "c_in_plane is not")]:
-        with pytest.raises(PairGSError, match=message):
-            CompletionGraph.from_arrays({**arrays, name: value}, "c_")
+            ("neighbours", graph.neighbours[:, :3], r"\(4, 8\) Gaussian indices"),
+            ("neighbours", graph.neighbours.astype(np.float32), r"\(4, 8\)"),
+            ("neighbours", np.where(graph.neighbours > 0, 34, graph.neighbours), r"\(4, 8\)"),
+            ("neighbours", np.full_like(graph.neighbours, -2), r"\(4, 8\)"),
+            ("in_plane", graph.in_plane.astype(np.int8), r"\(4, 8\) bool"),
+            ("features", graph.features[:, 0], "a 2-D float array"),
+            ("loose", np.array([30, 31, 33, 32]), "sorted distinct Gaussian indices in 0 … 33"),
+            ("loose", np.array([30, 31, 31, 32]), "sorted"),
+            ("loose", np.array([30, 31, 32, 34]), "sorted"),
+            ("loose", graph.loose.astype(np.float64), "sorted"),
+            ("affinity", graph.affinity[:, None], "a 1-D float array"),
+            ("edge_a", np.full_like(graph.edge_a, 99), r"\(4,\) Gaussian indices"),
+            ("edge_a", np.full_like(graph.edge_a, -1), r"\(4,\)"),
+            ("edge_b", graph.edge_b[:-1], r"\(4,\)"),
+            ("link_a", np.zeros((1, 1), np.int32), "a 1-D array"),
+            ("link_b", np.zeros(1, np.int32), r"\(0,\) Gaussian indices"),
+            ("anchor", np.full_like(graph.anchor, -2), r"\(4,\) Gaussian indices \(-1 for none\)"),
+            ("anchor", np.full_like(graph.anchor, 34), r"\(4,\)"),
+            ("anchor", graph.anchor[:-1], r"\(4,\)"),
+            ("anchor_affinity", graph.anchor_affinity[:-1], r"\(4,\) floats"),
+            ("oversized", graph.oversized[:-1], r"\(34,\) bool"),
+            ("oversized", graph.oversized.astype(np.int8), r"\(34,\) bool")]:
+        _refused(graph, name, value, message)
 
 
-def test_blocks_of_loose_gaussians_give_the_same_nearest_members_and_sums(monkeypatch):
+def test_stored_links_out_of_the_scene_are_refused():
+    _, graph, _ = _table_and_elsewhere()  # 21 Gaussians, 8 links
+    _refused(graph, "link_a", np.full_like(graph.link_a, 21), r"\(8,\) Gaussian indices")
+    _refused(graph, "link_b", graph.link_b[:-1], r"\(8,\)")
+
+
+def test_blocks_of_loose_gaussians_give_the_same_sums(monkeypatch):
     _, whole, _ = _table_and_object()
     monkeypatch.setattr(completion, "CHUNK", 3)  # the four loose Gaussians in two blocks
     _, blocks, _ = _table_and_object()
-    np.testing.assert_array_equal(blocks.neighbours, whole.neighbours)
-    np.testing.assert_array_equal(blocks.in_plane, whole.in_plane)
     for mine, theirs in zip(blocks.around, whole.around):
         np.testing.assert_array_equal(mine, theirs)
 

@@ -1,0 +1,83 @@
+"""Target completion's neighbourhoods: where each loose Gaussian lies among the others.
+
+Two kNN queries over the Gaussians' centres, made at build time and again when a scene edit
+moves or removes Gaussians (:meth:`pairgs_ros.completion.CompletionGraph.subset`):
+
+- each loose Gaussian's :data:`NEIGHBOURS` nearest node members, and whether it lies in their
+  tangent planes (the feature comparison and the surface test of :mod:`pairgs_ros.completion`);
+- the *position links* of the loose Gaussians outside the relation graph (no view gave them a
+  mask, so stage SP relates them to nothing): each to its :data:`LINKS` nearest centres.
+
+Both query in blocks of :data:`CHUNK` Gaussians, which bounds the temporaries.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: How many nearest node members each loose Gaussian is compared with (feature and surface).
+NEIGHBOURS = 8
+#: A loose Gaussian lies in a member's tangent plane below this sine of the angle between them.
+TANGENT_SINE = 0.1
+#: A loose Gaussian outside the relation graph is linked to this many nearest other centres.
+LINKS = 8
+#: Gaussians per block of a query (bounds the temporaries).
+CHUNK = 1 << 16
+
+
+def _search(points: np.ndarray):
+    from scipy.spatial import cKDTree
+
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)
+
+
+def nearest_members(means: np.ndarray, quats: np.ndarray, log_scales: np.ndarray, loose: np.ndarray,
+                    members: np.ndarray) -> tuple:
+    """Per ``loose`` Gaussian (U,) its :data:`NEIGHBOURS` nearest ``members`` (V,) by centre
+    (``means`` (N, 3)), (U, NEIGHBOURS) int32 with −1 past V, and whether it lies in their
+    tangent planes (:class:`~pairgs_ros.completion.CompletionGraph`'s ``in_plane``,
+    (U, NEIGHBOURS) bool); ``quats`` (N, 4) and ``log_scales`` (N, 3) give each member's
+    shortest axis."""
+    from .target import shortest_axes
+
+    neighbours = np.full((len(loose), NEIGHBOURS), -1, np.int32)
+    in_plane = np.zeros((len(loose), NEIGHBOURS), bool)
+    if not len(loose) or not len(members):
+        return neighbours, in_plane
+    means = np.asarray(means, np.float64)
+    k = min(NEIGHBOURS, len(members))
+    search = _search(means[members])
+    axes = shortest_axes(np.asarray(quats)[members], np.asarray(log_scales)[members])
+    for start in range(0, len(loose), CHUNK):
+        rows = slice(start, start + CHUNK)
+        centres = means[loose[rows]]
+        _, nearest = search.query(centres, k=k)
+        nearest = np.asarray(nearest).reshape(len(centres), k)  # positions in ``members``
+        offset = centres[:, None, :] - means[members[nearest]]
+        length = np.linalg.norm(offset, axis=2)
+        # a loose Gaussian at a member's very centre lies in its plane (0 / 1e-12)
+        in_plane[rows, :k] = np.abs(np.einsum("ukd,ukd->uk", axes[nearest], offset)) < \
+            TANGENT_SINE * np.maximum(length, 1e-12)
+        neighbours[rows, :k] = members[nearest]
+    return neighbours, in_plane
+
+
+def position_links(means: np.ndarray, outside: np.ndarray) -> tuple:
+    """Each of the Gaussians ``outside`` (L,) linked to its :data:`LINKS` nearest other centres
+    (``means`` (N, 3)): two (L · LINKS,) int32 arrays of link ends, fewer links in a scene of no
+    more than :data:`LINKS` Gaussians."""
+    k = min(LINKS, len(means) - 1)
+    if not len(outside) or k < 1:
+        return np.zeros(0, np.int32), np.zeros(0, np.int32)
+    means = np.asarray(means, np.float64)
+    search = _search(means)
+    ends = []
+    for start in range(0, len(outside), CHUNK):
+        block = outside[start:start + CHUNK]
+        _, nearest = search.query(means[block], k=k + 1)
+        nearest = np.asarray(nearest).reshape(len(block), k + 1)
+        # itself is among its k + 1 nearest unless more than k others share its centre: the first k others
+        other = nearest != block[:, None]
+        keep = other & (np.cumsum(other, axis=1) <= k)
+        ends.append((np.broadcast_to(block[:, None], nearest.shape)[keep], nearest[keep]))
+    return tuple(np.concatenate(side).astype(np.int32) for side in zip(*ends))

@@ -1,0 +1,36 @@
+import numpy as np
+
+from pairgs_ros import completion_neighbours
+from pairgs_ros.completion_neighbours import LINKS, nearest_members, position_links
+
+
+def test_a_loose_gaussian_lies_in_a_members_plane_below_the_sine_bound():
+    # one member at the origin, flat along z; loose Gaussians 1 mm away at sines 0.05 and 0.2
+    means = np.array([[0, 0, 0], [1e-3, 0, 5e-5], [1e-3, 0, 2e-4]])
+    log_scales = np.log(np.array([[1e-3, 1e-3, 1e-4]] * 3))
+    neighbours, in_plane = nearest_members(means, np.tile([1.0, 0, 0, 0], (3, 1)), log_scales, np.array([1, 2]),
+                                           np.array([0]))
+    assert neighbours[:, 0].tolist() == [0, 0] and (neighbours[:, 1:] == -1).all()
+    assert in_plane[:, 0].tolist() == [True, False] and not in_plane[:, 1:].any()
+
+
+def test_position_links_skip_the_gaussian_itself_also_among_shared_centres():
+    means = np.zeros((12, 3))
+    means[11] = 1.0
+    a, b = position_links(means, np.array([0, 11]))
+    assert len(a) == 2 * LINKS and not (a == b).any()
+    assert len(set(b[a == 0].tolist())) == len(set(b[a == 11].tolist())) == LINKS
+    assert [len(side) for side in position_links(means[:1], np.array([0]))] == [0, 0]  # no other centre
+
+
+def test_blocks_give_the_same_nearest_members_and_links(monkeypatch):
+    rng = np.random.default_rng(0)
+    means = rng.uniform(0, 0.1, (300, 3))
+    quats, log_scales = rng.normal(size=(300, 4)), np.log(rng.uniform(1e-3, 5e-3, (300, 3)))
+    loose, members = np.sort(rng.choice(300, 40, replace=False)), np.arange(0, 300, 3)
+    whole = nearest_members(means, quats, log_scales, loose, members), position_links(means, loose)
+    monkeypatch.setattr(completion_neighbours, "CHUNK", 7)  # 40 in six blocks, the last one short
+    blocks = nearest_members(means, quats, log_scales, loose, members), position_links(means, loose)
+    for mine, theirs in zip([*blocks[0], *blocks[1]], [*whole[0], *whole[1]]):
+        np.testing.assert_array_equal(mine, theirs)
+    assert len(whole[1][0]) == 40 * LINKS
