@@ -2,9 +2,10 @@
 with the part it names, not with its whole object.
 
 When the node a query selects is what the phrase's modifier ("mug") names rather than the phrase
-(:func:`modifier_object`), the whole object is not the answer: the node the selection started
-from answers when it is the part's own (promotion took it up to its object), else the node below
-the object that the phrase sets apart from it (:func:`part_below`), else nothing, with a reason.
+(the modifier leads on it, :func:`modifier_lead`), the whole object is not the answer: the node
+the selection started from answers when it is the part's own (promotion took it up to its
+object), else the node below the object that the phrase sets apart from it (:func:`part_below`),
+else nothing, with a reason.
 When the modifier leads on the node by a tie only, that node below answers if there is one, else
 the node (the phrase may name the object itself, "a rabbit figurine").
 Split from :mod:`.query` (requests and selection), whose engine it reads scores from.
@@ -13,7 +14,7 @@ Split from :mod:`.query` (requests and selection), whose engine it reads scores 
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Callable, Optional, Tuple
+from typing import TYPE_CHECKING, Callable, Optional
 
 import numpy as np
 
@@ -49,62 +50,60 @@ def check_part(engine: "QueryEngine", result: "QueryResult", modifier: str, scor
 
     ``scores`` (M,) are the query's node scores; ``phrase_contrast`` its cosines'
     :func:`~.query.contrast`; ``reselect(tolerance)`` the query's selection again under another
-    ancestor tolerance (0: unpromoted). Unchanged when its node is not what the modifier names
-    or the phrase scores it as high as the modifier; on a tie (:func:`modifier_object`) the part
-    :func:`part_below` finds, else unchanged; else its unpromoted node when that is not what the
-    modifier names (the part's own node), else :func:`part_below`, the part or nothing.
+    ancestor tolerance (0: unpromoted). The node is what the modifier names rather than the
+    phrase when the modifier selects it or a node nested with it and leads the phrase on it
+    (:func:`modifier_lead`) by more than PART_TIE × ``phrase_contrast``: "mug handle" selects the
+    mug node, the tree has no node for the handle as such, and the whole mug is not the answer.
+    Then its unpromoted node answers when that is not what the modifier names (the part's own
+    node), else :func:`part_below`, the part or nothing. On a tie (an object named by a compound,
+    "lego brick", scores both alike) the part :func:`part_below` finds, else ``result``;
+    unchanged when the modifier does not lead.
     """
     embedding = engine.embedding(result.text)
-    whole, lead = modifier_lead(engine, result.nodes[0], embedding, modifier, centred)
-    if whole is None or lead <= 0:
+    # the modifier's cosines and node, once: every lead below and the search below the object read them
+    named_cosines = engine.cosines(modifier, centred)
+    whole = engine.best_node(modifier, named_cosines)
+    lead = modifier_lead(engine, result.nodes[0], embedding, whole, named_cosines, centred)
+    if lead is None or lead <= 0:
         return result
-    if lead <= PART_TIE * phrase_contrast:
+    tie = PART_TIE * phrase_contrast
+    if lead <= tie:
         # A tie: the phrase names the object itself ("a rabbit figurine") or a part the object's
         # node holds ("camera lens"); a node below the object that the phrase sets apart from it
         # tells them apart, and without one the object answers.
-        part = part_below(engine, result, whole, modifier, scores, min_score, reject_absent, centred)
+        part = part_below(engine, result, whole, modifier, named_cosines, scores, min_score, reject_absent, centred)
         return part if part.nodes else result
     if result.nodes[0] != result.alternatives[0].node:
         # promotion must not turn a part into its object (docs/method.md): its own node first
         unpromoted = reselect(0.0)
-        if unpromoted.nodes and modifier_object(engine, unpromoted.nodes[0], embedding, modifier, phrase_contrast,
-                                                centred) is None:
-            return unpromoted
-    return part_below(engine, result, whole, modifier, scores, min_score, reject_absent, centred)
+        if unpromoted.nodes:
+            there = modifier_lead(engine, unpromoted.nodes[0], embedding, whole, named_cosines, centred)
+            if there is None or there <= tie:
+                return unpromoted
+    return part_below(engine, result, whole, modifier, named_cosines, scores, min_score, reject_absent, centred)
 
 
-def modifier_lead(engine: "QueryEngine", node: int, embedding: np.ndarray, modifier: str,
-                  centred: bool) -> Tuple[Optional[int], float]:
-    """(the node the phrase's ``modifier`` selects, how much higher the modifier's cosine with
-    ``node`` is than the phrase's (``embedding``)); (None, 0) when the two nodes are not nested
-    (``node`` is not what the modifier names)."""
-    named = engine.best_node(modifier, centred)
-    if named is None or not engine.model.tree.nested(node, named):
-        return None, 0.0
+def modifier_lead(engine: "QueryEngine", node: int, embedding: np.ndarray, whole: Optional[int],
+                  named_cosines: np.ndarray, centred: bool) -> Optional[float]:
+    """How much higher the modifier's cosine with ``node`` (``named_cosines`` (M,),
+    :meth:`~.query.QueryEngine.cosines`) is than the phrase's (``embedding``); None when ``node``
+    and ``whole``, the node the modifier selects, are not nested (``node`` is not what the
+    modifier names) or the modifier selects none."""
+    if whole is None or not engine.model.tree.nested(node, whole):
+        return None
     phrase = float(engine.scored(centred)[node] @ embedding)  # a cosine, as the modifier's, also under relevancy
-    return named, float(engine.cosines(modifier, centred)[node]) - phrase
+    return float(named_cosines[node]) - phrase
 
 
-def modifier_object(engine: "QueryEngine", node: int, embedding: np.ndarray, modifier: str, phrase_contrast: float,
-                    centred: bool) -> Optional[int]:
-    """The node the phrase's ``modifier`` selects when ``node`` is what the modifier names rather
-    than the phrase (``embedding``), None otherwise: "mug handle" selects the mug node, which
-    "mug" alone selects too (or a node nested with it) and scores higher than the phrase by
-    more than PART_TIE × ``phrase_contrast`` (its cosines' contrast) — the tree has no node for
-    the handle as such, and the whole mug is not the answer. Closer cosines are a tie
-    (:func:`check_part`): an object named by a compound ("lego brick") scores both alike."""
-    named, lead = modifier_lead(engine, node, embedding, modifier, centred)
-    return named if named is not None and lead > PART_TIE * phrase_contrast else None
-
-
-def part_below(engine: "QueryEngine", result: "QueryResult", whole: int, modifier: str, scores: np.ndarray,
-               min_score: Optional[float], reject_absent: bool, centred: bool) -> "QueryResult":
+def part_below(engine: "QueryEngine", result: "QueryResult", whole: int, modifier: str, named_cosines: np.ndarray,
+               scores: np.ndarray, min_score: Optional[float], reject_absent: bool, centred: bool) -> "QueryResult":
     """``result``, whose node is the object ``whole`` the ``modifier`` names, answered by the node
     below ``whole`` that is the part by what sets it apart from the object: the best
     :func:`~.node_scores.part_scores` of the nodes holding PART_SHARE to PART_SHARE_MAX of the
     object, when it reaches PART_FLOOR; its score is read from the query's ``scores`` (M,)
     (min_score and the absent-object rule apply to it as to any answer). Otherwise nothing
-    (``match`` False, ``part_missing``), with a ``reason`` saying why."""
+    (``match`` False, ``part_missing``), with a ``reason`` saying why, from the modifier's
+    ``named_cosines`` (M,)."""
     tree, text = engine.model.tree, result.text
     below = part_scores(engine.scored(centred), engine.model.node_valid, tree, whole, engine.embedding(text),
                         engine.embedding(modifier))
@@ -118,7 +117,7 @@ def part_below(engine: "QueryEngine", result: "QueryResult", whole: int, modifie
         value, reason = engine.absent_check(text, part, centred)
         return found.checked(value, reason if reject_absent else None)
     node = result.nodes[0]
-    named, phrase = engine.cosines(modifier, centred)[node], engine.cosines(text, centred)[node]
+    named, phrase = named_cosines[node], engine.cosines(text, centred)[node]
     if np.isfinite(fits[part]):
         why = (f"best part score {fits[part]:.3f} below it < {PART_FLOOR:g}" if fits[part] < PART_FLOOR else
                f"part's score {scores[part]:.3f} < min_score {min_score:g}")

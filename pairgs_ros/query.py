@@ -309,7 +309,7 @@ class QueryEngine:
         """Select the node(s) a request names; ``reject_absent`` answers nothing when the best of
         them fails the encoder's ``absent_rule`` (the object is not in the scene);
         ``check_parts``: when a compound phrase ("mug handle") selects what its modifier names
-        (:func:`~.parts.modifier_object`; the unpromoted node first), the part's node below that
+        (:func:`~.parts.modifier_lead`; the unpromoted node first), the part's node below that
         object answers, or nothing with a ``reason`` when the tree has no node for the part; on a
         tie between the phrase and the modifier, the part's node below when there is one, else the
         object (:func:`~.parts.check_part`);
@@ -347,10 +347,10 @@ class QueryEngine:
         return check_part(self, result, modifier, scores, contrast(cosines), selected, request.min_score,
                           reject_absent, centred)
 
-    def best_node(self, text: str, centred: bool = True) -> Optional[int]:
-        """The node :func:`select` picks for ``text`` alone in ``best`` mode (None: no node has a
-        feature)."""
-        nodes = select(self.model.tree, self.cosines(text, centred), text).nodes
+    def best_node(self, text: str, cosines: np.ndarray) -> Optional[int]:
+        """The node :func:`select` picks for ``text`` alone in ``best`` mode from its ``cosines``
+        (M,) (:meth:`cosines`; None: no node has a feature)."""
+        nodes = select(self.model.tree, cosines, text).nodes
         return nodes[0] if nodes else None
 
     def cosines(self, text: str, centred: bool = True) -> np.ndarray:

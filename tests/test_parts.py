@@ -2,6 +2,8 @@ import numpy as np
 import pytest
 
 from pairgs_ros.node_scores import score_nodes
+from pairgs_ros.parts import PART_TIE, modifier_lead
+from pairgs_ros.query import contrast
 from query_engines import flat_engine, scene_engine
 
 
@@ -148,22 +150,25 @@ def _camera(minilm, lean):
     return scene_engine(minilm, [-1, 0], [list(range(100)), list(range(70, 100))], features)
 
 
+def _tie(engine, phrase, modifier, node=0):
+    """Whether ``modifier`` selects ``node`` and leads ``phrase`` on it by a tie only."""
+    named = engine.cosines(modifier)
+    lead = modifier_lead(engine, node, engine.embedding(phrase), node, named, True)
+    return engine.best_node(modifier, named) == node and 0 < lead <= PART_TIE * contrast(engine.cosines(phrase))
+
+
 def test_on_a_tie_a_part_below_the_object_answers_and_the_object_otherwise(minilm):
     """"camera lens" scores the camera's node a hair below "camera" (a tie): the phrase may name
     the object or a part of it, and the node below that the phrase sets apart answers when there
     is one."""
-    from pairgs_ros.parts import PART_TIE, modifier_lead
-    from pairgs_ros.query import contrast
-
-    def tie(engine):
-        whole, lead = modifier_lead(engine, 0, engine.embedding("camera lens"), "camera", True)
-        return whole == 0 and 0 < lead <= PART_TIE * contrast(engine.cosines("camera lens"))
-
     engine = _camera(minilm, 0.3)
-    assert engine.query("camera lens", check_parts=False).nodes == [0] and tie(engine)
+    assert engine.query("camera lens", check_parts=False).nodes == [0]
+    assert _tie(engine, "camera lens", "camera")
     answer = engine.query("camera lens")
     assert answer.nodes == [1] and answer.match and answer.part_score >= 0.2
     # nothing below leans to the lens: the tie goes to the phrase, the object answers
     engine = _camera(minilm, -0.3)
     unchanged = engine.query("camera lens")
-    assert tie(engine) and unchanged.nodes == [0] and unchanged.match and not unchanged.part_missing
+    assert _tie(engine, "camera lens", "camera")
+    assert unchanged.nodes == [0] and unchanged.match and not unchanged.part_missing
+
