@@ -7,7 +7,8 @@ the selection started from answers when it is the part's own (promotion took it 
 object), else the node below the object that the phrase sets apart from it (:func:`part_below`),
 else nothing, with a reason.
 When the modifier leads on the node by a tie only, that node below answers if there is one, else
-the node (the phrase may name the object itself, "a rabbit figurine").
+the node (the phrase may name the object itself, "a rabbit figurine"); the node the selection
+started from is not tried then: a tie does not say that the phrase names a part.
 Split from :mod:`.query` (requests and selection), whose engine it reads scores from.
 """
 
@@ -56,8 +57,8 @@ def check_part(engine: "QueryEngine", result: "QueryResult", modifier: str, scor
     mug node, the tree has no node for the handle as such, and the whole mug is not the answer.
     Then its unpromoted node answers when that is not what the modifier names (the part's own
     node), else :func:`part_below`, the part or nothing. On a tie (an object named by a compound,
-    "lego brick", scores both alike) the part :func:`part_below` finds, else ``result``;
-    unchanged when the modifier does not lead.
+    "lego brick", scores both alike) the part :func:`part_below` finds, else ``result`` (its
+    unpromoted node is not tried); unchanged when the modifier does not lead.
     """
     embedding = engine.embedding(result.text)
     # the modifier's cosines and node, once: every lead below and the search below the object read them
@@ -70,7 +71,8 @@ def check_part(engine: "QueryEngine", result: "QueryResult", modifier: str, scor
     if lead <= tie:
         # A tie: the phrase names the object itself ("a rabbit figurine") or a part the object's
         # node holds ("camera lens"); a node below the object that the phrase sets apart from it
-        # tells them apart, and without one the object answers.
+        # tells them apart, and without one the object answers. Not the unpromoted node first: the
+        # phrase's lead there is what promotion takes a fragment of the object up for.
         part = part_below(engine, result, whole, modifier, named_cosines, scores, min_score, reject_absent, centred)
         return part if part.nodes else result
     if result.nodes[0] != result.alternatives[0].node:

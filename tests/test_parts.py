@@ -172,3 +172,19 @@ def test_on_a_tie_a_part_below_the_object_answers_and_the_object_otherwise(minil
     assert _tie(engine, "camera lens", "camera")
     assert unchanged.nodes == [0] and unchanged.match and not unchanged.part_missing
 
+
+def test_on_a_tie_a_fragment_promoted_to_its_object_does_not_answer_for_it(minilm):
+    """"rabbit figurine" ties the bunny's node (0) between the phrase and "rabbit"; a fragment of
+    a few views (1, 5 % of it) scores the phrase a little higher and is promoted to the bunny. On
+    a tie nothing says the phrase names a part, so the node the promotion started from is not
+    tried as the part's own: the bunny answers, the fragment holding too little of it to be its
+    part."""
+    rabbit, figurine = minilm.encode(["rabbit", "rabbit figurine"])
+    tied = 1.5 * rabbit + figurine
+    fragment = tied / np.linalg.norm(tied) + 0.1 * figurine
+    features = np.stack([row / np.linalg.norm(row) for row in (tied, fragment)])
+    engine = scene_engine(minilm, [-1, 0], [list(range(100)), list(range(95, 100))], features)
+    assert engine.query("rabbit figurine", ancestor_tolerance=0.0, check_parts=False).nodes == [1]
+    assert engine.query("rabbit figurine", check_parts=False).nodes == [0] and _tie(engine, "rabbit figurine", "rabbit")
+    answer = engine.query("rabbit figurine")
+    assert answer.nodes == [0] and answer.match and not answer.part_missing
