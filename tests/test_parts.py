@@ -2,6 +2,8 @@ import numpy as np
 import pytest
 
 from pairgs_ros.node_scores import score_nodes
+from pairgs_ros.parts import PART_TIE, modifier_lead
+from pairgs_ros.query import contrast
 from query_engines import flat_engine, scene_engine
 
 
@@ -148,22 +150,41 @@ def _camera(minilm, lean):
     return scene_engine(minilm, [-1, 0], [list(range(100)), list(range(70, 100))], features)
 
 
+def _tie(engine, phrase, modifier, node=0):
+    """Whether ``modifier`` selects ``node`` and leads ``phrase`` on it by a tie only."""
+    named = engine.cosines(modifier)
+    lead = modifier_lead(engine, node, engine.embedding(phrase), node, named, True)
+    return engine.best_node(modifier, named) == node and 0 < lead <= PART_TIE * contrast(engine.cosines(phrase))
+
+
 def test_on_a_tie_a_part_below_the_object_answers_and_the_object_otherwise(minilm):
     """"camera lens" scores the camera's node a hair below "camera" (a tie): the phrase may name
     the object or a part of it, and the node below that the phrase sets apart answers when there
     is one."""
-    from pairgs_ros.parts import PART_TIE, modifier_lead
-    from pairgs_ros.query import contrast
-
-    def tie(engine):
-        whole, lead = modifier_lead(engine, 0, engine.embedding("camera lens"), "camera", True)
-        return whole == 0 and 0 < lead <= PART_TIE * contrast(engine.cosines("camera lens"))
-
     engine = _camera(minilm, 0.3)
-    assert engine.query("camera lens", check_parts=False).nodes == [0] and tie(engine)
+    assert engine.query("camera lens", check_parts=False).nodes == [0]
+    assert _tie(engine, "camera lens", "camera")
     answer = engine.query("camera lens")
     assert answer.nodes == [1] and answer.match and answer.part_score >= 0.2
     # nothing below leans to the lens: the tie goes to the phrase, the object answers
     engine = _camera(minilm, -0.3)
     unchanged = engine.query("camera lens")
-    assert tie(engine) and unchanged.nodes == [0] and unchanged.match and not unchanged.part_missing
+    assert _tie(engine, "camera lens", "camera")
+    assert unchanged.nodes == [0] and unchanged.match and not unchanged.part_missing
+
+
+def test_on_a_tie_a_fragment_promoted_to_its_object_does_not_answer_for_it(minilm):
+    """"rabbit figurine" ties the bunny's node (0) between the phrase and "rabbit"; a fragment of
+    a few views (1, 5 % of it) scores the phrase a little higher and is promoted to the bunny. On
+    a tie nothing says the phrase names a part, so the node the promotion started from is not
+    tried as the part's own: the bunny answers, the fragment holding too little of it to be its
+    part."""
+    rabbit, figurine = minilm.encode(["rabbit", "rabbit figurine"])
+    tied = 1.5 * rabbit + figurine
+    fragment = tied / np.linalg.norm(tied) + 0.1 * figurine
+    features = np.stack([row / np.linalg.norm(row) for row in (tied, fragment)])
+    engine = scene_engine(minilm, [-1, 0], [list(range(100)), list(range(95, 100))], features)
+    assert engine.query("rabbit figurine", ancestor_tolerance=0.0, check_parts=False).nodes == [1]
+    assert engine.query("rabbit figurine", check_parts=False).nodes == [0] and _tie(engine, "rabbit figurine", "rabbit")
+    answer = engine.query("rabbit figurine")
+    assert answer.nodes == [0] and answer.match and not answer.part_missing
