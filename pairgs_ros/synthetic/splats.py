@@ -184,6 +184,8 @@ def trained_gaussians(layout: Layout, cameras: Sequence[Camera], options: SynthO
     """(scene, entity per Gaussian (−1 background), boundary-noise flag) of emulation v2."""
     room = room_meshes()
     caster = raycaster([piece.mesh for piece in layout.pieces] + [mesh for mesh, _ in room])
+    # every (n/16)-th training view, about 16 spread over them: visibility ray casts every candidate
+    # from each camera, a cost per camera; density and the fit's pixel measure from the same ones
     probes = cameras[:: max(1, len(cameras) // 16)]
     centres = np.array([c.center for c in probes])
     total = options.n_gaussians
