@@ -32,6 +32,7 @@ from typing import Dict, Optional
 
 import numpy as np
 
+from .io.scene import quat_matrices
 from .params import BOOLEAN, Interval, check_values
 
 #: The target options and their constraints (the node declares its parameters from these).
@@ -185,14 +186,6 @@ def uniform_subsample(n: int, m: int) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- geometry
-
-
-def quat_matrices(quats: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotation matrices of unit quaternions (N, 4) in (w, x, y, z) order."""
-    from scipy.spatial.transform import Rotation
-
-    quats = np.asarray(quats, np.float64).reshape(-1, 4)
-    return Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix().reshape(-1, 3, 3)
 
 
 def shortest_axes(quats: np.ndarray, log_scales: np.ndarray) -> np.ndarray:

@@ -56,6 +56,15 @@ def _normalise_quats(quats: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
+def quat_matrices(quats: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotation matrices of unit quaternions (N, 4) in (w, x, y, z) order."""
+    # scipy only when asked: reading a scene does not need it
+    from scipy.spatial.transform import Rotation
+
+    quats = np.asarray(quats, np.float64).reshape(-1, 4)
+    return Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix().reshape(-1, 3, 3)
+
+
 @dataclass(frozen=True, eq=False)
 class GaussianScene:
     """N anisotropic 3D Gaussians.

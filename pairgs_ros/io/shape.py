@@ -8,10 +8,9 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
 
 from .cameras.camera import Camera
-from .scene import LOG_SCALE_LIMIT, GaussianScene
+from .scene import LOG_SCALE_LIMIT, GaussianScene, quat_matrices
 
 #: Quantiles every statistic reports, in this order.
 QUANTILES = (0.1, 0.5, 0.9)
@@ -124,7 +123,7 @@ def overhang(scene: GaussianScene, queries: int = KNN_QUERIES) -> Optional[Dict]
         np.sort(np.random.default_rng(_SEED).choice(opaque, queries, replace=False))
     log_scales = np.clip(scene.log_scales[index].astype(np.float64), -LOG_SCALE_LIMIT, LOG_SCALE_LIMIT)
     longest = np.argmax(log_scales, axis=1)
-    axes = Rotation.from_quat(scene.quats[index][:, [1, 2, 3, 0]].astype(np.float64)).as_matrix()
+    axes = quat_matrices(scene.quats[index])
     reach = TIP_SIGMAS * np.exp(log_scales.max(axis=1))
     gaps = tip_gaps(cKDTree(means[opaque]), means[index], axes[np.arange(len(index)), :, longest], reach)
     largest = reach >= np.quantile(reach, 1 - LARGEST)

@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from ..io.cameras.camera import Camera
-from ..io.scene import SH_C0, GaussianScene, logit
+from ..io.scene import SH_C0, GaussianScene, logit, quat_matrices
 from ..io.shape import TIP_GAP, TIP_SIGMAS, tip_gaps
 from .layout import NO_LABEL, Layout
 from .options import SynthOptions
@@ -164,7 +164,7 @@ def fit_to_surface(surface: np.ndarray, points: np.ndarray, quats: np.ndarray, s
     """
     scales, shrunk = scales.copy(), np.zeros(len(points), bool)
     tree = cKDTree(surface)
-    axes = Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix()
+    axes = quat_matrices(quats)
     for axis in (0, 1):
         rows = np.arange(len(points))
         for _ in range(FIT_ROUNDS):
