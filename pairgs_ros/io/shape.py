@@ -26,8 +26,10 @@ LOW_OPACITY = 0.1
 #: beyond the surface when every centre is farther from it than this share of that reach (its own
 #: centre is at the whole reach, so the ratio is at most 1).
 TIP_SIGMAS, TIP_GAP = 2.0, 0.5
-#: the overhang's share among the largest Gaussians: this top share by max scale
+#: the overhang's share among the largest Gaussians: this top share by max scale, reported under
+#: the key that names it in percent (docs/formats.md: ``beyond_largest_30``)
 LARGEST = 0.3
+LARGEST_KEY = f"beyond_largest_{round(100 * LARGEST)}"
 _SEED = 0
 
 
@@ -112,8 +114,8 @@ def overhang(scene: GaussianScene, queries: int = KNN_QUERIES) -> Optional[Dict]
     -------
     overhang : dict or None
         ``tip_gap`` its q10_q50_q90; ``beyond`` the share of the queried Gaussians with a tip
-        gap above ``TIP_GAP``; ``beyond_largest_30`` that share among the ``LARGEST`` of them by
-        max scale. None below ``KNN`` opaque Gaussians.
+        gap above ``TIP_GAP``; ``LARGEST_KEY`` (``beyond_largest_30``) that share among the
+        ``LARGEST`` of them by max scale. None below ``KNN`` opaque Gaussians.
     """
     opaque = np.nonzero(scene.opacities >= LOW_OPACITY)[0]
     if len(opaque) < KNN:
@@ -128,7 +130,7 @@ def overhang(scene: GaussianScene, queries: int = KNN_QUERIES) -> Optional[Dict]
     gaps = tip_gaps(cKDTree(means[opaque]), means[index], axes[np.arange(len(index)), :, longest], reach)
     largest = reach >= np.quantile(reach, 1 - LARGEST)
     return {"queries": len(index), "tip_gap": {"q10_q50_q90": _quantiles(gaps)},
-            "beyond": float(np.mean(gaps > TIP_GAP)), "beyond_largest_30": float(np.mean(gaps[largest] > TIP_GAP))}
+            "beyond": float(np.mean(gaps > TIP_GAP)), LARGEST_KEY: float(np.mean(gaps[largest] > TIP_GAP))}
 
 
 def up_axis(cameras: Sequence[Camera]) -> Dict:
