@@ -91,6 +91,11 @@ def test_v2_gaussian_options_need_gaussian_model_2():
         SynthOptions(room_fraction=0.1)
     with pytest.raises(PairGSError, match="gaussian_model 3: expected 1 or 2"):
         SynthOptions(gaussian_model=3)
+    with pytest.raises(PairGSError, match="silhouette_fit need gaussian_model 2"):
+        SynthOptions(silhouette_fit=2.0)
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(PairGSError, match="silhouette_fit >= 0"):
+            SynthOptions(gaussian_model=2, silhouette_fit=bad)
     with pytest.raises(PairGSError, match="fractions together exceed 0.8"):
         SynthOptions(gaussian_model=2, room_fraction=0.5, transparent_fraction=0.4)
     v1, v2 = SynthOptions.from_json("v1"), SynthOptions.from_json("v2")
