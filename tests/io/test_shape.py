@@ -62,6 +62,13 @@ def test_overhang_of_a_gaussian_past_a_wall_edge():
     assert inside["beyond"] == pytest.approx(20 / 101) and inside["beyond_largest_30"] == pytest.approx(20 / 101)
     # the largest 30 % by size: the one Gaussian and the wall's, tied, all of them
     assert past["beyond_largest_30"] == pytest.approx(21 / 101)
+    # sizes apart: the edge rows (which reach past the wall) shorter than the rows between them;
+    # the largest 30 % are then the one Gaussian and the 30 longest of those rows
+    graded = wall_and_one(0.05)
+    edge = np.isin(np.arange(100) % 10, (0, 9))
+    graded.log_scales[:100, 0] = np.log(np.where(edge, 0.04, 0.05) * (1 + 1e-3 * np.arange(100)))
+    apart = overhang(graded)
+    assert apart["beyond"] == pytest.approx(21 / 101) and apart["beyond_largest_30"] == pytest.approx(1 / 31)
     # near-transparent Gaussians neither query nor count as surface
     faint = wall_and_one(0.05)
     faint.opacity_logits[:] = logit(0.05)
