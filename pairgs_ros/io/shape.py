@@ -8,10 +8,9 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
 
 from .cameras.camera import Camera
-from .scene import LOG_SCALE_LIMIT, GaussianScene
+from .scene import LOG_SCALE_LIMIT, GaussianScene, quat_matrices
 
 #: Quantiles every statistic reports, in this order.
 QUANTILES = (0.1, 0.5, 0.9)
@@ -27,8 +26,10 @@ LOW_OPACITY = 0.1
 #: beyond the surface when every centre is farther from it than this share of that reach (its own
 #: centre is at the whole reach, so the ratio is at most 1).
 TIP_SIGMAS, TIP_GAP = 2.0, 0.5
-#: the overhang's share among the largest Gaussians: this top share by max scale
+#: the overhang's share among the largest Gaussians: this top share by max scale, reported under
+#: the key that names it in percent (docs/formats.md: ``beyond_largest_30``)
 LARGEST = 0.3
+LARGEST_KEY = f"beyond_largest_{round(100 * LARGEST)}"
 _SEED = 0
 
 
@@ -113,8 +114,8 @@ def overhang(scene: GaussianScene, queries: int = KNN_QUERIES) -> Optional[Dict]
     -------
     overhang : dict or None
         ``tip_gap`` its q10_q50_q90; ``beyond`` the share of the queried Gaussians with a tip
-        gap above ``TIP_GAP``; ``beyond_largest_30`` that share among the ``LARGEST`` of them by
-        max scale. None below ``KNN`` opaque Gaussians.
+        gap above ``TIP_GAP``; ``LARGEST_KEY`` (``beyond_largest_30``) that share among the
+        ``LARGEST`` of them by max scale. None below ``KNN`` opaque Gaussians.
     """
     opaque = np.nonzero(scene.opacities >= LOW_OPACITY)[0]
     if len(opaque) < KNN:
@@ -124,12 +125,12 @@ def overhang(scene: GaussianScene, queries: int = KNN_QUERIES) -> Optional[Dict]
         np.sort(np.random.default_rng(_SEED).choice(opaque, queries, replace=False))
     log_scales = np.clip(scene.log_scales[index].astype(np.float64), -LOG_SCALE_LIMIT, LOG_SCALE_LIMIT)
     longest = np.argmax(log_scales, axis=1)
-    axes = Rotation.from_quat(scene.quats[index][:, [1, 2, 3, 0]].astype(np.float64)).as_matrix()
+    axes = quat_matrices(scene.quats[index])
     reach = TIP_SIGMAS * np.exp(log_scales.max(axis=1))
     gaps = tip_gaps(cKDTree(means[opaque]), means[index], axes[np.arange(len(index)), :, longest], reach)
     largest = reach >= np.quantile(reach, 1 - LARGEST)
     return {"queries": len(index), "tip_gap": {"q10_q50_q90": _quantiles(gaps)},
-            "beyond": float(np.mean(gaps > TIP_GAP)), "beyond_largest_30": float(np.mean(gaps[largest] > TIP_GAP))}
+            "beyond": float(np.mean(gaps > TIP_GAP)), LARGEST_KEY: float(np.mean(gaps[largest] > TIP_GAP))}
 
 
 def up_axis(cameras: Sequence[Camera]) -> Dict:
