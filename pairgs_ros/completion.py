@@ -239,7 +239,10 @@ class CompletionGraph:
         """(R,) sorted rows of the loose Gaussians with one of ``members`` (M,) among their nearest."""
         start, rows = self.member_rows
         begin, counts = start[members], start[members + 1] - start[members]
-        return np.unique(rows[np.repeat(begin - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())])
+        # marked in a (U,) mask rather than np.unique: no sort or hash of the M · NEIGHBOURS rows at most
+        beside = np.zeros(len(self.loose), bool)
+        beside[rows[np.repeat(begin - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())]] = True
+        return np.flatnonzero(beside)
 
     @cached_property
     def around(self) -> Around:
@@ -381,7 +384,10 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
     added = np.zeros(0, np.int64)
     if selected.any() and (len(graph.edge_a) or len(graph.link_a)):
         features = graph.features
-        centre = features[selected].astype(np.float32).sum(axis=0)
+        # The selection's Gaussians once, sorted: gathered by index (take), faster than by mask over
+        # the N rows, in the same order, so the same sum; also the members rows_beside reads.
+        chosen = np.flatnonzero(selected)
+        centre = features.take(chosen, axis=0).astype(np.float32).sum(axis=0)
         centre /= max(float(np.linalg.norm(centre)), 1e-12)
         loose = graph.loose
         anchored = np.where(graph.anchor >= 0, selected[np.maximum(graph.anchor, 0)], False)
@@ -393,7 +399,7 @@ def complete(graph: CompletionGraph, tree: ClusterTree, nodes: Sequence[int], op
         # The other nodes' members among the nearest are all of them but the selected ones, which
         # only the rows beside the selection have (found from its members): those alone are corrected.
         candidate = np.flatnonzero(agrees)
-        near = graph.rows_beside(np.concatenate([tree.members(node) for node in nodes]))
+        near = graph.rows_beside(chosen)
         near = near[agrees[near]]
         at = np.searchsorted(candidate, near)  # their positions among the candidates
         beside = np.append(selected, False)[members[near]]  # −1 (no member) reads the False appended
