@@ -119,7 +119,8 @@ def part_below(engine: "QueryEngine", result: "QueryResult", whole: int, modifie
         value, reason = engine.absent_check(text, part, centred)
         return found.checked(value, reason if reject_absent else None)
     node = result.nodes[0]
-    named, phrase = named_cosines[node], engine.cosines(text, centred)[node]
+    # the phrase's cosine with this one node, as modifier_lead reads it, not all M anew
+    named, phrase = named_cosines[node], float(engine.scored(centred)[node] @ engine.embedding(text))
     if np.isfinite(fits[part]):
         why = (f"best part score {fits[part]:.3f} below it < {PART_FLOOR:g}" if fits[part] < PART_FLOOR else
                f"part's score {scores[part]:.3f} < min_score {min_score:g}")
